@@ -1,0 +1,26 @@
+"""tensegrity-gym: Gymnasium environments for cable-driven tensegrity robots on MuJoCo.
+
+Importing the package registers the environments under the ``Tensegrity`` namespace.
+"""
+
+from gymnasium.envs.registration import register, registry
+
+__version__ = "0.1.0"
+
+ENV_IDS = {
+    "Tensegrity/SixBar-v0": {"variant": "six_bar"},
+    "Tensegrity/SixBarPaired-v0": {"variant": "six_bar_paired"},
+    "Tensegrity/SixBarUnderactuated-v0": {"variant": "six_bar_underactuated"},
+    "Tensegrity/CenterPayload-v0": {"variant": "center_payload", "preset": "center_payload"},
+}
+
+for _id, _kwargs in ENV_IDS.items():
+    if _id not in registry:
+        register(
+            id=_id,
+            entry_point="tensegrity_gym.envs.tensegrity:TensegrityEnv",
+            max_episode_steps=1000,
+            kwargs=_kwargs,
+        )
+
+__all__ = ["ENV_IDS", "__version__"]

@@ -1,0 +1,5 @@
+"""Gymnasium environments."""
+
+from .tensegrity import TensegrityEnv
+
+__all__ = ["TensegrityEnv"]

@@ -1,0 +1,382 @@
+"""Gymnasium environment for cable-driven tensegrity robots on MuJoCo.
+
+## Description
+A six-bar spherical tensegrity (thesis: B. Cera, UC Berkeley 2020, ch. 3-4) rolls by changing
+the rest lengths of its cables. The task commands a direction on the ground plane, either a
+fixed heading or the direction to the next waypoint; the robot is rewarded for the velocity of
+its centre of mass along it.
+
+## Action space
+``Box(-1, 1, (n_motors,), float32)``: rest-length velocity of each motor as a fraction of
+``max_cable_speed`` (positive lengthens). Out-of-range values are clipped; a wrong shape or a
+non-finite value raises ``ValueError``. Motors map to cables through the topology's actuation
+matrix (the 12-motor variant drives 24 cables in pairs, +u on one cable and -u on its partner).
+Rest lengths stop at their bounds (``rest_length_range``).
+
+## Observation space
+``obs_mode="state"`` (privileged, full state), concatenated:
+
+| part | size (SixBar) | units |
+|---|---|---|
+| node positions relative to the centre of mass | 3 N (36) | m |
+| node velocities | 3 N (36) | m/s |
+| payload position rel. to CoM, payload velocity (centre payload only) | 6 | m, m/s |
+| rest lengths of the actuated cables | A (24) | m |
+| command (unit vector, world x-y) | 2 | - |
+
+``obs_mode="sensors"`` (onboard sensing, thesis ch. 6): rod unit vectors (18), rest-length
+deviations of the actuated cables from neutral (A, m), command (2): 44 values for SixBar.
+
+## Rewards
+``reward = healthy_reward + forward_reward - shape_cost - ctrl_cost`` with
+``forward_reward = forward_reward_weight * (CoM displacement along the command) / dt`` (m/s),
+``shape_cost = shape_cost_weight * mean |rest - neutral rest|`` over actuated cables (m; the
+thesis's L1 "stay spherical" term, eq. 4.4a) and ``ctrl_cost = ctrl_cost_weight * mean(action^2)``.
+
+## Episode end
+Terminates when unhealthy (centre-of-mass height above the ground outside
+``healthy_com_height_range`` times the settled rest height) if ``terminate_when_unhealthy``, when
+the simulation diverges (``info["diverged"]``; the last finite observation is returned), or when
+the waypoint route is complete. Truncated by ``TimeLimit`` (1000 steps = 10 s by default).
+
+## Info
+Identical keys at reset and step: ``com_position`` (3,), ``com_velocity`` (3,), ``com_height``,
+``command`` (2,), ``goal_index`` (-1 for the heading task), ``cable_tensions`` (C,) N,
+``rest_lengths`` (C,) m, ``ground_penetration`` m, ``is_healthy``, ``diverged``, ``reward_forward``,
+``reward_shape``, ``reward_ctrl``, ``reward_survive``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import mujoco
+import numpy as np
+from gymnasium import spaces, utils
+from gymnasium.envs.mujoco import MujocoEnv
+
+from ..equilibrium import rest_states, transform_free_bodies
+from ..mjcf import build_mjcf
+from ..params import DEFAULT_PRESET, Params, get_preset
+from ..physics import TensegrityPhysics
+from ..tasks import SQUARE_ROUTE, TASKS, HeadingTask, WaypointTask
+from ..terrain import Terrain
+from ..topology import make_topology
+
+OBS_MODES = ("state", "sensors")
+DEFAULT_CAMERA_CONFIG = {"type": 1, "trackbodyid": 0, "distance": 2.2, "elevation": -25.0, "azimuth": 135.0}
+MAX_SPEED = 50.0  # m/s: any joint faster than this is treated as a numerical blow-up
+
+
+class TensegrityEnv(MujocoEnv, utils.EzPickle):
+    """Tensegrity rolling env. See the module docstring and README for every keyword."""
+
+    metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 100}
+
+    def __init__(
+        self,
+        variant: str = "six_bar",
+        preset: str = DEFAULT_PRESET,
+        params: Params | dict[str, Any] | None = None,
+        rod_bend_deg: float | None = None,
+        task: str = "heading",
+        heading: float | None = None,
+        waypoints: Sequence[Sequence[float]] = SQUARE_ROUTE,
+        waypoint_radius: float = 0.2,
+        terrain: str = "flat",
+        incline_deg: float = 5.0,
+        rough_height: float = 0.03,
+        terrain_seed: int = 0,
+        obs_mode: str = "state",
+        frame_skip: int = 5,
+        timestep: float = 0.002,
+        forward_reward_weight: float = 1.0,
+        shape_cost_weight: float = 1.0,
+        ctrl_cost_weight: float = 0.01,
+        healthy_reward: float = 0.05,
+        terminate_when_unhealthy: bool = True,
+        healthy_com_height_range: tuple[float, float] = (0.75, 2.0),
+        reset_noise_scale: float = 0.0,
+        render_mode: str | None = None,
+        width: int = 640,
+        height: int = 480,
+        camera_id: int | None = None,
+        camera_name: str | None = None,
+        default_camera_config: dict[str, float] | None = None,
+        **unknown: Any,
+    ) -> None:
+        if unknown:
+            raise ValueError(f"unknown env kwarg(s) {sorted(unknown)}; allowed: {sorted(ENV_KWARGS)}")
+        kwargs = {k: v for k, v in locals().items() if k in ENV_KWARGS}
+        utils.EzPickle.__init__(self, **kwargs)
+        _check_choice("task", task, TASKS)
+        _check_choice("obs_mode", obs_mode, OBS_MODES)
+        if not (isinstance(frame_skip, int | np.integer) and frame_skip >= 1):
+            raise ValueError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
+        lo, hi = healthy_com_height_range
+        if not 0 <= lo < hi:
+            raise ValueError(f"healthy_com_height_range must satisfy 0 <= low < high, got {healthy_com_height_range}")
+        for name in ("forward_reward_weight", "shape_cost_weight", "ctrl_cost_weight", "healthy_reward", "reset_noise_scale"):
+            if not math.isfinite(kwargs[name]) or (name != "healthy_reward" and kwargs[name] < 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {kwargs[name]!r}")
+
+        base = get_preset(preset)
+        if isinstance(params, dict):
+            base = base.replace(**params)
+        elif isinstance(params, Params):
+            base = params
+        elif params is not None:
+            raise ValueError(f"params must be a Params, a dict of Params fields or None, got {type(params).__name__}")
+        self.params = base
+        topo_kwargs = {} if rod_bend_deg is None else {"rod_bend_deg": float(rod_bend_deg)}
+        if rod_bend_deg is not None and variant != "center_payload":
+            raise ValueError("rod_bend_deg applies only to variant='center_payload'")
+        self.topology = make_topology(variant, **topo_kwargs)
+        self.terrain = Terrain(terrain, incline_deg=incline_deg, rough_height=rough_height, rough_seed=terrain_seed)
+        self.rest = rest_states(variant, self.params, timestep, self.topology.rod_bend_deg if self.topology.has_payload else None)
+        self._xml = build_mjcf(self.topology, self.params, self.terrain, timestep)
+
+        self.task = HeadingTask(heading) if task == "heading" else WaypointTask(waypoints, waypoint_radius)
+        self._obs_mode = obs_mode
+        self._flat = terrain == "flat"
+        self._forward_reward_weight = forward_reward_weight
+        self._shape_cost_weight = shape_cost_weight
+        self._ctrl_cost_weight = ctrl_cost_weight
+        self._healthy_reward = healthy_reward
+        self._terminate_when_unhealthy = terminate_when_unhealthy
+        self._healthy_height = (lo * self.rest.com_height.mean(), hi * self.rest.com_height.mean())
+        self._reset_noise_scale = reset_noise_scale
+
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / (timestep * frame_skip)))}
+        MujocoEnv.__init__(
+            self,
+            __file__,  # unused: the model is built from MJCF text in _initialize_simulation
+            frame_skip,
+            observation_space=None,
+            render_mode=render_mode,
+            width=width,
+            height=height,
+            camera_id=camera_id,
+            camera_name=camera_name,
+            default_camera_config=default_camera_config or DEFAULT_CAMERA_CONFIG,
+        )
+        self.physics = TensegrityPhysics(self.model, self.data, self.topology)
+        actuated = self.topology.actuated_cables
+        self._actuated = actuated
+        self._ctrl_map = self.topology.actuation[actuated] * self.params.max_cable_speed
+        self._neutral_rest = self.rest.rest_lengths[actuated]
+        self.action_space = spaces.Box(-1.0, 1.0, (self.topology.n_motors,), dtype=np.float32)
+        self._set_physics_state(0, 0.0)
+        self._command = self.task.command(np.zeros(2))
+        obs = self._get_obs()
+        self.observation_space = spaces.Box(-np.inf, np.inf, obs.shape, dtype=np.float64)
+        self._last_obs = obs
+        self._bad_qacc = 0
+        self._dt = self.dt
+        contiguous = np.array_equal(actuated, np.arange(actuated[0], actuated[0] + len(actuated)))
+        self._ctrl_view = self.data.ctrl[actuated[0] : actuated[0] + len(actuated)] if contiguous else None
+        self._bad_qacc_index = int(mujoco.mjtWarning.mjWARN_BADQACC)
+        self._action = np.zeros(self.topology.n_motors)
+        self._dev = np.zeros(len(self._actuated))
+
+    # --- MujocoEnv hooks ------------------------------------------------------------------
+    def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
+        model = mujoco.MjModel.from_xml_string(self._xml)
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
+        return model, mujoco.MjData(model)
+
+    def reset_model(self) -> np.ndarray:
+        options = getattr(self, "_reset_options", None)
+        face = int(self.np_random.integers(len(self.rest.faces)))
+        yaw = float(self.np_random.uniform(-math.pi, math.pi))
+        if options and "face" in options:
+            face = int(options["face"])
+        if options and "yaw" in options:
+            yaw = float(options["yaw"])
+        self._set_physics_state(face, yaw)
+        if self._reset_noise_scale > 0:
+            self._add_reset_noise()
+        self.task.reset(self.np_random, options)
+        self._bad_qacc = 0
+        self._command = self.task.command(self.physics.com()[:2])
+        self._last_obs = self._get_obs()
+        return self._last_obs
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self._reset_options = options
+        return super().reset(seed=seed, options=options)
+
+    def _get_reset_info(self) -> dict[str, Any]:
+        return self._info(0.0, 0.0, 0.0, self._healthy_reward if self.is_healthy else 0.0, diverged=False)
+
+    # --- state ------------------------------------------------------------------------------
+    def _set_physics_state(self, face: int, yaw: float) -> None:
+        if not 0 <= face < len(self.rest.faces):
+            raise ValueError(f"face must be in [0, {len(self.rest.faces) - 1}], got {face}")
+        c, s = math.cos(yaw), math.sin(yaw)
+        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        qpos = transform_free_bodies(self.model, self.rest.qpos[face], rot, np.zeros(3), np.zeros(3))
+        qpos = self._place_on_terrain(qpos)
+        self.data.qpos[:] = qpos
+        self.data.qvel[:] = 0.0
+        self.data.act[:] = self.rest.act
+        self.data.ctrl[:] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+
+    def _place_on_terrain(self, qpos: np.ndarray) -> np.ndarray:
+        if self.terrain.kind == "flat":
+            return qpos
+        if self.terrain.kind == "incline":
+            a = math.radians(self.terrain.incline_deg)
+            tilt = np.array([[math.cos(a), 0.0, -math.sin(a)], [0.0, 1.0, 0.0], [math.sin(a), 0.0, math.cos(a)]])
+            return transform_free_bodies(self.model, qpos, tilt, np.zeros(3), np.zeros(3))
+        # Rough: lift the resting robot just clear of the highest ground below its nodes.
+        self.data.qpos[:] = qpos
+        mujoco.mj_kinematics(self.model, self.data)
+        nodes = self.data.site_xpos[[self.model.site(f"n{i + 1}").id for i in range(self.topology.n_nodes)]]
+        lift = max(self.terrain.height_at(x, y) - z for x, y, z in nodes) + 2e-3
+        return transform_free_bodies(self.model, qpos, np.eye(3), np.zeros(3), np.array([0.0, 0.0, max(lift, 0.0)]))
+
+    def _add_reset_noise(self) -> None:
+        s = self._reset_noise_scale
+        qpos, qvel = self.data.qpos.copy(), self.data.qvel.copy()
+        for j in range(self.model.njnt):
+            a = self.model.jnt_qposadr[j]
+            qpos[a : a + 3] += self.np_random.uniform(-s, s, 3)
+            quat = qpos[a + 3 : a + 7] + self.np_random.uniform(-s, s, 4)
+            qpos[a + 3 : a + 7] = quat / np.linalg.norm(quat)  # freejoint quaternions stay unit
+        qvel += s * self.np_random.standard_normal(self.model.nv)
+        self.data.qpos[:], self.data.qvel[:] = qpos, qvel
+        mujoco.mj_forward(self.model, self.data)
+
+    @property
+    def com_height(self) -> float:
+        """Centre-of-mass height above the ground directly below it (m)."""
+        x, y, z = self.data.subtree_com[0]
+        return float(z) if self._flat else float(z - self.terrain.height_at(x, y))
+
+    @property
+    def rest_com_height(self) -> float:
+        """Settled rest height of the centre of mass on flat ground (m)."""
+        return float(self.rest.com_height.mean())
+
+    @property
+    def is_healthy(self) -> bool:
+        lo, hi = self._healthy_height
+        return lo <= self.com_height <= hi
+
+    @property
+    def command(self) -> np.ndarray:
+        """Current unit command direction (2,)."""
+        return self._command.copy()
+
+    # --- step -------------------------------------------------------------------------------
+    def step(self, action: np.ndarray):
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
+        if not math.isfinite(float(a.sum())):
+            raise ValueError(f"action must be finite, got {a}")
+        a = np.minimum(np.maximum(a, -1.0, out=self._action), 1.0, out=self._action)
+        data = self.data
+        com_before = data.subtree_com[0, :2].copy()
+        command = self._command
+        if self._ctrl_view is not None:
+            np.dot(self._ctrl_map, a, out=self._ctrl_view)
+        else:
+            data.ctrl[self._actuated] = self._ctrl_map @ a
+        self._do_substeps()
+
+        # Blow-up: MuJoCo's bad-acceleration warning (it resets the state itself), or a joint
+        # speed that is non-finite or above MAX_SPEED (NaN fails the comparison).
+        bad = int(data.warning.number[self._bad_qacc_index])
+        diverged = bad > self._bad_qacc or not float(np.abs(data.qvel).max()) <= MAX_SPEED
+        self._bad_qacc = bad
+        if diverged:
+            info = self._info(0.0, 0.0, 0.0, 0.0, diverged=True)
+            return self._last_obs, 0.0, True, False, info
+
+        com_after = data.subtree_com[0, :2]
+        forward = self._forward_reward_weight * float(command @ (com_after - com_before)) / self._dt
+        dev = np.subtract(data.act, self._neutral_rest, out=self._dev)
+        shape = self._shape_cost_weight * float(np.abs(dev, out=dev).sum()) / dev.size
+        ctrl = self._ctrl_cost_weight * float(a @ a) / a.size
+        lo, hi = self._healthy_height
+        height = self.com_height
+        healthy = lo <= height <= hi
+        survive = self._healthy_reward if healthy else 0.0
+        reward = forward + survive - shape - ctrl
+
+        self.task.update(com_after)
+        self._command = self.task.command(com_after)
+        obs = self._get_obs()
+        self._last_obs = obs
+        terminated = (self._terminate_when_unhealthy and not healthy) or self.task.done
+        info = self._info(forward, -shape, -ctrl, survive, diverged=False, height=height, healthy=healthy)
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, terminated, False, info
+
+    def _do_substeps(self) -> None:
+        # Every substep is mj_step2 (integrate) then mj_step1 (positions, velocities, sensors at
+        # the new state), so observations describe the current state, not the state one physics
+        # step before (which is what data holds after a plain mj_step). The middle substeps run
+        # as mj_step inside MuJoCo: the same call sequence, with two Python calls in all.
+        mujoco.mj_step2(self.model, self.data)
+        if self.frame_skip > 1:
+            mujoco.mj_step(self.model, self.data, nstep=self.frame_skip - 1)
+        mujoco.mj_step1(self.model, self.data)
+
+    # --- observation and info ---------------------------------------------------------------
+    def _get_obs(self) -> np.ndarray:
+        if self._obs_mode == "sensors":
+            parts = [self.physics.rod_vectors().ravel(), self.data.act - self._neutral_rest, self._command]
+            return np.concatenate(parts)
+        com = self.data.subtree_com[0]
+        parts = [(self.physics.node_positions() - com).ravel(), self.physics._node_vel]
+        if self.physics.payload is not None:
+            b = self.physics.payload
+            parts += [self.data.xpos[b] - com, self.data.qvel[-6:-3]]
+        parts += [self.data.act, self._command]
+        return np.concatenate(parts)
+
+    def _info(
+        self, forward: float, shape: float, ctrl: float, survive: float, diverged: bool,
+        height: float | None = None, healthy: bool | None = None,
+    ) -> dict[str, Any]:  # fmt: skip
+        if diverged:
+            n = self.topology.n_cables
+            com, vel, height, tensions, rest, pen, healthy = np.zeros(3), np.zeros(3), 0.0, np.zeros(n), np.zeros(n), 0.0, False
+        else:
+            ph = self.physics
+            com, vel, rest = ph.com(), ph.com_velocity(), ph.rest_lengths()
+            tensions, pen = ph.cable_tensions(rest), ph.ground_penetration()
+            height = self.com_height if height is None else height
+            healthy = self.is_healthy if healthy is None else healthy
+        return {
+            "com_position": com,
+            "com_velocity": vel,
+            "com_height": height,
+            "command": self._command.copy(),
+            "goal_index": self.task.goal_index,
+            "cable_tensions": tensions,
+            "rest_lengths": rest,
+            "ground_penetration": pen,
+            "is_healthy": healthy,
+            "diverged": diverged,
+            "reward_forward": forward,
+            "reward_shape": shape,
+            "reward_ctrl": ctrl,
+            "reward_survive": survive,
+        }
+
+
+def _check_choice(name: str, value: Any, allowed: Sequence[str]) -> None:
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {list(allowed)}, got {value!r}")
+
+
+ENV_KWARGS = frozenset(TensegrityEnv.__init__.__code__.co_varnames[1 : TensegrityEnv.__init__.__code__.co_argcount])

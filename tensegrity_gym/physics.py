@@ -1,0 +1,137 @@
+"""Vectorised read-out of a tensegrity MuJoCo simulation: nodes, centre of mass, cables, contacts.
+
+One :class:`TensegrityPhysics` wraps one ``(MjModel, MjData)`` pair built by :mod:`.mjcf`; every
+method reads the current ``MjData`` (after ``mj_step`` or ``mj_forward``) without calling MuJoCo.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from .topology import Topology
+
+
+class TensegrityPhysics:
+    """Index tables and read-outs for a model whose bodies are all free (rods, then payload)."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, topology: Topology) -> None:
+        self.model, self.data, self.topology = model, data, topology
+        self.node_sites = np.array([model.site(f"n{i + 1}").id for i in range(topology.n_nodes)])
+        self.node_bodies = model.site_bodyid[self.node_sites]
+        self.bodies = np.arange(1, model.nbody)  # every body but the world, in joint order
+        self.body_mass = model.body_mass[self.bodies]
+        self.total_mass = float(self.body_mass.sum())
+        self.actuated = topology.actuated_cables
+        self.passive_rest = np.zeros(topology.n_cables)
+        passive = np.setdiff1d(np.arange(topology.n_cables), self.actuated)
+        self.passive_rest[passive] = model.actuator_biasprm[passive, 0] / -model.actuator_biasprm[passive, 1]
+        self.stiffness = np.where(
+            model.actuator_gainprm[:, 0] > 0, model.actuator_gainprm[:, 0], -model.actuator_biasprm[:, 1]
+        )
+        self.floor = model.geom("floor").id
+        assert self.floor == 0, "the floor must be the first geom"
+        self.rod_nodes = topology.rods
+        self.payload = model.body("payload").id if topology.has_payload else None
+        self._all_actuated = len(self.actuated) == topology.n_cables
+        self.rod_bodies = np.array([model.body(f"rod{i + 1}").id for i in range(topology.n_rods)])
+        self.damping = -model.actuator_biasprm[:, 2]
+        self.max_tension = -model.actuator_forcerange[:, 0]
+        n = 3 * topology.n_nodes
+        self._node_vel = data.sensordata[model.sensor("v1").adr[0] :][:n]
+        adr = model.sensor("com_velocity").adr[0]
+        self._com_vel = data.sensordata[adr : adr + 3]
+
+    # --- kinematics (sensors and kinematics as of the last mj_step1 / mj_forward) ---------
+    def node_positions(self) -> np.ndarray:
+        """(N, 3) node positions, world frame (m)."""
+        return self.data.site_xpos[self.node_sites]
+
+    def node_velocities(self) -> np.ndarray:
+        """(N, 3) node velocities, world frame (m/s)."""
+        return self._node_vel.reshape(-1, 3).copy()
+
+    def com(self) -> np.ndarray:
+        """(3,) centre of mass of the whole robot (m)."""
+        return self.data.subtree_com[0].copy()
+
+    def com_velocity(self) -> np.ndarray:
+        """(3,) centre-of-mass velocity (m/s)."""
+        return self._com_vel.copy()
+
+    def rod_vectors(self) -> np.ndarray:
+        """(R, 3) unit vectors from the first to the second node of every rod (body z axes)."""
+        return self.data.xmat[self.rod_bodies][:, 2::3]
+
+    # --- cables ---------------------------------------------------------------------------
+    def cable_tensions(self, rest_lengths: np.ndarray | None = None) -> np.ndarray:
+        """(C,) tension of every cable, outer then inner (N, in [0, max_tension]).
+
+        Computed from the current lengths, so it is exact after ``mj_step1``; MuJoCo's own
+        ``actuator_force`` is the (equal) value of the force stage, one physics step older.
+        """
+        rest = self.rest_lengths() if rest_lengths is None else rest_lengths
+        t = self.stiffness * (self.data.ten_length - rest)
+        t += self.damping * self.data.ten_velocity
+        return np.minimum(np.maximum(t, 0.0, out=t), self.max_tension, out=t)
+
+    def rest_lengths(self) -> np.ndarray:
+        """(C,) rest length of every cable (m)."""
+        if self._all_actuated:
+            return self.data.act.copy()
+        rest = self.passive_rest.copy()
+        rest[self.actuated] = self.data.act
+        return rest
+
+    def cable_energy(self) -> float:
+        """Elastic energy stored in the cables (J); slack cables store none."""
+        stretch = np.maximum(self.data.ten_length - self.rest_lengths(), 0.0)
+        return float(0.5 * self.stiffness @ stretch**2)
+
+    def mechanical_energy(self) -> float:
+        """Kinetic + gravitational + cable elastic energy (J)."""
+        m = np.zeros(self.model.nv)
+        mujoco.mj_mulM(self.model, self.data, m, self.data.qvel)
+        kinetic = 0.5 * float(self.data.qvel @ m)
+        potential = -float(self.body_mass @ self.data.xipos[self.bodies] @ self.model.opt.gravity)
+        return kinetic + potential + self.cable_energy()
+
+    # --- contacts -------------------------------------------------------------------------
+    def ground_penetration(self) -> float:
+        """Deepest penetration of any geom into the ground (m, >= 0)."""
+        if self.data.ncon == 0:
+            return 0.0
+        c = self.data.contact
+        if c.geom1.any():  # some contact does not list the floor (geom 0) first: filter
+            dist = c.dist[(c.geom == self.floor).any(axis=1)]
+            return max(0.0, -float(dist.min())) if dist.size else 0.0
+        return max(0.0, -float(c.dist.min()))
+
+    def body_penetration(self) -> float:
+        """Deepest interpenetration between two robot geoms (rods, payload) (m, >= 0)."""
+        n = self.data.ncon
+        if n == 0:
+            return 0.0
+        c = self.data.contact
+        geom = c.geom[:n]
+        own = (geom[:, 0] != self.floor) & (geom[:, 1] != self.floor)
+        if not own.any():
+            return 0.0
+        return max(0.0, -float(c.dist[:n][own].min()))
+
+    def contact_nodes(self, tol: float = 2e-3) -> np.ndarray:
+        """Indices of nodes whose rod end touches the ground (within ``tol`` m of contact)."""
+        n = self.data.ncon
+        if n == 0:
+            return np.zeros(0, dtype=int)
+        c = self.data.contact
+        geom = c.geom[:n]
+        floor = ((geom[:, 0] == self.floor) | (geom[:, 1] == self.floor)) & (c.dist[:n] < tol)
+        points = c.pos[:n][floor]
+        p = self.node_positions()
+        near = np.linalg.norm(p[None, :, :] - points[:, None, :], axis=2).argmin(axis=1)
+        return np.unique(near)
+
+    def is_finite(self) -> bool:
+        d = self.data
+        return bool(np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all() and np.isfinite(d.act).all())

@@ -1,0 +1,89 @@
+"""Tasks: what the robot is asked to do. Each gives a unit command direction on the ground plane.
+
+- :class:`HeadingTask`: roll along a fixed heading (radians from +x, counter-clockwise).
+- :class:`WaypointTask`: visit (x, y) goals in order; the command points from the centre of mass
+  to the current goal, which advances once the centre of mass is within ``radius`` of it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+# 1 m square (thesis Fig. 6.4 rolls a square route with a contextual policy), counter-clockwise.
+SQUARE_ROUTE = ((1.0, 0.0), (1.0, 1.0), (0.0, 1.0), (0.0, 0.0))
+
+
+class HeadingTask:
+    """Roll along ``heading`` (rad); ``None`` draws a new heading uniformly each episode."""
+
+    def __init__(self, heading: float | None = None) -> None:
+        if heading is not None and not math.isfinite(heading):
+            raise ValueError(f"heading must be a finite angle in radians or None, got {heading}")
+        self.fixed_heading = heading
+        self.heading = 0.0 if heading is None else float(heading)
+        self._command = np.array([math.cos(self.heading), math.sin(self.heading)])
+
+    def reset(self, rng: np.random.Generator, options: dict | None = None) -> None:
+        heading = (options or {}).get("heading", self.fixed_heading)
+        self.heading = float(rng.uniform(-math.pi, math.pi)) if heading is None else float(heading)
+        self._command = np.array([math.cos(self.heading), math.sin(self.heading)])
+
+    def update(self, com_xy: np.ndarray) -> None:
+        """Nothing to advance."""
+
+    def command(self, com_xy: np.ndarray) -> np.ndarray:
+        return self._command
+
+    @property
+    def goal_index(self) -> int:
+        return -1
+
+    @property
+    def done(self) -> bool:
+        return False
+
+
+class WaypointTask:
+    """Visit ``waypoints`` ((x, y) in metres, world frame) in order, each within ``radius`` (m)."""
+
+    def __init__(self, waypoints: Sequence[Sequence[float]] = SQUARE_ROUTE, radius: float = 0.2) -> None:
+        points = np.asarray(waypoints, dtype=float)
+        if points.ndim != 2 or points.shape[1] != 2 or len(points) == 0 or not np.isfinite(points).all():
+            raise ValueError(f"waypoints must be a non-empty list of finite (x, y) pairs, got {waypoints!r}")
+        if not radius > 0:
+            raise ValueError(f"waypoint_radius must be > 0 m, got {radius}")
+        self.waypoints, self.radius, self.index = points, float(radius), 0
+        self._last = np.array([1.0, 0.0])
+
+    def reset(self, rng: np.random.Generator, options: dict | None = None) -> None:
+        if options and "waypoints" in options:
+            self.__init__(options["waypoints"], self.radius)
+        self.index = 0
+        self._last = np.array([1.0, 0.0])
+
+    def update(self, com_xy: np.ndarray) -> None:
+        while not self.done and np.linalg.norm(self.waypoints[self.index] - com_xy) < self.radius:
+            self.index += 1
+
+    def command(self, com_xy: np.ndarray) -> np.ndarray:
+        if self.done:
+            return self._last
+        d = self.waypoints[self.index] - com_xy
+        n = float(np.linalg.norm(d))
+        if n > 1e-9:
+            self._last = d / n
+        return self._last
+
+    @property
+    def goal_index(self) -> int:
+        return self.index
+
+    @property
+    def done(self) -> bool:
+        return self.index >= len(self.waypoints)
+
+
+TASKS = ("heading", "waypoints")
