@@ -87,7 +87,8 @@ class Terrain:
         if self.kind != "rough":
             return ""
         half = self._hfield_half
-        data = " ".join(f"{v:.4f}" for v in self._cached_heights.ravel())
+        # MJCF lists elevation rows from +y down to -y (image order); our rows run from -y.
+        data = " ".join(f"{v:.4f}" for v in self._cached_heights[::-1].ravel())
         return (
             f'<hfield name="terrain" nrow="{self._n}" ncol="{self._n}" '
             f'size="{half} {half} {self.rough_height} 0.1" elevation="{data}"/>'

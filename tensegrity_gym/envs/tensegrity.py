@@ -173,11 +173,12 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         obs = self._get_obs()
         self.observation_space = spaces.Box(-np.inf, np.inf, obs.shape, dtype=np.float64)
         self._last_obs = obs
-        self._bad_qacc = 0
+        self._bad_count = 0
         self._dt = self.dt
         contiguous = np.array_equal(actuated, np.arange(actuated[0], actuated[0] + len(actuated)))
         self._ctrl_view = self.data.ctrl[actuated[0] : actuated[0] + len(actuated)] if contiguous else None
-        self._bad_qacc_index = int(mujoco.mjtWarning.mjWARN_BADQACC)
+        w = mujoco.mjtWarning
+        self._bad_warnings = np.array([w.mjWARN_BADQPOS, w.mjWARN_BADQVEL, w.mjWARN_BADQACC], dtype=int)
         self._action = np.zeros(self.topology.n_motors)
         self._dev = np.zeros(len(self._actuated))
 
@@ -200,7 +201,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         if self._reset_noise_scale > 0:
             self._add_reset_noise()
         self.task.reset(self.np_random, options)
-        self._bad_qacc = 0
+        self._bad_count = 0
         self._command = self.task.command(self.physics.com()[:2])
         self._last_obs = self._get_obs()
         return self._last_obs
@@ -290,14 +291,14 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
             data.ctrl[self._actuated] = self._ctrl_map @ a
         self._do_substeps()
 
-        # Blow-up: MuJoCo's bad-acceleration warning (it resets the state itself), or a joint
-        # speed that is non-finite or above MAX_SPEED (NaN fails the comparison).
-        bad = int(data.warning.number[self._bad_qacc_index])
-        diverged = bad > self._bad_qacc or not float(np.abs(data.qvel).max()) <= MAX_SPEED
-        self._bad_qacc = bad
+        # Blow-up: a MuJoCo bad qpos/qvel/qacc warning (MuJoCo then resets the state itself), or
+        # a joint speed that is non-finite or above MAX_SPEED (NaN fails the comparison).
+        bad = int(data.warning.number[self._bad_warnings].sum())
+        diverged = bad > self._bad_count or not float(np.abs(data.qvel).max()) <= MAX_SPEED
+        self._bad_count = bad
         if diverged:
             info = self._info(0.0, 0.0, 0.0, 0.0, diverged=True)
-            return self._last_obs, 0.0, True, False, info
+            return self._last_obs.copy(), 0.0, True, False, info
 
         com_after = data.subtree_com[0, :2]
         forward = self._forward_reward_weight * float(command @ (com_after - com_before)) / self._dt

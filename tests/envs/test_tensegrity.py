@@ -1,0 +1,297 @@
+import math
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import tensegrity_gym
+
+SIXBAR = "Tensegrity/SixBar-v0"
+INFO_KEYS = {
+    "com_position", "com_velocity", "com_height", "command", "goal_index", "cable_tensions",
+    "rest_lengths", "ground_penetration", "is_healthy", "diverged", "reward_forward",
+    "reward_shape", "reward_ctrl", "reward_survive",
+}  # fmt: skip
+SHAPES = {  # (state obs, sensor obs, motors)
+    "Tensegrity/SixBar-v0": (98, 44, 24),
+    "Tensegrity/SixBarPaired-v0": (98, 44, 12),
+    "Tensegrity/SixBarUnderactuated-v0": (80, 26, 6),
+    "Tensegrity/CenterPayload-v0": (92, 32, 12),
+}
+
+
+@pytest.mark.parametrize("obs_mode", ["state", "sensors"])
+def test_check_env_gymnasium_and_sb3(env_id, obs_mode):
+    env = gym.make(env_id, obs_mode=obs_mode)
+    check_env(env.unwrapped, skip_render_check=True)
+    sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    sb3_env_checker.check_env(env.unwrapped, warn=False)
+    state, sensors, motors = SHAPES[env_id]
+    assert env.observation_space.shape == ((state if obs_mode == "state" else sensors),)
+    assert env.action_space.shape == (motors,)
+    assert env.spec.max_episode_steps == 1000 and env.unwrapped.dt == pytest.approx(0.01)
+
+
+def test_info_keys_identical_at_reset_and_step(env_id):
+    env = gym.make(env_id)
+    _, info0 = env.reset(seed=1)
+    _, _, _, _, info1 = env.step(env.action_space.sample())
+    assert set(info0) == set(info1) == INFO_KEYS
+    n = env.unwrapped.topology.n_cables
+    assert info0["cable_tensions"].shape == (n,) and info0["rest_lengths"].shape == (n,)
+    assert info0["com_position"].shape == (3,) and info0["command"].shape == (2,)
+    assert info1["cable_tensions"].min() >= 0 and not info1["diverged"]
+
+
+def test_same_seed_same_observations():
+    def run(seed):
+        env = gym.make(SIXBAR, reset_noise_scale=0.01)
+        env.action_space.seed(seed)
+        obs, _ = env.reset(seed=seed)
+        out = [obs]
+        for _ in range(200):
+            obs, *_ = env.step(env.action_space.sample())
+            out.append(obs)
+        return np.array(out)
+
+    a, b = run(3), run(3)
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, run(4))
+
+
+def test_reset_draws_face_yaw_and_heading_from_seed():
+    env = gym.make(SIXBAR)
+    commands = {tuple(np.round(env.reset(seed=s)[1]["command"], 6)) for s in range(5)}
+    assert len(commands) == 5
+    _, info = env.reset(seed=0, options={"heading": math.pi / 2})
+    np.testing.assert_allclose(info["command"], [0, 1], atol=1e-12)
+    env = gym.make(SIXBAR, heading=math.pi)
+    _, info = env.reset(seed=0)
+    np.testing.assert_allclose(info["command"], [-1, 0], atol=1e-12)
+
+
+def test_rest_state_at_reset(env_id):
+    env = gym.make(env_id)
+    _, info = env.reset(seed=0)
+    assert info["ground_penetration"] <= 2e-3
+    assert info["is_healthy"]
+    assert info["com_height"] == pytest.approx(env.unwrapped.rest_com_height, abs=1e-6)
+    np.testing.assert_allclose(info["com_position"][:2], 0.0, atol=1e-9)
+    # Zero action keeps the robot still.
+    for _ in range(50):
+        _, reward, terminated, _, info = env.step(np.zeros(env.action_space.shape))
+    assert not terminated and np.linalg.norm(info["com_velocity"]) < 1e-3
+
+
+def test_actions_move_rest_lengths_at_max_cable_speed():
+    env = gym.make(SIXBAR)
+    env.reset(seed=0)
+    u = env.unwrapped
+    rest0 = u.physics.rest_lengths()
+    action = np.zeros(24)
+    action[0], action[1] = -1.0, 5.0  # out of range: clipped to +1
+    env.step(action)
+    moved = u.physics.rest_lengths() - rest0
+    v = u.params.max_cable_speed * u.dt
+    np.testing.assert_allclose(moved[:2], [-v, v], rtol=1e-9)
+    assert np.abs(moved[2:]).max() == 0
+
+
+def test_paired_motors_move_cable_pairs_oppositely():
+    env = gym.make("Tensegrity/SixBarPaired-v0")
+    env.reset(seed=0)
+    u = env.unwrapped
+    rest0 = u.physics.rest_lengths()
+    env.step(np.eye(12)[2])  # motor 3 drives cables 3 (+) and 4 (-)
+    moved = u.physics.rest_lengths() - rest0
+    v = u.params.max_cable_speed * u.dt
+    assert moved[2] == pytest.approx(v) and moved[3] == pytest.approx(-v)
+    assert np.count_nonzero(np.abs(moved) > 1e-12) == 2
+
+
+def test_rest_lengths_stop_at_their_bounds():
+    env = gym.make(SIXBAR, terminate_when_unhealthy=False)
+    env.reset(seed=0)
+    u = env.unwrapped
+    for _ in range(200):
+        env.step(np.ones(24))
+    hi = u.model.actuator_actrange[:, 1]
+    np.testing.assert_allclose(u.physics.rest_lengths(), hi)
+
+
+def test_node_velocities_and_com_velocity_match_finite_differences():
+    env = gym.make(SIXBAR)
+    env.reset(seed=0)
+    u = env.unwrapped
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        env.step(rng.uniform(-1, 1, 24))
+    ph = u.physics
+    p0, c0 = ph.node_positions().copy(), ph.com()
+    data, model = u.data, u.model
+    mujoco.mj_step2(model, data)
+    mujoco.mj_step1(model, data)
+    # Semi-implicit Euler moves positions with the new velocities: compare with those.
+    v1, cv1, dt = ph.node_velocities(), ph.com_velocity(), model.opt.timestep
+    np.testing.assert_allclose((ph.node_positions() - p0) / dt, v1, atol=0.01 * np.abs(v1).max() + 1e-4)
+    np.testing.assert_allclose((ph.com() - c0) / dt, cv1, atol=1e-3 * np.abs(cv1).max() + 1e-6)
+    # Tensions computed from lengths agree with MuJoCo's actuator forces of the same state.
+    mujoco.mj_forward(model, data)
+    np.testing.assert_allclose(ph.cable_tensions(), -data.actuator_force, atol=1e-8)
+
+
+def test_sensor_observation_layout():
+    env = gym.make(SIXBAR, obs_mode="sensors", heading=0.3)
+    obs, _ = env.reset(seed=0)
+    u = env.unwrapped
+    rods = obs[:18].reshape(6, 3)
+    np.testing.assert_allclose(np.linalg.norm(rods, axis=1), 1.0)
+    p = u.physics.node_positions()
+    d = p[u.topology.rods[:, 1]] - p[u.topology.rods[:, 0]]
+    np.testing.assert_allclose(rods, d / np.linalg.norm(d, axis=1, keepdims=True), atol=1e-9)
+    np.testing.assert_allclose(obs[18:42], 0.0, atol=1e-12)  # at neutral rest lengths
+    np.testing.assert_allclose(obs[42:], [math.cos(0.3), math.sin(0.3)])
+
+
+def test_state_observation_layout():
+    env = gym.make(SIXBAR, heading=0.0)
+    obs, _ = env.reset(seed=0)
+    u = env.unwrapped
+    np.testing.assert_allclose(obs[:36], (u.physics.node_positions() - u.physics.com()).ravel())
+    np.testing.assert_allclose(obs[72:96], u.physics.rest_lengths())
+    np.testing.assert_allclose(obs[96:], [1.0, 0.0])
+
+
+def test_bad_actions_raise():
+    env = gym.make(SIXBAR)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action must have shape \(24,\)"):
+        env.step(np.zeros(12))
+    with pytest.raises(ValueError, match="action must be finite"):
+        env.step(np.full(24, np.nan))
+    with pytest.raises(ValueError, match="action must be finite"):
+        env.step(np.r_[np.inf, np.zeros(23)])
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"colour": "red"}, r"unknown env kwarg\(s\) \['colour'\]; allowed:"),
+        ({"obs_mode": "pixels"}, "obs_mode must be one of"),
+        ({"task": "dance"}, "task must be one of"),
+        ({"terrain": "lava"}, "terrain must be one of"),
+        ({"incline_deg": 60}, r"incline_deg must be in \[0, 45\)"),
+        ({"preset": "nope"}, "preset must be one of"),
+        ({"params": {"stiffness": -1}}, "stiffness must be a finite number > 0"),
+        ({"params": {"stifness": 1}}, "unknown parameter"),
+        ({"frame_skip": 0}, "frame_skip must be an integer >= 1"),
+        ({"healthy_com_height_range": (1.0, 0.5)}, "healthy_com_height_range"),
+        ({"ctrl_cost_weight": -1}, "ctrl_cost_weight must be a finite number >= 0"),
+        ({"heading": float("nan")}, "heading must be a finite angle"),
+        ({"task": "waypoints", "waypoints": [(1, 2, 3)]}, "waypoints must be"),
+        ({"rod_bend_deg": 130}, "rod_bend_deg applies only"),
+        ({"timestep": 0.05}, r"timestep must be in \(0, 0.01\]"),
+    ],
+)
+def test_bad_kwargs_raise(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make(SIXBAR, **kwargs)
+
+
+def test_blow_up_ends_episode_with_flag_and_finite_observation():
+    env = gym.make(SIXBAR)
+    obs0, _ = env.reset(seed=0)
+    u = env.unwrapped
+    u.data.qvel[:] = np.nan
+    obs, reward, terminated, truncated, info = env.step(np.zeros(24))
+    assert terminated and info["diverged"] and np.isfinite(obs).all() and reward == 0.0
+    assert set(info) == INFO_KEYS
+    env.reset(seed=0)
+    u.data.qvel[:] = 1e4
+    *_, terminated, _, info = env.step(np.zeros(24))
+    assert terminated and info["diverged"]
+
+
+def test_unhealthy_collapse_terminates():
+    env = gym.make(SIXBAR)
+    env.reset(seed=0)
+    terminated, steps = False, 0
+    while not terminated and steps < 300:  # release every cable: the structure goes slack and sags
+        *_, terminated, _, info = env.step(np.ones(24))
+        steps += 1
+    assert terminated and not info["is_healthy"] and not info["diverged"]
+    assert info["com_height"] < 0.75 * env.unwrapped.rest_com_height
+
+
+def test_reward_is_velocity_along_command():
+    env = gym.make(SIXBAR, heading=0.0, healthy_reward=0.0, ctrl_cost_weight=0.0, shape_cost_weight=0.0)
+    env.reset(seed=0)
+    u = env.unwrapped
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        before = u.physics.com()[0]
+        _, reward, *_ = env.step(rng.uniform(-1, 1, 24))
+        assert reward == pytest.approx((u.physics.com()[0] - before) / u.dt)
+
+
+def test_waypoint_task_advances():
+    env = gym.make(SIXBAR, task="waypoints", waypoints=[(1.0, 0.0), (1.0, 1.0)], waypoint_radius=0.3)
+    _, info = env.reset(seed=0)
+    assert info["goal_index"] == 0
+    np.testing.assert_allclose(info["command"], [1.0, 0.0], atol=1e-9)
+    u = env.unwrapped
+    # Teleport the robot next to the first goal.
+    from tensegrity_gym.equilibrium import transform_free_bodies
+
+    u.data.qpos[:] = transform_free_bodies(u.model, u.data.qpos, np.eye(3), np.zeros(3), np.array([0.9, 0.0, 0.0]))
+    mujoco.mj_forward(u.model, u.data)
+    *_, terminated, _, info = env.step(np.zeros(24))
+    assert info["goal_index"] == 1 and not terminated
+    np.testing.assert_allclose(info["command"], [0.0, 1.0], atol=0.2)
+
+
+@pytest.mark.parametrize("terrain", ["incline", "rough"])
+def test_terrains_reset_on_the_ground(terrain):
+    env = gym.make(SIXBAR, terrain=terrain, incline_deg=5.0)
+    _, info = env.reset(seed=0)
+    for _ in range(100):
+        *_, terminated, _, info = env.step(np.zeros(24))
+        assert not terminated
+    assert info["ground_penetration"] <= 2e-3
+    assert info["com_height"] == pytest.approx(env.unwrapped.rest_com_height, rel=0.1)
+
+
+def test_rough_height_matches_ray_cast():
+    env = gym.make(SIXBAR, terrain="rough", rough_height=0.05)
+    env.reset(seed=0)
+    u = env.unwrapped
+    geomid = np.zeros(1, dtype=np.int32)
+    for x, y in [(0.3, -0.2), (1.1, 0.7), (-2.0, 1.5)]:
+        dist = mujoco.mj_ray(u.model, u.data, np.array([x, y, 1.0]), np.array([0, 0, -1.0]), None, 1, 1, geomid)
+        assert 1.0 - dist == pytest.approx(u.terrain.height_at(x, y), abs=2e-3)
+
+
+def test_async_vector_env():
+    envs = gym.make_vec(SIXBAR, num_envs=2, vectorization_mode="async")
+    obs, info = envs.reset(seed=0)
+    assert obs.shape == (2, 98)
+    obs, reward, *_ = envs.step(envs.action_space.sample())
+    assert obs.shape == (2, 98) and reward.shape == (2,)
+    envs.close()
+
+
+def test_rgb_rendering_headless():
+    env = gym.make(SIXBAR, render_mode="rgb_array", width=160, height=120)
+    env.reset(seed=0)
+    try:
+        frame = env.render()
+    except Exception as e:  # pragma: no cover - depends on the machine's OpenGL
+        pytest.skip(f"no OpenGL context: {e}")
+    assert frame.shape == (120, 160, 3) and frame.std() > 5
+    env.close()
+
+
+def test_registered_ids():
+    assert set(SHAPES) == set(tensegrity_gym.ENV_IDS)
