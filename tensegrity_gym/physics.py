@@ -20,27 +20,33 @@ class TensegrityPhysics:
         self.node_sites = np.array([model.site(f"n{i + 1}").id for i in range(topology.n_nodes)])
         self.node_bodies = model.site_bodyid[self.node_sites]
         self.bodies = np.arange(1, model.nbody)  # every body but the world, in joint order
-        self.body_mass = model.body_mass[self.bodies]
-        self.total_mass = float(self.body_mass.sum())
         self.actuated = topology.actuated_cables
+        self._all_actuated = len(self.actuated) == topology.n_cables
+        self.refresh()
+        self.floor = model.geom("floor").id
+        assert self.floor == 0, "the floor must be the first geom"
+        self.rod_nodes = topology.rods
+        self.payload = model.body("payload").id if topology.has_payload else None
+        self.rod_bodies = np.array([model.body(f"rod{i + 1}").id for i in range(topology.n_rods)])
+        n = 3 * topology.n_nodes
+        adr = model.sensor("v1").adr[0]
+        self.node_velocity_data = data.sensordata[adr : adr + n]  # (3N,) view, world frame, m/s
+        adr = model.sensor("com_velocity").adr[0]
+        self._com_vel = data.sensordata[adr : adr + 3]
+
+    def refresh(self) -> None:
+        """Re-read the model constants used by the read-outs (call after editing masses or cables)."""
+        model, topology = self.model, self.topology
+        self.body_mass = model.body_mass[self.bodies].copy()
+        self.total_mass = float(self.body_mass.sum())
         self.passive_rest = np.zeros(topology.n_cables)
         passive = np.setdiff1d(np.arange(topology.n_cables), self.actuated)
         self.passive_rest[passive] = model.actuator_biasprm[passive, 0] / -model.actuator_biasprm[passive, 1]
         self.stiffness = np.where(
             model.actuator_gainprm[:, 0] > 0, model.actuator_gainprm[:, 0], -model.actuator_biasprm[:, 1]
         )
-        self.floor = model.geom("floor").id
-        assert self.floor == 0, "the floor must be the first geom"
-        self.rod_nodes = topology.rods
-        self.payload = model.body("payload").id if topology.has_payload else None
-        self._all_actuated = len(self.actuated) == topology.n_cables
-        self.rod_bodies = np.array([model.body(f"rod{i + 1}").id for i in range(topology.n_rods)])
         self.damping = -model.actuator_biasprm[:, 2]
         self.max_tension = -model.actuator_forcerange[:, 0]
-        n = 3 * topology.n_nodes
-        self._node_vel = data.sensordata[model.sensor("v1").adr[0] :][:n]
-        adr = model.sensor("com_velocity").adr[0]
-        self._com_vel = data.sensordata[adr : adr + 3]
 
     # --- kinematics (sensors and kinematics as of the last mj_step1 / mj_forward) ---------
     def node_positions(self) -> np.ndarray:
@@ -49,7 +55,7 @@ class TensegrityPhysics:
 
     def node_velocities(self) -> np.ndarray:
         """(N, 3) node velocities, world frame (m/s)."""
-        return self._node_vel.reshape(-1, 3).copy()
+        return self.node_velocity_data.reshape(-1, 3).copy()
 
     def com(self) -> np.ndarray:
         """(3,) centre of mass of the whole robot (m)."""

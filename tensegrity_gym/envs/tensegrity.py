@@ -166,21 +166,24 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         actuated = self.topology.actuated_cables
         self._actuated = actuated
         self._ctrl_map = self.topology.actuation[actuated] * self.params.max_cable_speed
-        self._neutral_rest = self.rest.rest_lengths[actuated]
-        self.action_space = spaces.Box(-1.0, 1.0, (self.topology.n_motors,), dtype=np.float32)
-        self._set_physics_state(0, 0.0)
-        self._command = self.task.command(np.zeros(2))
-        obs = self._get_obs()
-        self.observation_space = spaces.Box(-np.inf, np.inf, obs.shape, dtype=np.float64)
-        self._last_obs = obs
-        self._bad_count = 0
-        self._dt = self.dt
         contiguous = np.array_equal(actuated, np.arange(actuated[0], actuated[0] + len(actuated)))
         self._ctrl_view = self.data.ctrl[actuated[0] : actuated[0] + len(actuated)] if contiguous else None
+        self._neutral_rest = self.rest.rest_lengths[actuated]
+        self.action_space = spaces.Box(-1.0, 1.0, (self.topology.n_motors,), dtype=np.float32)
+        self._action_shape = self.action_space.shape
+        self._action = np.zeros(self.topology.n_motors)
+        self._dev = np.zeros(len(actuated))
+        self._dt = self.dt
+        # Views into MjData (MuJoCo updates them in place; cached to keep step() lean).
+        self._com, self._qvel, self._act = self.data.subtree_com[0], self.data.qvel, self.data.act
+        self._warnings = self.data.warning.number
         w = mujoco.mjtWarning
         self._bad_warnings = np.array([w.mjWARN_BADQPOS, w.mjWARN_BADQVEL, w.mjWARN_BADQACC], dtype=int)
-        self._action = np.zeros(self.topology.n_motors)
-        self._dev = np.zeros(len(self._actuated))
+        self._bad_count = 0
+        self._set_physics_state(0, 0.0)
+        self._command = self.task.command(np.zeros(2))
+        self._last_obs = self._get_obs()
+        self.observation_space = spaces.Box(-np.inf, np.inf, self._last_obs.shape, dtype=np.float64)
 
     # --- MujocoEnv hooks ------------------------------------------------------------------
     def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
@@ -257,7 +260,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
     def com_height(self) -> float:
         """Centre-of-mass height above the ground directly below it (m)."""
         x, y, z = self.data.subtree_com[0]
-        return float(z) if self._flat else float(z - self.terrain.height_at(x, y))
+        return float(z) if self._flat else float(z - self.terrain.height_at(float(x), float(y)))
 
     @property
     def rest_com_height(self) -> float:
@@ -270,6 +273,33 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         return lo <= self.com_height <= hi
 
     @property
+    def obs_mode(self) -> str:
+        """``"state"`` or ``"sensors"``."""
+        return self._obs_mode
+
+    def obs_layout(self) -> dict[str, slice]:
+        """Slices of the named parts of an observation (see the module docstring).
+
+        ``"sensors"``: ``rod_vectors`` (3R), ``rest_deviation`` (A, m), ``command`` (2).
+        ``"state"``: ``node_positions`` (3N, m), ``node_velocities`` (3N, m/s), with a payload
+        ``payload_position`` (3, m) and ``payload_velocity`` (3, m/s), ``rest_lengths`` (A, m),
+        ``command`` (2). R rods, N nodes, A actuated cables.
+        """
+        topo, n_act = self.topology, len(self._actuated)
+        if self._obs_mode == "sensors":
+            sizes = [("rod_vectors", 3 * topo.n_rods), ("rest_deviation", n_act)]
+        else:
+            sizes = [("node_positions", 3 * topo.n_nodes), ("node_velocities", 3 * topo.n_nodes)]
+            if topo.has_payload:
+                sizes += [("payload_position", 3), ("payload_velocity", 3)]
+            sizes += [("rest_lengths", n_act)]
+        layout, start = {}, 0
+        for name, size in [*sizes, ("command", 2)]:
+            layout[name] = slice(start, start + size)
+            start += size
+        return layout
+
+    @property
     def command(self) -> np.ndarray:
         """Current unit command direction (2,)."""
         return self._command.copy()
@@ -277,32 +307,32 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
     # --- step -------------------------------------------------------------------------------
     def step(self, action: np.ndarray):
         a = np.asarray(action, dtype=np.float64)
-        if a.shape != self.action_space.shape:
-            raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
+        if a.shape != self._action_shape:
+            raise ValueError(f"action must have shape {self._action_shape}, got {a.shape}")
         if not math.isfinite(float(a.sum())):
             raise ValueError(f"action must be finite, got {a}")
         a = np.minimum(np.maximum(a, -1.0, out=self._action), 1.0, out=self._action)
-        data = self.data
-        com_before = data.subtree_com[0, :2].copy()
+        com = self._com  # view of the whole-robot centre of mass, updated in place by MuJoCo
+        x0, y0 = float(com[0]), float(com[1])
         command = self._command
         if self._ctrl_view is not None:
             np.dot(self._ctrl_map, a, out=self._ctrl_view)
         else:
-            data.ctrl[self._actuated] = self._ctrl_map @ a
+            self.data.ctrl[self._actuated] = self._ctrl_map @ a
         self._do_substeps()
 
         # Blow-up: a MuJoCo bad qpos/qvel/qacc warning (MuJoCo then resets the state itself), or
         # a joint speed that is non-finite or above MAX_SPEED (NaN fails the comparison).
-        bad = int(data.warning.number[self._bad_warnings].sum())
-        diverged = bad > self._bad_count or not float(np.abs(data.qvel).max()) <= MAX_SPEED
+        bad = int(self._warnings[self._bad_warnings].sum())
+        diverged = bad > self._bad_count or not float(np.abs(self._qvel).max()) <= MAX_SPEED
         self._bad_count = bad
         if diverged:
             info = self._info(0.0, 0.0, 0.0, 0.0, diverged=True)
             return self._last_obs.copy(), 0.0, True, False, info
 
-        com_after = data.subtree_com[0, :2]
-        forward = self._forward_reward_weight * float(command @ (com_after - com_before)) / self._dt
-        dev = np.subtract(data.act, self._neutral_rest, out=self._dev)
+        x1, y1 = float(com[0]), float(com[1])
+        forward = self._forward_reward_weight * (command[0] * (x1 - x0) + command[1] * (y1 - y0)) / self._dt
+        dev = np.subtract(self._act, self._neutral_rest, out=self._dev)
         shape = self._shape_cost_weight * float(np.abs(dev, out=dev).sum()) / dev.size
         ctrl = self._ctrl_cost_weight * float(a @ a) / a.size
         lo, hi = self._healthy_height
@@ -311,8 +341,9 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         survive = self._healthy_reward if healthy else 0.0
         reward = forward + survive - shape - ctrl
 
-        self.task.update(com_after)
-        self._command = self.task.command(com_after)
+        com_xy = com[:2]
+        self.task.update(com_xy)
+        self._command = self.task.command(com_xy)
         obs = self._get_obs()
         self._last_obs = obs
         terminated = (self._terminate_when_unhealthy and not healthy) or self.task.done
@@ -334,14 +365,14 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
     # --- observation and info ---------------------------------------------------------------
     def _get_obs(self) -> np.ndarray:
         if self._obs_mode == "sensors":
-            parts = [self.physics.rod_vectors().ravel(), self.data.act - self._neutral_rest, self._command]
+            parts = [self.physics.rod_vectors().ravel(), self._act - self._neutral_rest, self._command]
             return np.concatenate(parts)
-        com = self.data.subtree_com[0]
-        parts = [(self.physics.node_positions() - com).ravel(), self.physics._node_vel]
+        com = self._com
+        parts = [(self.physics.node_positions() - com).ravel(), self.physics.node_velocity_data]
         if self.physics.payload is not None:
             b = self.physics.payload
             parts += [self.data.xpos[b] - com, self.data.qvel[-6:-3]]
-        parts += [self.data.act, self._command]
+        parts += [self._act, self._command]
         return np.concatenate(parts)
 
     def _info(

@@ -1,0 +1,323 @@
+"""Gymnasium wrappers for the tensegrity envs: sensor noise, domain randomisation, discrete actions.
+
+| wrapper | changes | thesis |
+|---|---|---|
+| :class:`SensorNoise` | Gaussian measurement noise on the observation | Table 5.2 |
+| :class:`DomainRandomization` | rod masses, cable stiffness, friction rescaled | sec. 6 (IL data: mass +-10 %) |
+| :class:`DiscreteActions` | ``MultiDiscrete([3] * n_motors)``, {-1, 0, +1} per motor | sec. 6 (IL action set) |
+
+All three wrap any env whose ``unwrapped`` is a :class:`~tensegrity_gym.envs.tensegrity.TensegrityEnv`
+(``DiscreteActions`` any env with a ``Box(-1, 1, (n,))`` action space), e.g.
+``DiscreteActions(SensorNoise(DomainRandomization(gym.make("Tensegrity/SixBar-v0"))))``.
+
+Random streams: each wrapper draws from its own ``numpy`` generator. ``reset(seed=s)`` derives it
+from ``s`` (the seed the env's ``np_random`` gets) with a wrapper-specific spawn key, so a seeded
+reset reproduces the noise / parameters exactly and wrapping never changes the env's own random
+draws (start face, yaw, task). A first reset without a seed derives it from the env's
+``np_random`` seed sequence.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import RecordConstructorArgs
+
+__all__ = ["DiscreteActions", "DomainRandomization", "SensorNoise"]
+
+# Spawn keys that keep the wrappers' streams apart from each other and from the env's.
+_NOISE_KEY = 0x5E5
+_DR_KEY = 0xD0
+DR_INFO_KEY = "domain_randomization"
+
+
+def _tensegrity(env: gym.Env, wrapper: str) -> Any:
+    """The wrapped TensegrityEnv, or a ValueError saying what ``wrapper`` needs."""
+    base = env.unwrapped
+    if not all(hasattr(base, a) for a in ("topology", "model", "physics", "obs_layout")):
+        raise ValueError(f"{wrapper} needs a TensegrityEnv underneath, got {type(base).__name__}")
+    return base
+
+
+def _derive_rng(env: gym.Env, seed: int | None, key: int) -> np.random.Generator:
+    """A generator seeded from ``seed`` (if given) or from the env's ``np_random``."""
+    if seed is not None:
+        return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(key,))))
+    seq = getattr(env.np_random.bit_generator, "seed_seq", None)
+    if isinstance(seq, np.random.SeedSequence):
+        return np.random.Generator(np.random.PCG64(seq.spawn(1)[0]))  # does not consume the env's stream
+    return np.random.default_rng(int(env.np_random.integers(2**63)))
+
+
+def _check_fraction(name: str, value: float) -> float:
+    v = float(value)
+    if not (math.isfinite(v) and 0.0 <= v < 1.0):
+        raise ValueError(f"{name} must be a fraction in [0, 1), got {value!r}")
+    return v
+
+
+def _check_std(name: str, value: float, unit: str) -> float:
+    v = float(value)
+    if not (math.isfinite(v) and v >= 0.0):
+        raise ValueError(f"{name} must be a finite standard deviation >= 0 ({unit}), got {value!r}")
+    return v
+
+
+class SensorNoise(gym.ObservationWrapper, RecordConstructorArgs):
+    """Gaussian measurement noise with the thesis's Table 5.2 standard deviations.
+
+    ``obs_mode="sensors"``: every rod unit vector is turned by a random rotation whose angle has a
+    standard deviation of ``orientation_deg`` along each of the two directions perpendicular to the
+    rod (RMS tilt ``sqrt(2) * orientation_deg``), and stays a unit vector; each rest-length deviation
+    gets N(0, ``rest_length``) m.
+    ``obs_mode="state"``: node velocities (and the payload velocity) get N(0, ``node_velocity``)
+    m/s, rest lengths N(0, ``rest_length``) m, node (and payload) positions N(0, ``node_position``)
+    m, which is 0 by default: the thesis measures no positions (they are what its filters estimate).
+    The command (last 2 entries) is never noised. The env's own observation is not modified.
+
+    Args:
+        env: env with a TensegrityEnv underneath and its unmodified observation.
+        orientation_deg: rod orientation noise (degrees, per perpendicular axis), default 5.
+        rest_length: cable rest-length noise (m), default 0.05.
+        node_velocity: node velocity noise (m/s), default 1.
+        node_position: node position noise (m, state mode only), default 0.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        orientation_deg: float = 5.0,
+        rest_length: float = 0.05,
+        node_velocity: float = 1.0,
+        node_position: float = 0.0,
+    ) -> None:
+        RecordConstructorArgs.__init__(
+            self, orientation_deg=orientation_deg, rest_length=rest_length,
+            node_velocity=node_velocity, node_position=node_position,
+        )  # fmt: skip
+        gym.ObservationWrapper.__init__(self, env)
+        self.orientation_std = math.radians(_check_std("orientation_deg", orientation_deg, "degrees"))
+        self.rest_length_std = _check_std("rest_length", rest_length, "m")
+        self.node_velocity_std = _check_std("node_velocity", node_velocity, "m/s")
+        self.node_position_std = _check_std("node_position", node_position, "m")
+        base = _tensegrity(env, "SensorNoise")
+        self.obs_mode: str = base.obs_mode
+        self.layout = base.obs_layout()
+        size = self.layout["command"].stop
+        shape = env.observation_space.shape
+        if shape != (size,):
+            raise ValueError(
+                f"SensorNoise expects the env's own {self.obs_mode!r} observation of shape ({size},), got {shape}; "
+                "wrap the env before any observation-changing wrapper"
+            )
+        # (slice, std) of the additive parts.
+        L = self.layout
+        if self.obs_mode == "sensors":
+            self._additive = [(L["rest_deviation"], self.rest_length_std)]
+        else:
+            self._additive = [
+                (L["node_positions"], self.node_position_std),
+                (L["node_velocities"], self.node_velocity_std),
+                (L["rest_lengths"], self.rest_length_std),
+            ]
+            if "payload_position" in L:
+                self._additive += [
+                    (L["payload_position"], self.node_position_std),
+                    (L["payload_velocity"], self.node_velocity_std),
+                ]
+        self._additive = [(s, std) for s, std in self._additive if std > 0 and s.stop > s.start]
+        self._rng: np.random.Generator | None = None
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset the env, then (re)seed the noise: from ``seed`` if given, else once from the env's ``np_random``."""
+        obs, info = self.env.reset(seed=seed, options=options)
+        if seed is not None or self._rng is None:
+            self._rng = _derive_rng(self.env, seed, _NOISE_KEY)
+        return self.observation(obs), info
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        """A noisy copy of ``observation`` (same shape and dtype)."""
+        if self._rng is None:
+            self._rng = _derive_rng(self.env, None, _NOISE_KEY)
+        rng = self._rng
+        out = np.array(observation, dtype=np.float64, copy=True)
+        if self.obs_mode == "sensors" and self.orientation_std > 0:
+            s = self.layout["rod_vectors"]
+            out[s] = _rotate_randomly(out[s].reshape(-1, 3), self.orientation_std, rng).ravel()
+        for s, std in self._additive:
+            out[s] += rng.normal(0.0, std, s.stop - s.start)
+        return out.astype(self.observation_space.dtype, copy=False)
+
+
+def _rotate_randomly(v: np.ndarray, std: float, rng: np.random.Generator) -> np.ndarray:
+    """Unit vectors (K, 3) turned by a rotation vector N(0, std^2 I) (rad); returns unit vectors (K, 3).
+
+    Only the rotation's component perpendicular to each vector moves it, so the tilt angle has
+    standard deviation ``std`` along each of the two perpendicular directions.
+    """
+    v = v / np.linalg.norm(v, axis=1, keepdims=True)
+    w = rng.normal(0.0, std, v.shape)
+    w -= np.sum(w * v, axis=1, keepdims=True) * v  # perpendicular part
+    angle = np.linalg.norm(w, axis=1, keepdims=True)
+    axis = np.divide(w, angle, out=np.zeros_like(w), where=angle > 0)
+    out = np.cos(angle) * v + np.sin(angle) * axis
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+class DomainRandomization(gym.Wrapper, RecordConstructorArgs):
+    """Rescale rod masses, cable stiffness and friction at every reset (thesis IL data: rod mass +-10 %).
+
+    On each ``reset`` the model gets, relative to the nominal values stored when wrapping:
+
+    - every rod's mass and inertia times its own factor U(1 - ``rod_mass``, 1 + ``rod_mass``)
+      (same mass distribution; the payload is not changed),
+    - every cable's stiffness k times its own factor U(1 - ``stiffness``, 1 + ``stiffness``): actuated
+      cables ``gainprm[0] = k``, ``biasprm[1] = -k``; passive cables ``biasprm[0] = k * rest``,
+      ``biasprm[1] = -k`` (rest length unchanged); damping unchanged,
+    - the sliding friction of every geom (ground included) times one factor U(1 - ``friction``,
+      1 + ``friction``), so every contact's friction scales by it,
+
+    then MuJoCo's derived constants are recomputed (``mj_setConst``) and the env is reset. The start
+    pose is the env's nominal rest pose, so a randomised robot first settles a little.
+
+    ``info["domain_randomization"]`` at reset and at every step: ``{"rod_mass": (R,), "stiffness":
+    (C,), "friction": float}`` factors (C cables, outer then inner, in actuator order).
+
+    Args:
+        env: env with a TensegrityEnv underneath.
+        rod_mass: half-width of the rod-mass factor, in [0, 1); default 0.10.
+        stiffness: half-width of the cable-stiffness factor, in [0, 1); default 0.
+        friction: half-width of the friction factor, in [0, 1); default 0.
+    """
+
+    def __init__(self, env: gym.Env, rod_mass: float = 0.10, stiffness: float = 0.0, friction: float = 0.0) -> None:
+        RecordConstructorArgs.__init__(self, rod_mass=rod_mass, stiffness=stiffness, friction=friction)
+        gym.Wrapper.__init__(self, env)
+        self.rod_mass = _check_fraction("rod_mass", rod_mass)
+        self.stiffness = _check_fraction("stiffness", stiffness)
+        self.friction = _check_fraction("friction", friction)
+        base = _tensegrity(env, "DomainRandomization")
+        self._base = base
+        m = base.model
+        self._rods = np.asarray(base.physics.rod_bodies)
+        self.nominal: dict[str, np.ndarray] = {
+            "body_mass": m.body_mass.copy(),
+            "body_inertia": m.body_inertia.copy(),
+            "gainprm0": m.actuator_gainprm[:, 0].copy(),
+            "biasprm01": m.actuator_biasprm[:, :2].copy(),
+            "friction0": m.geom_friction[:, 0].copy(),
+        }
+        self._scratch = mujoco.MjData(m)
+        self._rng: np.random.Generator | None = None
+        self.factors: dict[str, Any] = self._unit_factors()
+
+    def _unit_factors(self) -> dict[str, Any]:
+        return {"rod_mass": np.ones(len(self._rods)), "stiffness": np.ones(self._base.model.nu), "friction": 1.0}
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        """Sample new factors (seeded from ``seed`` if given), apply them, then reset the env."""
+        if seed is not None or self._rng is None:
+            self._rng = _derive_rng(self.env, seed, _DR_KEY)
+        rng = self._rng
+        factors = {
+            "rod_mass": rng.uniform(1.0 - self.rod_mass, 1.0 + self.rod_mass, len(self._rods)),
+            "stiffness": rng.uniform(1.0 - self.stiffness, 1.0 + self.stiffness, self._base.model.nu),
+            "friction": float(rng.uniform(1.0 - self.friction, 1.0 + self.friction)),
+        }
+        self.apply(factors)
+        obs, info = self.env.reset(seed=seed, options=options)
+        info[DR_INFO_KEY] = self._info()
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info[DR_INFO_KEY] = self._info()
+        return obs, reward, terminated, truncated, info
+
+    def _info(self) -> dict[str, Any]:
+        f = self.factors
+        return {"rod_mass": f["rod_mass"].copy(), "stiffness": f["stiffness"].copy(), "friction": f["friction"]}
+
+    def apply(self, factors: dict[str, Any]) -> None:
+        """Set the model to nominal x ``factors`` (keys ``rod_mass`` (R,), ``stiffness`` (C,), ``friction``).
+
+        Takes effect on the running simulation; ``reset`` calls it before resetting the env.
+        """
+        m, nom = self._base.model, self.nominal
+        fm = np.asarray(factors["rod_mass"], dtype=np.float64)
+        fk = np.asarray(factors["stiffness"], dtype=np.float64)
+        ff = float(factors["friction"])
+        if fm.shape != (len(self._rods),) or fk.shape != (m.nu,):
+            raise ValueError(
+                f"factors need rod_mass ({len(self._rods)},) and stiffness ({m.nu},), got {fm.shape} and {fk.shape}"
+            )
+        if not (np.all(fm > 0) and np.all(fk > 0) and ff > 0 and np.isfinite([*fm, *fk, ff]).all()):
+            raise ValueError("domain-randomisation factors must be finite and > 0")
+        m.body_mass[:] = nom["body_mass"]
+        m.body_inertia[:] = nom["body_inertia"]
+        m.body_mass[self._rods] *= fm
+        m.body_inertia[self._rods] *= fm[:, None]
+        m.actuator_gainprm[:, 0] = nom["gainprm0"] * fk
+        m.actuator_biasprm[:, :2] = nom["biasprm01"] * fk[:, None]
+        m.geom_friction[:, 0] = nom["friction0"] * ff
+        mujoco.mj_setConst(m, self._scratch)  # subtree masses, invweights, actuator_acc0
+        self._base.physics.refresh()
+        self.factors = {"rod_mass": fm.copy(), "stiffness": fk.copy(), "friction": ff}
+
+    def restore_nominal(self) -> None:
+        """Put the nominal model back (all factors 1)."""
+        self.apply(self._unit_factors())
+
+    def close(self) -> None:
+        self.restore_nominal()
+        super().close()
+
+
+class DiscreteActions(gym.ActionWrapper, RecordConstructorArgs):
+    """The thesis's imitation-learning action set: {-1, 0, +1} per motor.
+
+    Action space ``MultiDiscrete([3] * n_motors)``; index 0 -> -1 (shorten at full speed),
+    1 -> 0 (hold), 2 -> +1 (lengthen at full speed), in units of ``max_cable_speed``. An action of
+    the wrong shape, a non-integer type or an index outside {0, 1, 2} raises ``ValueError``.
+    """
+
+    VALUES = (-1.0, 0.0, 1.0)
+
+    def __init__(self, env: gym.Env) -> None:
+        RecordConstructorArgs.__init__(self)
+        gym.ActionWrapper.__init__(self, env)
+        space = env.action_space
+        if not (isinstance(space, spaces.Box) and len(space.shape) == 1):
+            raise ValueError(f"DiscreteActions needs a 1-D Box action space, got {space}")
+        if not (np.all(space.low <= -1.0) and np.all(space.high >= 1.0)):
+            raise ValueError(f"DiscreteActions needs an action space that contains [-1, 1], got {space}")
+        self.n_motors: int = space.shape[0]
+        self.action_space = spaces.MultiDiscrete([3] * self.n_motors)
+        self._table = np.array(self.VALUES, dtype=space.dtype)
+
+    def action(self, action: Any) -> np.ndarray:
+        """Indices (n_motors,) in {0, 1, 2} -> continuous action (n_motors,) in {-1, 0, +1}."""
+        a = np.asarray(action)
+        if a.shape != (self.n_motors,):
+            raise ValueError(f"action must have shape ({self.n_motors},), got {a.shape}")
+        if not np.issubdtype(a.dtype, np.integer):
+            raise ValueError(f"action must be integer indices in {{0, 1, 2}}, got dtype {a.dtype}: {a}")
+        if a.min() < 0 or a.max() > 2:
+            raise ValueError(f"action indices must be in {{0, 1, 2}}, got {a}")
+        return self._table[a]
+
+    def to_indices(self, action: Any) -> np.ndarray:
+        """Nearest discrete indices (n_motors,) of a continuous action in [-1, 1] (e.g. expert labels)."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (self.n_motors,) or not np.isfinite(a).all():
+            raise ValueError(f"action must be finite with shape ({self.n_motors},), got {a.shape}")
+        return (np.rint(np.clip(a, -1.0, 1.0)) + 1).astype(np.int64)
