@@ -29,7 +29,7 @@ INNER_BRACKET = 0.05  # inner-cable bracket offset of bent rods, fraction of rod
 
 
 def _vec(v: np.ndarray) -> str:
-    return " ".join(f"{x:.6g}" for x in v)
+    return " ".join(f"{x:.10g}" for x in v)
 
 
 def cable_endpoints(topology: Topology) -> list[tuple[str, str]]:
@@ -165,7 +165,7 @@ def build_mjcf(
     rest = neutral_rest_lengths(topology, params)
     lo, hi = rest_length_bounds(topology, params)
     active = set(topology.actuated_cables.tolist())
-    solref = f"{2 * timestep:.6g} 1"
+    solref = f"{2 * timestep:.10g} 1"
 
     bodies = [_rod_body(topology, params, i, nodes) for i in range(topology.n_rods)]
     if topology.has_payload:
@@ -186,12 +186,12 @@ def build_mjcf(
             actuators.append(
                 f'<general name="{name}" tendon="{name}" dyntype="integrator" gainprm="{k}" biastype="affine" '
                 f'biasprm="0 {-k} {-d}" ctrllimited="true" ctrlrange="{-v} {v}" actlimited="true" '
-                f'actrange="{lo[j]:.6g} {hi[j]:.6g}" {limits}/>'
+                f'actrange="{lo[j]:.10g} {hi[j]:.10g}" {limits}/>'
             )
         else:
             actuators.append(
                 f'<general name="{name}" tendon="{name}" dyntype="none" gainprm="0" biastype="affine" '
-                f'biasprm="{k * rest[j]:.6g} {-k} {-d}" ctrllimited="false" {limits}/>'
+                f'biasprm="{k * rest[j]:.10g} {-k} {-d}" ctrllimited="false" {limits}/>'
             )
 
     return f"""<mujoco model="tensegrity_{topology.name}">
