@@ -1,0 +1,634 @@
+"""Iterative LQR with input box constraints (thesis Algorithm 1, sec. 4.7.1-4.7.4).
+
+The solver is generic: it sees a :class:`~tensegrity_gym.dynamics.base.DynamicsModel` (``step``,
+``jacobians`` and ``diff`` in the tangent space of dimension ``ndx``) and a :class:`Cost`, and knows
+nothing of tensegrities. One iteration is
+
+1. **Backward pass** (eqs. 4.7-4.16): the local quadratic model of the action-value function
+   ``Q(dx, du)`` along the nominal trajectory, with the iLQR (Gauss-Newton) approximation that drops
+   the second derivatives of the dynamics (eqs. 4.14-4.16)::
+
+       Qx  = lx  + A' Vx'          Qu  = lu  + B' Vx'                     (4.8a, 4.8b)
+       Qxx = lxx + A' Vxx' A       Quu = luu + B' Vxx' B     Qux = lux + B' Vxx' A
+
+   (eq. 4.8b of the thesis prints ``f_x' V'_x`` for ``Qu``; it is ``f_u' V'_x``.) The step
+   ``du = k + K dx`` minimises it (eq. 4.10, written there as ``-Kdx + k``) subject to the input box;
+   ``Quu`` gets Levenberg-Marquardt regularisation ``Quu + mu I``, raised when it is not positive
+   definite. The value function is propagated with the general form (Tassa et al. 2012, eq. 11)::
+
+       Vx  = Qx + K' Quu k + K' Qu + Qux' k
+       Vxx = Qxx + K' Quu K + K' Qux + Qux' K
+
+   which equals eqs. 4.11-4.13 when no bound is active.
+2. **Forward pass** (Algorithm 1's line search): roll the true dynamics out with
+   ``u_t = clip(u_bar_t + alpha k_t + K_t diff(x_t, x_bar_t), lo(x_t), hi(x_t))`` for
+   ``alpha`` in ``alphas`` (halving, as Algorithm 1) and accept the first step whose actual cost
+   reduction is at least ``armijo`` times the reduction the quadratic model predicts,
+   ``-(alpha k'Qu + alpha^2/2 k'Quu k)`` summed over the horizon.
+
+Input bounds (sec. 4.7.4) -- ``constraints`` selects one of two treatments:
+
+- ``"boxqp"`` (default): each step's ``k`` solves the box-constrained QP
+  ``min 1/2 du' Quu du + Qu' du, lo - u_bar <= du <= hi - u_bar`` by projected Newton
+  (:func:`box_qp`, Tassa, Mansard & Todorov 2014, "Control-limited differential dynamic
+  programming"); the rows of ``K`` of the clamped inputs are zero and the free rows are
+  ``-Quu_ff^-1 Qux_f``. Fixed points satisfy the KKT conditions of the constrained problem.
+- ``"clamp"``: the thesis rule -- the unconstrained ``k`` is clipped to the box and the rows of
+  ``K`` of the inputs it pushed onto a bound are zeroed. Cheaper, but not optimal when clamped
+  and free inputs are coupled through ``Quu``.
+
+The bounds are the box ``[u_min, u_max]`` intersected, when the model offers it, with the
+state-dependent ``model.input_bounds(x)`` (e.g. a cable at its rest-length limit may only be
+driven back), evaluated on the nominal states in the backward pass and on the new ones in the
+forward pass.
+
+Input-change penalty (sec. 4.7.3): with ``input_change_weight = W`` the stage cost gains
+``1/2 (u_t - u_{t-1})' W (u_t - u_{t-1})``, ``u_{-1}`` being the previously applied input
+``u_prev`` given to :meth:`ILQR.solve`. Like the thesis (eqs. 4.22-4.25) the state is augmented
+with the input, here the previous one, ``z_t = [x_t; u_{t-1}]`` with ``u_{t-1} -> u_t``; unlike the
+thesis the decision variable stays ``u_t`` rather than ``du_t`` -- the same problem (a change of
+variables), but the input box stays a box. The backward pass is exact for it (a linear system with
+quadratic cost is solved in one iteration); the feedback also acts on the previous input's
+deviation: ``K_prev`` (T, nu, nu).
+
+Receding horizon: :func:`shift` turns a result into the next call's warm start, and
+:func:`shift_jacobians` its Jacobians, which :meth:`ILQR.solve` may reuse for the first backward
+pass (recomputing only the newest knots), as in the calibration runs of DESIGN.md sec. 4b.
+
+The cost convention is ``l = 1/2 dx' Q dx + ...`` (the thesis writes ``x'Qx``; gains are the same).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal, NamedTuple, Protocol, runtime_checkable
+
+import numpy as np
+
+from .lqr import ArrayLike, input_box, weight_matrix
+
+__all__ = [
+    "StageCost",
+    "Cost",
+    "QuadraticCost",
+    "ILQR",
+    "Result",
+    "box_qp",
+    "shift",
+    "shift_jacobians",
+]
+
+
+class StageCost(NamedTuple):
+    """A stage cost and its derivatives at (x, u), taken in the tangent space.
+
+    ``l`` float, ``lx`` (ndx,), ``lu`` (nu,), ``lxx`` (ndx, ndx), ``luu`` (nu, nu), ``lux`` (nu, ndx).
+    """
+
+    l: float
+    lx: np.ndarray
+    lu: np.ndarray
+    lxx: np.ndarray
+    luu: np.ndarray
+    lux: np.ndarray
+
+
+@runtime_checkable
+class Cost(Protocol):
+    """What the solver asks of a cost. ``k`` is the knot index within the horizon (0..T-1)."""
+
+    def stage(self, x: np.ndarray, u: np.ndarray, k: int) -> StageCost:
+        """Stage cost ``l(x, u)`` and its tangent-space derivatives at knot ``k``."""
+
+    def terminal(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """Terminal cost ``l_N(x)``, its gradient (ndx,) and Hessian (ndx, ndx)."""
+
+
+class QuadraticCost:
+    """Tracking cost ``1/2 dx' Q dx + 1/2 du' R du`` with terminal ``1/2 dx_N' Qf dx_N``.
+
+    ``dx = model.diff(x, x_ref_k)`` (tangent, ndx) and ``du = u - u_ref_k``. The derivatives are
+    Gauss-Newton (exact for vector states; on a manifold they neglect the curvature of ``diff``).
+
+    Args:
+        model: provides ``ndx``, ``nu`` and ``diff``.
+        Q, R: stage weights (scalar, diagonal or matrix); Qf: terminal weight, defaults to ``Q``.
+        x_ref: (nx,) or a time-varying (T+1, nx) reference; u_ref: (nu,) or (T, nu), default 0.
+    """
+
+    def __init__(
+        self,
+        model: Any,
+        Q: ArrayLike,
+        R: ArrayLike,
+        Qf: ArrayLike | None = None,
+        x_ref: np.ndarray | None = None,
+        u_ref: np.ndarray | None = None,
+    ) -> None:
+        self.model = model
+        self.Q = weight_matrix(Q, model.ndx)
+        self.R = weight_matrix(R, model.nu)
+        self.Qf = self.Q if Qf is None else weight_matrix(Qf, model.ndx)
+        if x_ref is None:
+            raise ValueError("QuadraticCost needs x_ref (a state (nx,) or a trajectory (T+1, nx))")
+        self.x_ref = np.asarray(x_ref, dtype=float)
+        self.u_ref = np.zeros(model.nu) if u_ref is None else np.asarray(u_ref, dtype=float)
+        self._zero_ux = np.zeros((model.nu, model.ndx))
+
+    def _ref(self, ref: np.ndarray, k: int) -> np.ndarray:
+        return ref if ref.ndim == 1 else ref[k]
+
+    def stage(self, x: np.ndarray, u: np.ndarray, k: int) -> StageCost:
+        dx = self.model.diff(x, self._ref(self.x_ref, k))
+        du = u - self._ref(self.u_ref, k)
+        Qdx, Rdu = self.Q @ dx, self.R @ du
+        return StageCost(0.5 * (dx @ Qdx + du @ Rdu), Qdx, Rdu, self.Q, self.R, self._zero_ux)
+
+    def terminal(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        dx = self.model.diff(x, self.x_ref if self.x_ref.ndim == 1 else self.x_ref[-1])
+        Qdx = self.Qf @ dx
+        return 0.5 * dx @ Qdx, Qdx, self.Qf
+
+
+@dataclass
+class Result:
+    """Outcome of :meth:`ILQR.solve`.
+
+    ``X`` (T+1, nx) and ``U`` (T, nu): the optimised trajectory. ``K`` (T, nu, ndx) and ``k`` (T, nu):
+    feedback and feed-forward of the last backward pass, about the nominal ``X_nominal``/``U_nominal``
+    it linearised (``X``/``U`` themselves when the solve stopped because the predicted reduction fell
+    below ``tol``; otherwise the trajectory before the last accepted step). ``K_prev`` (T, nu, nu): feedback on the previous input's deviation
+    (input-change penalty only, else ``None``). ``A`` (T, ndx, ndx), ``B`` (T, ndx, nu): the Jacobians
+    along that nominal. ``cost``: total cost of ``X``/``U``; ``cost_history``: cost after the initial
+    rollout and after each accepted step (non-increasing). ``iterations``: outer iterations (backward
+    pass + line search; retries for a non-PD ``Quu`` not counted).
+    ``converged``: the predicted or actual reduction fell below ``tol``. ``reg``: final ``mu``.
+    """
+
+    X: np.ndarray
+    U: np.ndarray
+    K: np.ndarray
+    k: np.ndarray
+    cost: float
+    iterations: int
+    converged: bool
+    K_prev: np.ndarray | None = None
+    A: np.ndarray | None = None
+    B: np.ndarray | None = None
+    X_nominal: np.ndarray | None = None
+    U_nominal: np.ndarray | None = None
+    cost_history: list[float] = field(default_factory=list)
+    reg: float = 0.0
+
+
+def shift(result: Result) -> np.ndarray:
+    """Warm start (T, nu) for the next receding-horizon call: drop the first input, repeat the last.
+
+    The input applied now, ``result.U[0]``, is the next call's ``u_prev``."""
+    return np.concatenate([result.U[1:], result.U[-1:]], axis=0)
+
+
+def shift_jacobians(result: Result) -> tuple[np.ndarray, np.ndarray]:
+    """The result's Jacobians (A (T, ndx, ndx), B (T, ndx, nu)) shifted by one knot, last repeated,
+    for ``ILQR.solve(..., jacobians=...)``."""
+    if result.A is None or result.B is None:
+        raise ValueError("the result carries no Jacobians (no backward pass was run)")
+    return (
+        np.concatenate([result.A[1:], result.A[-1:]], axis=0),
+        np.concatenate([result.B[1:], result.B[-1:]], axis=0),
+    )
+
+
+def _free_set(x: np.ndarray, grad: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Inputs not clamped: a clamped one sits on a bound with the gradient pushing outward."""
+    return ~(((x <= lo) & (grad > 0)) | ((x >= hi) & (grad < 0)))
+
+
+def _pd_inverse(H: np.ndarray) -> np.ndarray | None:
+    """Inverse of a symmetric matrix through its Cholesky factor; None if it is not positive definite."""
+    try:
+        Linv = np.linalg.inv(np.linalg.cholesky(H))
+    except np.linalg.LinAlgError:
+        return None
+    return Linv.T @ Linv
+
+
+def box_qp(
+    H: np.ndarray,
+    g: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    x0: np.ndarray | None = None,
+    max_iter: int = 100,
+    tol: float = 1e-10,
+    armijo: float = 0.1,
+    step_dec: float = 0.6,
+    min_step: float = 1e-20,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, bool]:
+    """``min 1/2 x'Hx + g'x`` s.t. ``lo <= x <= hi`` by projected Newton (Tassa et al. 2014, Alg. 1).
+
+    Each iteration fixes the clamped set (on a bound with the gradient pushing outward), takes the
+    Newton step on the free set with a projected Armijo line search, and stops when the free gradient
+    or the relative improvement is below ``tol``, or when a full unclipped Newton step leaves the free
+    set unchanged (then x satisfies the KKT conditions).
+
+    Args:
+        H: (m, m) symmetric; g: (m,); lo, hi: (m,) bounds (may be infinite); x0: warm start (m,).
+
+    Returns:
+        x (m,); the boolean free set (m,) at x; the inverse of ``H`` restricted to that free set
+        (None if it was not computed for exactly that set); and False if a free block of ``H`` was not
+        positive definite (the caller should regularise ``H``).
+    """
+    m = g.shape[0]
+    x = np.clip(np.zeros(m) if x0 is None else x0, lo, hi)
+    f = x @ g + 0.5 * x @ H @ x
+    grad = g + H @ x
+    free = _free_set(x, grad, lo, hi)
+    Hinv, factored = None, None  # inverse of H on the free set `factored`
+    for _ in range(max_iter):
+        if not free.any() or np.linalg.norm(grad[free]) < tol:
+            break
+        if factored is None or not np.array_equal(free, factored):
+            Hinv = _pd_inverse(H if free.all() else H[np.ix_(free, free)])
+            if Hinv is None:
+                return x, free, None, False
+            factored = free
+        # Newton step to the minimiser over the free set, clamped inputs held where they are.
+        if free.all():
+            target = -Hinv @ g
+        else:
+            target = -Hinv @ (g[free] + H[np.ix_(free, ~free)] @ x[~free])
+        search = np.zeros(m)
+        search[free] = target - x[free]
+        sdotg = search @ grad
+        if sdotg >= 0.0:
+            break
+        step = 1.0
+        while True:
+            xn = np.clip(x + step * search, lo, hi)
+            fn = xn @ g + 0.5 * xn @ H @ xn
+            if (fn - f) / (step * sdotg) >= armijo:
+                break
+            step *= step_dec
+            if step < min_step:
+                xn, fn = x, f
+                break
+        exact = step == 1.0 and np.array_equal(xn, x + search)
+        improvement = f - fn
+        x, f = xn, fn
+        grad = g + H @ x
+        free_new = _free_set(x, grad, lo, hi)
+        done = improvement <= tol * (1.0 + abs(f)) or (exact and np.array_equal(free_new, free))
+        free = free_new
+        if done:
+            break
+    if factored is None or not np.array_equal(free, factored):
+        Hinv = None
+    return x, free, Hinv, True
+
+
+@dataclass
+class _Trajectory:
+    """A rollout with everything the next backward pass needs (shapes for T knots)."""
+
+    X: np.ndarray  # (T+1, nx)
+    U: np.ndarray  # (T, nu)
+    lo: np.ndarray  # (T, nu) input bounds at X[t]
+    hi: np.ndarray  # (T, nu)
+    stages: list[StageCost]
+    terminal: tuple[float, np.ndarray, np.ndarray]
+    cost: float  # total, input-change penalty included
+    A: np.ndarray | None = None  # (T, ndx, ndx) Jacobians along it, once linearised
+    B: np.ndarray | None = None  # (T, ndx, nu)
+
+
+class ILQR:
+    """Iterative LQR (thesis Algorithm 1) for a generic model and cost, with input box constraints.
+
+    Args:
+        model: a ``DynamicsModel`` (``nx, ndx, nu, step, jacobians, diff``; optional ``input_bounds``).
+        cost: a :class:`Cost`.
+        horizon: number of knots T (inputs per plan).
+        u_min, u_max: input box, scalar or (nu,) (the env's action box is [-1, 1]).
+        max_iter: most iterations per :meth:`solve` (1 = one iteration per receding-horizon update).
+        tol: stop when the predicted or the achieved cost reduction is below ``tol * max(1, |J|)``.
+        reg_init, reg_min, reg_max, reg_factor: Levenberg-Marquardt ``mu`` on ``Quu``: multiplied by
+            ``reg_factor`` (at least ``reg_min``) when ``Quu`` is not PD or the line search fails,
+            divided by it after an accepted step (set to 0 below ``reg_min``); give up above ``reg_max``.
+        alphas: line-search step sizes, tried in order (default 1, 1/2, ..., 1/512).
+        armijo: fraction of the predicted reduction an accepted step must achieve.
+        constraints: ``"boxqp"`` (projected-Newton box QP per knot) or ``"clamp"`` (thesis 4.7.4 rule).
+        input_change_weight: ``W`` of the sec. 4.7.3 penalty ``1/2 du' W du`` on ``u_t - u_{t-1}``
+            (scalar, (nu,) or (nu, nu)); ``None`` for none.
+    """
+
+    def __init__(
+        self,
+        model: Any,
+        cost: Cost,
+        horizon: int,
+        u_min: ArrayLike = -1.0,
+        u_max: ArrayLike = 1.0,
+        max_iter: int = 50,
+        tol: float = 1e-6,
+        reg_init: float = 1e-6,
+        reg_min: float = 1e-6,
+        reg_max: float = 1e10,
+        reg_factor: float = 10.0,
+        alphas: ArrayLike = 0.5 ** np.arange(10),
+        armijo: float = 1e-4,
+        constraints: Literal["boxqp", "clamp"] = "boxqp",
+        input_change_weight: ArrayLike | None = None,
+    ) -> None:
+        if constraints not in ("boxqp", "clamp"):
+            raise ValueError(f"constraints must be 'boxqp' or 'clamp'; got {constraints!r}")
+        self.model, self.cost, self.horizon = model, cost, int(horizon)
+        self.nx, self.ndx, self.nu = model.nx, model.ndx, model.nu
+        self.u_min = np.broadcast_to(np.asarray(u_min, dtype=float), (self.nu,)).copy()
+        self.u_max = np.broadcast_to(np.asarray(u_max, dtype=float), (self.nu,)).copy()
+        self.max_iter, self.tol, self.armijo = int(max_iter), float(tol), float(armijo)
+        self.reg_init, self.reg_min, self.reg_max, self.reg_factor = reg_init, reg_min, reg_max, reg_factor
+        self.alphas = np.asarray(alphas, dtype=float)
+        self.constraints = constraints
+        self.W = None if input_change_weight is None else weight_matrix(input_change_weight, self.nu)
+
+    # ------------------------------------------------------------------ public
+    def solve(
+        self,
+        x0: np.ndarray,
+        U_init: np.ndarray | None = None,
+        u_prev: np.ndarray | None = None,
+        jacobians: tuple[np.ndarray, np.ndarray] | None = None,
+        fresh_knots: int = 1,
+    ) -> Result:
+        """Optimise the inputs from ``x0`` (nx,).
+
+        Args:
+            U_init: (T, nu) initial inputs (clipped to the bounds), default zeros; see :func:`shift`.
+            u_prev: (nu,) input applied before ``x0``; the input-change penalty's ``u_{-1}``. Without it
+                the first input is not penalised.
+            jacobians: (A (T, ndx, ndx), B (T, ndx, nu)) to use in the first backward pass instead of
+                linearising the initial rollout, e.g. :func:`shift_jacobians` of the previous result;
+                the last ``fresh_knots`` knots are still linearised afresh. The line search runs on the
+                true dynamics, so stale Jacobians cost accuracy, never feasibility.
+        """
+        T, nu = self.horizon, self.nu
+        U0 = np.zeros((T, nu)) if U_init is None else np.asarray(U_init, dtype=float)
+        if U0.shape != (T, nu):
+            raise ValueError(f"U_init must have shape ({T}, {nu}); got {U0.shape}")
+        u_prev = None if (self.W is None or u_prev is None) else np.asarray(u_prev, dtype=float)
+        traj = self._rollout(np.asarray(x0, dtype=float), U0, u_prev)
+        if traj is None:
+            raise FloatingPointError("the initial rollout diverged (non-finite state or cost)")
+
+        history = [traj.cost]
+        mu = self.reg_init
+        back = None
+        nominal = traj
+        converged = False
+        iterations = 0
+        while iterations < self.max_iter:
+            if traj.A is None:
+                self._linearise(traj, jacobians if iterations == 0 else None, fresh_knots)
+            iterations += 1
+            nominal = traj
+            back = self._backward(traj, u_prev, mu)
+            while back is None and mu <= self.reg_max:  # Quu + mu I not PD: raise mu
+                mu = self._raise(mu)
+                back = self._backward(traj, u_prev, mu)
+            if back is None:
+                break
+            K, k, dV1, dV2 = back
+            if -(dV1 + dV2) < self.tol * max(1.0, abs(traj.cost)):
+                converged = True
+                break
+            new = self._line_search(traj, K, k, dV1, dV2, u_prev)
+            if new is None:  # no step accepted: more regularisation, same nominal
+                mu = self._raise(mu)
+                if mu > self.reg_max:
+                    break
+                continue
+            reduction = traj.cost - new.cost
+            traj = new
+            history.append(traj.cost)
+            mu = mu / self.reg_factor if mu / self.reg_factor >= self.reg_min else 0.0
+            if reduction < self.tol * max(1.0, abs(traj.cost)):
+                converged = True
+                break
+
+        T, n, nz = self.horizon, self.ndx, self._n_aug
+        K, k = (back[0], back[1]) if back is not None else (np.zeros((T, nu, nz)), np.zeros((T, nu)))
+        return Result(
+            X=traj.X,
+            U=traj.U,
+            K=K[:, :, :n].copy(),
+            k=k,
+            cost=traj.cost,
+            iterations=iterations,
+            converged=converged,
+            K_prev=None if self.W is None else K[:, :, n:].copy(),
+            A=nominal.A,
+            B=nominal.B,
+            X_nominal=nominal.X,
+            U_nominal=nominal.U,
+            cost_history=history,
+            reg=mu,
+        )
+
+    def rollout(self, x0: np.ndarray, U: np.ndarray, u_prev: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+        """Open-loop states (T+1, nx) and total cost of inputs ``U`` (T, nu) (clipped to the bounds)."""
+        traj = self._rollout(np.asarray(x0, dtype=float), np.asarray(U, dtype=float), u_prev)
+        if traj is None:
+            raise FloatingPointError("the rollout diverged")
+        return traj.X, traj.cost
+
+    # ----------------------------------------------------------------- private
+    def _raise(self, mu: float) -> float:
+        return max(mu * self.reg_factor, self.reg_min)
+
+    @property
+    def _n_aug(self) -> int:
+        """Dimension of the (possibly augmented) tangent state the backward pass works in."""
+        return self.ndx + (0 if self.W is None else self.nu)
+
+    def _rollout(
+        self,
+        x0: np.ndarray,
+        U_bar: np.ndarray,
+        u_prev: np.ndarray | None,
+        policy: tuple[_Trajectory, np.ndarray, np.ndarray, float] | None = None,
+    ) -> _Trajectory | None:
+        """Simulate from ``x0``; with ``policy = (nominal, K, k, alpha)`` apply the forward-pass law
+        ``u = u_bar + alpha k + K [diff(x, x_bar); u_{t-1} - u_bar_{t-1}]``, clipped. None if it diverges."""
+        T, nu, n = self.horizon, self.nu, self.ndx
+        model, cost = self.model, self.cost
+        X = np.empty((T + 1, self.nx))
+        U = np.empty((T, nu))
+        lo, hi = np.empty((T, nu)), np.empty((T, nu))
+        stages: list[StageCost] = []
+        X[0] = x0
+        J = 0.0
+        for t in range(T):
+            x = X[t]
+            lo[t], hi[t] = input_box(model, x, self.u_min, self.u_max)
+            u = U_bar[t]
+            if policy is not None:
+                nom, K, k, alpha = policy
+                u = u + alpha * k[t] + K[t, :, :n] @ model.diff(x, nom.X[t])
+                if self.W is not None and t > 0:
+                    u = u + K[t, :, n:] @ (U[t - 1] - nom.U[t - 1])
+            U[t] = np.clip(u, lo[t], hi[t])
+            s = cost.stage(x, U[t], t)
+            J += s.l
+            if self.W is not None:
+                du = self._input_change(U, t, u_prev)
+                J += 0.5 * du @ self.W @ du
+            stages.append(s)
+            X[t + 1] = model.step(x, U[t])
+            if not (np.isfinite(J) and np.all(np.isfinite(X[t + 1]))):
+                return None
+        term = cost.terminal(X[T])
+        J += term[0]
+        if not np.isfinite(J):
+            return None
+        return _Trajectory(X, U, lo, hi, stages, term, float(J))
+
+    def _input_change(self, U: np.ndarray, t: int, u_prev: np.ndarray | None) -> np.ndarray:
+        """``u_t - u_{t-1}`` (zero at t = 0 without ``u_prev``)."""
+        if t > 0:
+            return U[t] - U[t - 1]
+        return np.zeros(self.nu) if u_prev is None else U[0] - u_prev
+
+    def _linearise(
+        self, traj: _Trajectory, reuse: tuple[np.ndarray, np.ndarray] | None, fresh_knots: int
+    ) -> None:
+        """Set ``traj.A`` (T, ndx, ndx) and ``traj.B`` (T, ndx, nu), reusing given Jacobians except for
+        the last ``fresh_knots`` knots."""
+        T = self.horizon
+        if reuse is not None:
+            A, B = (np.array(a, dtype=float) for a in reuse)
+            if A.shape != (T, self.ndx, self.ndx) or B.shape != (T, self.ndx, self.nu):
+                raise ValueError("reused jacobians must have shapes (T, ndx, ndx) and (T, ndx, nu)")
+            start = max(T - int(fresh_knots), 0)
+        else:
+            A, B = np.empty((T, self.ndx, self.ndx)), np.empty((T, self.ndx, self.nu))
+            start = 0
+        for t in range(start, T):
+            A[t], B[t] = self.model.jacobians(traj.X[t], traj.U[t])
+        traj.A, traj.B = A, B
+
+    def _dynamics_stack(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """``F = [f_z f_u]`` (T, nz, nz+nu) in the backward pass's state z: z = x (nz = ndx), or with the
+        input-change penalty z = [x; u_{t-1}] (nz = ndx + nu), whose input part is carried by
+        ``u_{t-1} -> u_t`` (eq. 4.25's augmented Jacobians)."""
+        T, n, m, nz = self.horizon, self.ndx, self.nu, self._n_aug
+        F = np.zeros((T, nz, nz + m))
+        F[:, :n, :n] = A
+        F[:, :n, nz:] = B
+        if self.W is not None:
+            F[:, n:, nz:] = np.eye(m)
+        return F
+
+    def _backward(
+        self, traj: _Trajectory, u_prev: np.ndarray | None, mu: float
+    ) -> tuple[np.ndarray, np.ndarray, float, float] | None:
+        """Backward pass (eqs. 4.7-4.16 with the box of sec. 4.7.4). Returns K (T, nu, nz), k (T, nu)
+        and the predicted-reduction terms ``sum k'Qu`` and ``sum 1/2 k'Quu k``; None if a ``Quu + mu I``
+        was not positive definite."""
+        T, n, m, nz = self.horizon, self.ndx, self.nu, self._n_aug
+        F = self._dynamics_stack(traj.A, traj.B)
+        Vx, Vxx = np.zeros(nz), np.zeros((nz, nz))
+        Vx[:n], Vxx[:n, :n] = traj.terminal[1], traj.terminal[2]
+        W = self.W
+        if W is not None:  # 1/2 (u_t - v_t)' W (u_t - v_t), v_t = u_{t-1}: gradient W (u_t - v_t) in u, minus in v
+            Wd = [W @ self._input_change(traj.U, t, u_prev) for t in range(T)]
+        K = np.zeros((T, m, nz))
+        k = np.zeros((T, m))
+        dV1 = dV2 = 0.0
+        eye = np.eye(m)
+        dlo, dhi = traj.lo - traj.U, traj.hi - traj.U
+        for t in range(T - 1, -1, -1):
+            Ft, st = F[t], traj.stages[t]
+            H = Ft.T @ (Vxx @ Ft)  # [[Qxx, Qxu], [Qux, Quu]] less the cost terms  (4.8c-e, 4.14-4.16)
+            q = Ft.T @ Vx  # [Qx; Qu] less the cost terms                           (4.8a-b)
+            H[:n, :n] += st.lxx
+            H[nz:, nz:] += st.luu
+            H[nz:, :n] += st.lux
+            H[:n, nz:] += st.lux.T
+            q[:n] += st.lx
+            q[nz:] += st.lu
+            if W is not None and (t > 0 or u_prev is not None):
+                H[n:nz, n:nz] += W
+                H[nz:, nz:] += W
+                H[nz:, n:nz] -= W
+                H[n:nz, nz:] -= W
+                q[n:nz] -= Wd[t]
+                q[nz:] += Wd[t]
+            Qx, Qu = q[:nz], q[nz:]
+            Qxx, Qux, Quu = H[:nz, :nz], H[nz:, :nz], 0.5 * (H[nz:, nz:] + H[nz:, nz:].T)
+            warm = k[t + 1] if t + 1 < T else k[t]  # box-QP warm start: the next knot's k (Tassa 2014)
+            step = self._step_policy(Quu + mu * eye, Qu, Qux, dlo[t], dhi[t], warm)
+            if step is None:
+                return None
+            kt, Kt = step
+            Quu_k = Quu @ kt
+            Vx = Qx + Kt.T @ (Quu_k + Qu) + Qux.T @ kt  # (4.12)
+            Vxx = Qxx + Kt.T @ (Quu @ Kt + Qux) + Qux.T @ Kt  # (4.13)
+            Vxx = 0.5 * (Vxx + Vxx.T)
+            dV1 += kt @ Qu  # (4.11)
+            dV2 += 0.5 * kt @ Quu_k
+            K[t], k[t] = Kt, kt
+        return K, k, float(dV1), float(dV2)
+
+    def _step_policy(
+        self,
+        Quu: np.ndarray,
+        Qu: np.ndarray,
+        Qux: np.ndarray,
+        dlo: np.ndarray,
+        dhi: np.ndarray,
+        k_warm: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """Feed-forward k (nu,) and feedback K (nu, nz) of one knot under ``dlo <= du <= dhi`` (eq. 4.10,
+        sec. 4.7.4); None if ``Quu`` (regularised) is not positive definite on the free inputs."""
+        m = Qu.shape[0]
+        if self.constraints == "clamp":
+            Hinv = _pd_inverse(Quu)
+            if Hinv is None:
+                return None
+            k_free, K = -Hinv @ Qu, -Hinv @ Qux
+            k = np.clip(k_free, dlo, dhi)
+            K[k != k_free] = 0.0  # thesis 4.7.4: zero the feedback rows of inputs sent to a bound
+            return k, K
+        k, free, Hinv, ok = box_qp(Quu, Qu, dlo, dhi, x0=k_warm)
+        if not ok:
+            return None
+        K = np.zeros((m, Qux.shape[1]))
+        if free.any():
+            if Hinv is None:
+                Hinv = _pd_inverse(Quu[np.ix_(free, free)])
+                if Hinv is None:
+                    return None
+            K[free] = -Hinv @ Qux[free]
+        return k, K
+
+    def _line_search(
+        self,
+        nominal: _Trajectory,
+        K: np.ndarray,
+        k: np.ndarray,
+        dV1: float,
+        dV2: float,
+        u_prev: np.ndarray | None,
+    ) -> _Trajectory | None:
+        """Backtracking line search of Algorithm 1 with the expected-reduction (Armijo-like) test."""
+        for alpha in self.alphas:
+            new = self._rollout(nominal.X[0], nominal.U, u_prev, policy=(nominal, K, k, alpha))
+            if new is None:
+                continue
+            actual = nominal.cost - new.cost
+            expected = -(alpha * dV1 + alpha**2 * dV2)
+            if actual > 0.0 and (expected <= 0.0 or actual >= self.armijo * expected):
+                return new
+        return None
