@@ -69,10 +69,8 @@ def demo(args: argparse.Namespace) -> int:
     print(f"{args.env}: settled at rest, centre of mass {u.rest_com_height * 100:.1f} cm above the ground; "
           f"rolling toward {args.heading:.0f} deg for {args.seconds:g} s with the open-loop gait")  # fmt: skip
     frame_every = max(1, int(round(1 / (u.dt * 30))))  # ~30 fps video
-    record = run_episode(env, policy, seed=args.seed, render=False, progress=True) if not args.video else None
-    if args.video:
-        record = _run_with_frames(env, policy, args.seed, frame_every)
-    s = record.summary(u.dt, u.rest_com_height)
+    record = run_episode(env, policy, seed=args.seed, render_every=frame_every if args.video else 0, progress=True)
+    s = record.summary(env)
     print(
         f"distance {s['distance_m']:.2f} m in {s['duration_s']:.1f} s | speed along command "
         f"{s['speed_along_command_m_s'] * 100:.1f} cm/s | heading error {s['heading_error_deg']:.0f} deg | "
@@ -90,29 +88,6 @@ def demo(args: argparse.Namespace) -> int:
         print(f"wrote {video}")
     env.close()
     return 0
-
-
-def _run_with_frames(env, policy, seed: int, every: int):
-    from tqdm import tqdm
-
-    from tensegrity_gym.episode import EpisodeRecord
-
-    obs, info = env.reset(seed=seed)
-    policy.reset()
-    rec = EpisodeRecord()
-    rec.add(info)
-    rec.frames.append(env.render())
-    for i in tqdm(range(env.spec.max_episode_steps), desc="episode", unit="step"):
-        action, _ = policy.predict(obs)
-        obs, reward, terminated, truncated, info = env.step(action)
-        rec.add(info)
-        rec.rewards.append(float(reward))
-        if i % every == 0:
-            rec.frames.append(env.render())
-        if terminated or truncated:
-            rec.terminated, rec.diverged = bool(terminated), bool(info["diverged"])
-            break
-    return rec
 
 
 def envs(args: argparse.Namespace) -> int:

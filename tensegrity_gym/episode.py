@@ -22,6 +22,8 @@ class EpisodeRecord:
     com_height: list[float] = field(default_factory=list)
     command: list[np.ndarray] = field(default_factory=list)
     tension: list[np.ndarray] = field(default_factory=list)
+    rest: list[np.ndarray] = field(default_factory=list)
+    actions: list[np.ndarray] = field(default_factory=list)
     penetration: list[float] = field(default_factory=list)
     rewards: list[float] = field(default_factory=list)
     frames: list[np.ndarray] = field(default_factory=list)
@@ -33,11 +35,19 @@ class EpisodeRecord:
         self.com_height.append(info["com_height"])
         self.command.append(info["command"])
         self.tension.append(info["cable_tensions"])
+        self.rest.append(info["rest_lengths"])
         self.penetration.append(info["ground_penetration"])
 
-    def summary(self, dt: float, rest_height: float) -> dict[str, float]:
-        """Distance (m), mean speed along the command (m/s), heading error (deg), min CoM height /
-        rest height, peak penetration (m), mean and peak total cable tension (N), peak cable tension (N)."""
+    def summary(self, env: gym.Env, motor_efficiency: float = 0.65) -> dict[str, float]:
+        """Metrics of the episode (SI units unless the key says otherwise).
+
+        Cost of transport = electrical energy / (mass x distance), J/(m kg). Power model: a
+        motor's line force is the net tension on its spool (for a paired motor, tension of the
+        cable it shortens minus that of its partner, thesis sec. 4.9.3); its mechanical power is
+        |force x reel speed|, drawn at ``motor_efficiency`` (65 % as in the thesis), no regeneration.
+        """
+        u = env.unwrapped
+        dt, rest_height = u.dt, u.rest_com_height
         com = np.array(self.com)
         step = np.diff(com[:, :2], axis=0)
         cmd = np.array(self.command[:-1])
@@ -46,18 +56,34 @@ class EpisodeRecord:
         disp = com[-1, :2] - com[0, :2]
         mean_cmd = cmd.mean(axis=0) if len(cmd) else np.array([1.0, 0.0])
         cross = mean_cmd[0] * disp[1] - mean_cmd[1] * disp[0]
-        heading_error = float(np.degrees(np.arctan2(cross, mean_cmd @ disp))) if np.linalg.norm(disp) > 1e-6 else float("nan")
-        total = np.array(self.tension).sum(axis=1)
+        moved = np.linalg.norm(disp) > 1e-6
+        heading_error = float(np.degrees(np.arctan2(cross, mean_cmd @ disp))) if moved else float("nan")
+        tension = np.array(self.tension)
+        total = tension.sum(axis=1)
+        actuated = u.topology.actuated_cables
+        neutral = u.rest.rest_lengths[actuated]
+        deviation = np.abs(np.array(self.rest)[:, actuated] - neutral).max()
+        energy = 0.0
+        if self.actions:
+            force = tension[1:, actuated] @ u.topology.actuation[actuated]  # (T, M) net spool force, N
+            speed = np.clip(np.array(self.actions), -1, 1) * u.params.max_cable_speed  # (T, M) m/s
+            energy = float(np.abs(force * speed).sum() * dt / motor_efficiency)
+        path = float(np.linalg.norm(step, axis=1).sum())
+        mass = float(u.physics.total_mass)
         return {
             "duration_s": duration,
             "distance_m": float(np.linalg.norm(disp)),
             "speed_along_command_m_s": along,
+            "normalized_speed": along / (u.params.rod_length * u.params.max_cable_speed),
             "heading_error_deg": heading_error,
             "min_com_height_ratio": float(np.min(self.com_height)) / rest_height,
+            "max_rest_deviation_m": float(deviation),
             "peak_penetration_m": float(np.max(self.penetration)),
             "mean_total_tension_N": float(total.mean()),
             "peak_total_tension_N": float(total.max()),
-            "peak_cable_tension_N": float(np.max(self.tension)),
+            "peak_cable_tension_N": float(tension.max()),
+            "energy_J": energy,
+            "cost_of_transport_J_per_m_kg": energy / (mass * path) if path > 1e-6 else float("nan"),
             "return": float(np.sum(self.rewards)),
             "terminated": float(self.terminated),
             "diverged": float(self.diverged),
@@ -70,22 +96,28 @@ def run_episode(
     seed: int | None = None,
     options: dict | None = None,
     max_steps: int | None = None,
-    render: bool = False,
+    render_every: int = 0,
     progress: bool = False,
 ) -> EpisodeRecord:
-    """Roll ``policy`` in ``env`` until the episode ends (or ``max_steps``); record every step."""
+    """Roll ``policy`` in ``env`` until the episode ends (or ``max_steps``); record every step.
+
+    ``render_every=n`` keeps ``env.render()`` frames of the reset and every n-th step (0: none).
+    """
     obs, info = env.reset(seed=seed, options=options)
     if hasattr(policy, "reset"):
         policy.reset()
     rec = EpisodeRecord()
     rec.add(info)
+    if render_every:
+        rec.frames.append(env.render())
     limit = max_steps or (env.spec.max_episode_steps if env.spec and env.spec.max_episode_steps else 1000)
-    for _ in tqdm(range(limit), disable=not progress, desc="episode", unit="step"):
+    for i in tqdm(range(limit), disable=not progress, desc="episode", unit="step"):
         action, _ = policy.predict(obs, deterministic=True)
         obs, reward, terminated, truncated, info = env.step(action)
         rec.add(info)
+        rec.actions.append(np.asarray(action, dtype=float))
         rec.rewards.append(float(reward))
-        if render:
+        if render_every and (i + 1) % render_every == 0:
             rec.frames.append(env.render())
         if terminated or truncated:
             rec.terminated, rec.diverged = bool(terminated), bool(info["diverged"])

@@ -1,0 +1,98 @@
+"""Receding-horizon iLQR expert bound to one env (thesis sec. 4.7): plan, apply the first input, shift.
+
+The expert reads the env's privileged simulator state and its current command, so it acts on
+the true state (the observation passed to :meth:`ILQRExpert.predict` is ignored).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from threadpoolctl import ThreadpoolController
+
+from tensegrity_gym.dynamics.mujoco_model import MujocoModel
+
+from .costs import RollingCost, RollingWeights
+from .ilqr import ILQR, shift, shift_jacobians
+
+MODELS = ("mujoco", "point_mass")
+# Small dense products (~100 x 100) run 3-15x slower with a threaded BLAS on a busy machine.
+_BLAS = ThreadpoolController()
+
+
+def make_model(name: str, env: gym.Env, **kwargs: Any):
+    """A dynamics model of ``env`` by name: ``"mujoco"`` or ``"point_mass"``."""
+    if name == "mujoco":
+        return MujocoModel(env, **kwargs)
+    if name == "point_mass":
+        from tensegrity_gym.dynamics.point_mass import PointMassModel
+
+        return PointMassModel.from_env(env, **kwargs)
+    raise ValueError(f"model must be one of {MODELS}, got {name!r}")
+
+
+class ILQRExpert:
+    """Receding-horizon iLQR on a dynamics model of ``env``, with an SB3-style ``predict``.
+
+    Args:
+        env: a ``Tensegrity/*`` env (wrapped or not).
+        model: ``"mujoco"`` (the env's own physics: no model mismatch) or ``"point_mass"``.
+        horizon: knots of one control step each (10 ms by default).
+        iterations: iLQR iterations per control update (warm-started from the shifted plan).
+        min_height_ratio: CoM height, as a fraction of the settled rest height, below which the
+            cost penalises (keeps the robot rolling rather than crawling).
+        weights: cost weights (see :class:`experts.costs.RollingWeights`).
+        reuse_jacobians: re-use the Jacobians of the shifted plan and linearise only the newest knot.
+        input_change_weight: thesis 4.7.3 penalty on successive input changes (None: off).
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        model: str = "mujoco",
+        horizon: int = 5,
+        iterations: int = 1,
+        min_height_ratio: float = 0.85,
+        weights: RollingWeights | None = None,
+        reuse_jacobians: bool = True,
+        input_change_weight: float | None = None,
+        model_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        if horizon < 1 or iterations < 1:
+            raise ValueError(f"horizon and iterations must be >= 1, got {horizon} and {iterations}")
+        self.env = env
+        u = env.unwrapped
+        self.model = make_model(model, env, **(model_kwargs or {}))
+        neutral = u.rest.rest_lengths[u.topology.actuated_cables]
+        self.cost = RollingCost(self.model, neutral, min_height_ratio * u.rest_com_height, weights)
+        self.solver = ILQR(self.model, self.cost, horizon, max_iter=iterations, input_change_weight=input_change_weight)
+        self.reuse_jacobians = reuse_jacobians
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the warm start (call at the start of every episode)."""
+        self.plan = np.zeros((self.solver.horizon, self.model.nu))
+        self.result = None
+        self.u_prev: np.ndarray | None = None
+        self.solve_times: list[float] = []
+
+    def predict(
+        self, observation: Any = None, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, None]:
+        if episode_start is not None and np.any(episode_start):
+            self.reset()
+        u = self.env.unwrapped
+        x = self.model.state_from_env(self.env)
+        self.cost.command = u.command
+        start = time.perf_counter()
+        jac = shift_jacobians(self.result) if self.reuse_jacobians and self.result is not None else None
+        with _BLAS.limit(limits=1, user_api="blas"):
+            self.result = self.solver.solve(x, self.plan, u_prev=self.u_prev, jacobians=jac)
+        self.solve_times.append(time.perf_counter() - start)
+        action = self.result.U[0].copy()
+        self.plan = shift(self.result)
+        self.u_prev = action
+        return action.astype(np.float32), None
