@@ -1,4 +1,34 @@
-"""Model-based expert controllers (iLQR, MPC, LQR tracking) and demonstration generation.
+"""Model-based expert controllers bound to a ``Tensegrity/*`` env, with SB3-style ``predict``.
 
-Planned in the experts issue; the package is installed with the project so that imports resolve.
+    expert = experts.make("ilqr", env, model="point_mass")
+    action, _ = expert.predict(obs)
+
+Experts: ``"ilqr"`` (receding-horizon iLQR, thesis sec. 4.7), ``"mpc"`` (linearised MPC as an
+LP, sec. 4.6), ``"gait"`` (the open-loop face-to-face gait, no model).
 """
+
+from __future__ import annotations
+
+from typing import Any
+
+EXPERTS = ("ilqr", "mpc", "gait")
+
+
+def make(name: str, env: Any, **kwargs: Any) -> Any:
+    """The expert called ``name`` for ``env``; ``kwargs`` go to its constructor."""
+    if name == "ilqr":
+        from .receding_horizon import ILQRExpert
+
+        return ILQRExpert(env, **kwargs)
+    if name == "mpc":
+        from .mpc import MPCExpert
+
+        return MPCExpert(env, **kwargs)
+    if name == "gait":
+        from tensegrity_gym.gaits import RollingGait
+
+        return RollingGait(env, **kwargs)
+    raise ValueError(f"expert must be one of {list(EXPERTS)}, got {name!r}")
+
+
+__all__ = ["EXPERTS", "make"]

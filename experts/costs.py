@@ -24,7 +24,7 @@ from .ilqr import StageCost
 @dataclass
 class RollingWeights:
     velocity: float = 1.0  # per m/s along the command
-    shape: float = 20.0  # per m^2 of rest-length deviation, summed over actuated cables
+    shape: float = 5.0  # per m^2 of rest-length deviation, summed over actuated cables
     height: float = 2000.0  # per m^2 below the minimum CoM height
     input: float = 1e-3  # per (fraction of max speed)^2, summed over motors
     discount: float = 1.0  # psi in eq. 4.4a

@@ -67,7 +67,7 @@ from ..topology import make_topology
 
 OBS_MODES = ("state", "sensors")
 DEFAULT_CAMERA_CONFIG = {"type": 1, "trackbodyid": 0, "distance": 2.2, "elevation": -25.0, "azimuth": 135.0}
-MAX_SPEED = 50.0  # m/s: any joint faster than this is treated as a numerical blow-up
+MAX_SPEED = 50.0  # m/s: a body moving faster than this is treated as a numerical blow-up
 
 
 class TensegrityEnv(MujocoEnv, utils.EzPickle):
@@ -176,9 +176,10 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self._dt = self.dt
         # Views into MjData (MuJoCo updates them in place; cached to keep step() lean).
         self._com, self._qvel, self._act = self.data.subtree_com[0], self.data.qvel, self.data.act
+        self._linear_velocity = self.data.qvel.reshape(-1, 6)[:, :3]  # free-body linear velocities
         self._warnings = self.data.warning.number
         w = mujoco.mjtWarning
-        self._bad_warnings = np.array([w.mjWARN_BADQPOS, w.mjWARN_BADQVEL, w.mjWARN_BADQACC], dtype=int)
+        self._bad_warnings = (int(w.mjWARN_BADQPOS), int(w.mjWARN_BADQVEL), int(w.mjWARN_BADQACC))
         self._bad_count = 0
         self._set_physics_state(0, 0.0)
         self._command = self.task.command(np.zeros(2))
@@ -259,8 +260,9 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
     @property
     def com_height(self) -> float:
         """Centre-of-mass height above the ground directly below it (m)."""
-        x, y, z = self.data.subtree_com[0]
-        return float(z) if self._flat else float(z - self.terrain.height_at(float(x), float(y)))
+        com = self._com
+        z = float(com[2])
+        return z if self._flat else z - self.terrain.height_at(float(com[0]), float(com[1]))
 
     @property
     def rest_com_height(self) -> float:
@@ -322,9 +324,11 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self._do_substeps()
 
         # Blow-up: a MuJoCo bad qpos/qvel/qacc warning (MuJoCo then resets the state itself), or
-        # a joint speed that is non-finite or above MAX_SPEED (NaN fails the comparison).
-        bad = int(self._warnings[self._bad_warnings].sum())
-        diverged = bad > self._bad_count or not float(np.abs(self._qvel).max()) <= MAX_SPEED
+        # a body speed that is non-finite or above MAX_SPEED (NaN fails the comparison). Angular
+        # velocities are left out: a thin rod may legitimately spin fast about its own axis.
+        w, (i, j, k) = self._warnings, self._bad_warnings
+        bad = int(w[i]) + int(w[j]) + int(w[k])
+        diverged = bad > self._bad_count or not float(np.abs(self._linear_velocity).max()) <= MAX_SPEED
         self._bad_count = bad
         if diverged:
             info = self._info(0.0, 0.0, 0.0, 0.0, diverged=True)
@@ -384,7 +388,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
             com, vel, height, tensions, rest, pen, healthy = np.zeros(3), np.zeros(3), 0.0, np.zeros(n), np.zeros(n), 0.0, False
         else:
             ph = self.physics
-            com, vel, rest = ph.com(), ph.com_velocity(), ph.rest_lengths()
+            com, vel, rest = self._com.copy(), ph.com_velocity(), ph.rest_lengths()
             tensions, pen = ph.cable_tensions(rest), ph.ground_penetration()
             height = self.com_height if height is None else height
             healthy = self.is_healthy if healthy is None else healthy
