@@ -1,8 +1,9 @@
-"""Command line: ``tensegrity-gym demo`` and ``tensegrity-gym envs`` (``--help`` on each)."""
+"""Command line: ``tensegrity-gym demo | rollout | envs`` (``--help`` on each)."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import sys
@@ -51,32 +52,49 @@ def _write_video(frames: list[np.ndarray], path: Path, fps: int) -> Path:
         return gif
 
 
-def demo(args: argparse.Namespace) -> int:
-    if args.video:
-        os.environ.setdefault("MUJOCO_GL", "egl")
+def _roll(args: argparse.Namespace, render_every: int = 0):
+    """Build the env and the controller named by ``args``, run one episode, return (env, record)."""
     import gymnasium as gym
 
+    import experts
     import tensegrity_gym  # noqa: F401
     from tensegrity_gym.episode import run_episode
-    from tensegrity_gym.gaits import RollingGait
 
     kwargs = {"heading": math.radians(args.heading)}
-    if args.video:
+    if render_every:
         kwargs.update(render_mode="rgb_array", width=640, height=480)
     env = gym.make(args.env, max_episode_steps=int(round(args.seconds * 100)), **kwargs)
     u = env.unwrapped
-    policy = RollingGait(env)
+    policy = experts.make(args.expert, env, **({} if args.expert == "gait" else {"model": args.model}))
+    controller = "open-loop gait" if args.expert == "gait" else f"{args.expert} expert ({args.model} model)"
     print(f"{args.env}: settled at rest, centre of mass {u.rest_com_height * 100:.1f} cm above the ground; "
-          f"rolling toward {args.heading:.0f} deg for {args.seconds:g} s with the open-loop gait")  # fmt: skip
-    frame_every = max(1, int(round(1 / (u.dt * 30))))  # ~30 fps video
-    record = run_episode(env, policy, seed=args.seed, render_every=frame_every if args.video else 0, progress=True)
+          f"rolling toward {args.heading:.0f} deg for {args.seconds:g} s with the {controller}")  # fmt: skip
+    record = run_episode(env, policy, seed=args.seed, render_every=render_every, progress=True)
+    record.solve_times = getattr(policy, "solve_times", [])
+    return env, record
+
+
+def _report(env, record) -> dict[str, float]:
     s = record.summary(env)
+    if record.solve_times:
+        t = np.array(record.solve_times) * 1000
+        s["solve_ms_median"], s["solve_ms_p95"] = float(np.median(t)), float(np.percentile(t, 95))
     print(
         f"distance {s['distance_m']:.2f} m in {s['duration_s']:.1f} s | speed along command "
         f"{s['speed_along_command_m_s'] * 100:.1f} cm/s | heading error {s['heading_error_deg']:.0f} deg | "
         f"min CoM height {s['min_com_height_ratio']:.2f} x rest | peak penetration "
         f"{s['peak_penetration_m'] * 1000:.1f} mm | peak tension {s['peak_cable_tension_N']:.0f} N"
     )
+    return s
+
+
+def demo(args: argparse.Namespace) -> int:
+    if args.video:
+        os.environ.setdefault("MUJOCO_GL", "egl")
+    frame_every = 3  # 10 ms steps: ~33 fps video
+    env, record = _roll(args, render_every=frame_every if args.video else 0)
+    u = env.unwrapped
+    _report(env, record)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = args.env.split("/")[-1]
@@ -86,6 +104,19 @@ def demo(args: argparse.Namespace) -> int:
     if args.video:
         video = _write_video(record.frames, out / f"{stem}.mp4", fps=int(round(1 / (u.dt * frame_every))))
         print(f"wrote {video}")
+    env.close()
+    return 0
+
+
+def rollout(args: argparse.Namespace) -> int:
+    env, record = _roll(args)
+    s = _report(env, record)
+    width = max(map(len, s))
+    for k, v in s.items():
+        print(f"  {k:<{width}}  {v:.4g}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(s, indent=2))
+        print(f"wrote {args.json}")
     env.close()
     return 0
 
@@ -112,14 +143,24 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=tensegrity_gym.__version__)
     sub = parser.add_subparsers(dest="command", required=True)
 
-    d = sub.add_parser("demo", help="settle a robot and roll it with the open-loop gait; plot (and film) it")
-    d.add_argument("--env", default="Tensegrity/SixBar-v0", choices=sorted(tensegrity_gym.ENV_IDS), help="env id")
-    d.add_argument("--heading", type=float, default=0.0, help="commanded heading in degrees (default 0 = +x)")
-    d.add_argument("--seconds", type=_positive, default=10.0, help="episode length in seconds (default 10)")
-    d.add_argument("--seed", type=int, default=0, help="seed of the initial face and yaw (default 0)")
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--env", default="Tensegrity/SixBar-v0", choices=sorted(tensegrity_gym.ENV_IDS), help="env id")
+    common.add_argument("--heading", type=float, default=0.0, help="commanded heading in degrees (default 0 = +x)")
+    common.add_argument("--seconds", type=_positive, default=10.0, help="episode length in seconds (default 10)")
+    common.add_argument("--seed", type=int, default=0, help="seed of the initial face and yaw (default 0)")
+    common.add_argument("--expert", default="ilqr", choices=["ilqr", "mpc", "gait"],
+                        help="controller: receding-horizon iLQR (default), MPC, or the open-loop gait")  # fmt: skip
+    common.add_argument("--model", default="point_mass", choices=["point_mass", "mujoco"],
+                        help="dynamics model of the expert (default point_mass)")  # fmt: skip
+
+    d = sub.add_parser("demo", parents=[common], help="settle a robot and roll it; plot (and film) the track")
     d.add_argument("--out", default="outputs/demo", help="folder for the plot and video (default outputs/demo)")
     d.add_argument("--video", action="store_true", help="also render an MP4 (GIF without ffmpeg); uses MUJOCO_GL=egl")
     d.set_defaults(func=demo)
+
+    r = sub.add_parser("rollout", parents=[common], help="run one expert episode and print its metrics")
+    r.add_argument("--json", help="also write the metrics to this JSON file")
+    r.set_defaults(func=rollout)
 
     e = sub.add_parser("envs", help="list the registered environments and their spaces")
     e.set_defaults(func=envs)

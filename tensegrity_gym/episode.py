@@ -74,7 +74,8 @@ class EpisodeRecord:
             "duration_s": duration,
             "distance_m": float(np.linalg.norm(disp)),
             "speed_along_command_m_s": along,
-            "normalized_speed": along / (u.params.rod_length * u.params.max_cable_speed),
+            # Thesis Table 4.4 convention: speed / (rod length x max cable speed), all in cm (1/cm).
+            "normalized_speed": (100 * along) / (100 * u.params.rod_length * 100 * u.params.max_cable_speed),
             "heading_error_deg": heading_error,
             "min_com_height_ratio": float(np.min(self.com_height)) / rest_height,
             "max_rest_deviation_m": float(deviation),
