@@ -19,6 +19,9 @@ from .costs import RollingCost, RollingWeights
 from .ilqr import ILQR, shift, shift_jacobians
 
 MODELS = ("mujoco", "point_mass")
+# The payload's inner cables must move far from neutral to shift the centre of mass: a lighter
+# shape penalty (measured at 45 deg: 12.9 cm/s with 0.5, 1.7 cm/s with 2.0).
+VARIANT_WEIGHTS = {"center_payload": RollingWeights(shape=0.5)}
 # Small dense products (~100 x 100) run 3-15x slower with a threaded BLAS on a busy machine.
 _BLAS = ThreadpoolController()
 
@@ -67,6 +70,7 @@ class ILQRExpert:
         u = env.unwrapped
         self.model = make_model(model, env, **(model_kwargs or {}))
         neutral = u.rest.rest_lengths[u.topology.actuated_cables]
+        weights = weights or VARIANT_WEIGHTS.get(u.topology.name, RollingWeights())
         self.cost = RollingCost(self.model, neutral, min_height_ratio * u.rest_com_height, weights)
         self.solver = ILQR(self.model, self.cost, horizon, max_iter=iterations, input_change_weight=input_change_weight)
         self.reuse_jacobians = reuse_jacobians

@@ -104,9 +104,12 @@ PRESETS: dict[str, Params] = {
     "table_4_3": Params(rod_length=0.60, rod_mass=0.5, stiffness=400.0, pretension=50.0, max_cable_speed=0.20),
     # State estimation (noise in Table 5.2).
     "table_5_1": Params(rod_length=0.60, rod_mass=0.3, stiffness=800.0, pretension=30.0, max_cable_speed=0.10),
-    # Centre payload (sec. 4.9.2): 1.5 kg in all, 60 cm robot, inner rest lengths 1-15 cm.
+    # Centre payload (sec. 4.9.2): 1.5 kg in all, 60 cm robot. The thesis bounds inner rest
+    # lengths to 1-15 cm; in this geometry (12.2 cm neutral) that caps the payload's travel near
+    # (15 - 1) / 2 = 7 cm, too little to tip the robot (iLQR measured 0.8 cm/s), so the upper
+    # bound is 35 cm here: far cables may then go slack and the payload can reach an edge.
     "center_payload": Params(rod_length=0.60, rod_mass=0.1, stiffness=400.0, pretension=20.0,
-                             max_cable_speed=0.20, payload_mass=0.9),
+                             max_cable_speed=0.20, payload_mass=0.9, inner_rest_length_range=(0.01, 0.35)),
 }  # fmt: skip
 
 DEFAULT_PRESET = "table_4_3"

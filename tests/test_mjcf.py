@@ -62,7 +62,7 @@ def test_bent_rods_of_the_center_payload():
 
 def test_inner_rest_lengths_must_fit_their_range():
     with pytest.raises(ValueError, match="inner_rest_length_range"):
-        build_mjcf(center_payload(), get_preset("center_payload").replace(inner_pretension=1.0))
+        build_mjcf(center_payload(), get_preset("center_payload").replace(inner_pretension=60.0))
 
 
 @pytest.mark.parametrize("kind", ["flat", "incline", "rough"])
