@@ -55,7 +55,7 @@ class ILQRExpert:
     def __init__(
         self,
         env: gym.Env,
-        model: str = "mujoco",
+        model: str = "point_mass",
         horizon: int = 10,
         iterations: int = 1,
         min_height_ratio: float = 0.9,
