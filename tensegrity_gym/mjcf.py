@@ -211,7 +211,7 @@ def build_mjcf(
   </asset>
   <worldbody>
     <light pos="0 0 6" dir="0 0 -1" directional="true" castshadow="true"/>
-    {terrain.geom_xml(params.friction, solref)}
+    {terrain.geom_xml(params.friction, solref, params.rolling_friction)}
     <camera name="track" mode="trackcom" pos="1.6 -1.6 1.3" xyaxes="1 1 0 -0.35 0.35 0.87"/>
     {"".join(bodies)}
   </worldbody>

@@ -24,6 +24,9 @@ class Params:
     cable_damping: float = 5.0  # N s/m, series damping of every cable
     rod_radius: float = 0.015  # m, capsule radius of the rods (collision and contact)
     friction: float = 1.0  # sliding friction coefficient, rod ends on the ground
+    # Rolling friction (m) of rod ends on the ground. 0 keeps 3-D contacts (fast); > 0 uses 6-D
+    # contacts (about 40 % fewer env steps/s) so capsule ends cannot roll freely about the rod axis.
+    rolling_friction: float = 0.0
     max_tension: float = 1000.0  # N, force limit of a cable (pull only, never pushes)
     rest_length_range: tuple[float, float] = (0.25, 1.0)  # fraction of neutral cable length
     payload_mass: float = 0.9  # kg (centre-payload variant only)
@@ -41,7 +44,7 @@ class Params:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-        for name in ("pretension", "cable_damping", "friction", "inner_pretension"):
+        for name in ("pretension", "cable_damping", "friction", "rolling_friction", "inner_pretension"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")

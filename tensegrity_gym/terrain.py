@@ -94,8 +94,12 @@ class Terrain:
             f'size="{half} {half} {self.rough_height} 0.1" elevation="{data}"/>'
         )
 
-    def geom_xml(self, friction: float, solref: str) -> str:
-        common = f'name="floor" material="grid" friction="{friction} 0.005 0.0001" solref="{solref}" condim="3"'
+    def geom_xml(self, friction: float, solref: str, rolling_friction: float = 0.0) -> str:
+        condim = 6 if rolling_friction > 0 else 3
+        common = (
+            f'name="floor" material="grid" friction="{friction} 0.005 {rolling_friction or 0.0001}" '
+            f'solref="{solref}" condim="{condim}"'
+        )
         if self.kind == "flat":
             return f'<geom {common} type="plane" size="{self.size} {self.size} 0.1"/>'
         if self.kind == "incline":

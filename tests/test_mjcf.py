@@ -69,3 +69,9 @@ def test_inner_rest_lengths_must_fit_their_range():
 def test_terrains_compile(kind):
     m = build_model(six_bar(), PRESET, Terrain(kind))
     assert m.geom("floor").id == 0
+
+
+def test_rolling_friction_switches_to_six_dimensional_contacts():
+    m = build_model(six_bar(), PRESET.replace(rolling_friction=0.002))
+    assert m.geom_condim[0] == 6 and m.geom_friction[0, 2] == pytest.approx(0.002)
+    assert build_model(six_bar(), PRESET).geom_condim[0] == 3

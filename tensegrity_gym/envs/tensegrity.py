@@ -215,7 +215,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         return super().reset(seed=seed, options=options)
 
     def _get_reset_info(self) -> dict[str, Any]:
-        return self._info(0.0, 0.0, 0.0, self._healthy_reward if self.is_healthy else 0.0, diverged=False)
+        self._last_info = self._info(0.0, 0.0, 0.0, self._healthy_reward if self.is_healthy else 0.0)
+        return self._last_info
 
     # --- state ------------------------------------------------------------------------------
     def _set_physics_state(self, face: int, yaw: float) -> None:
@@ -330,8 +331,10 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         bad = int(w[i]) + int(w[j]) + int(w[k])
         diverged = bad > self._bad_count or not float(np.abs(self._linear_velocity).max()) <= MAX_SPEED
         self._bad_count = bad
-        if diverged:
-            info = self._info(0.0, 0.0, 0.0, 0.0, diverged=True)
+        if diverged:  # the last finite observation and read-outs, flagged
+            zero = {"reward_forward": 0.0, "reward_shape": 0.0, "reward_ctrl": 0.0, "reward_survive": 0.0}
+            last = {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in self._last_info.items()}
+            info = {**last, **zero, "is_healthy": False, "diverged": True}
             return self._last_obs.copy(), 0.0, True, False, info
 
         x1, y1 = float(com[0]), float(com[1])
@@ -351,7 +354,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         obs = self._get_obs()
         self._last_obs = obs
         terminated = (self._terminate_when_unhealthy and not healthy) or self.task.done
-        info = self._info(forward, -shape, -ctrl, survive, diverged=False, height=height, healthy=healthy)
+        info = self._info(forward, -shape, -ctrl, survive, height=height, healthy=healthy)
+        self._last_info = info
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, False, info
@@ -380,29 +384,22 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         return np.concatenate(parts)
 
     def _info(
-        self, forward: float, shape: float, ctrl: float, survive: float, diverged: bool,
+        self, forward: float, shape: float, ctrl: float, survive: float,
         height: float | None = None, healthy: bool | None = None,
     ) -> dict[str, Any]:  # fmt: skip
-        if diverged:
-            n = self.topology.n_cables
-            com, vel, height, tensions, rest, pen, healthy = np.zeros(3), np.zeros(3), 0.0, np.zeros(n), np.zeros(n), 0.0, False
-        else:
-            ph = self.physics
-            com, vel, rest = self._com.copy(), ph.com_velocity(), ph.rest_lengths()
-            tensions, pen = ph.cable_tensions(rest), ph.ground_penetration()
-            height = self.com_height if height is None else height
-            healthy = self.is_healthy if healthy is None else healthy
+        ph = self.physics
+        rest = ph.rest_lengths()
         return {
-            "com_position": com,
-            "com_velocity": vel,
-            "com_height": height,
+            "com_position": self._com.copy(),
+            "com_velocity": ph.com_velocity(),
+            "com_height": self.com_height if height is None else height,
             "command": self._command.copy(),
             "goal_index": self.task.goal_index,
-            "cable_tensions": tensions,
+            "cable_tensions": ph.cable_tensions(rest),
             "rest_lengths": rest,
-            "ground_penetration": pen,
-            "is_healthy": healthy,
-            "diverged": diverged,
+            "ground_penetration": ph.ground_penetration(),
+            "is_healthy": self.is_healthy if healthy is None else healthy,
+            "diverged": False,
             "reward_forward": forward,
             "reward_shape": shape,
             "reward_ctrl": ctrl,
