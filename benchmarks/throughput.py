@@ -1,6 +1,6 @@
 """Throughput of every registered tensegrity env beside raw MuJoCo and Gymnasium's Ant-v5.
 
-Prints one table measured in this run: env steps/s (single env, random actions), raw
+Prints one table measured in this run (each rate the best of three runs): env steps/s (single env, random actions), raw
 ``mj_step`` on the env's own model with the same substeps (as env-step equivalents), the env's
 overhead over raw MuJoCo, the ratio to Ant-v5, and batched throughput with
 ``gym.make_vec(..., vectorization_mode="async")`` and ``mujoco.rollout``.
@@ -21,6 +21,9 @@ from mujoco import rollout
 import tensegrity_gym
 
 
+REPEATS = 3  # every rate is the best of this many runs (the machine is shared and noisy)
+
+
 def env_rate(env_id: str, steps: int, **kwargs) -> float:
     """Env steps/s with uniformly random actions, resetting at episode ends."""
     env = gym.make(env_id, **kwargs)
@@ -28,15 +31,17 @@ def env_rate(env_id: str, steps: int, **kwargs) -> float:
     actions = np.random.default_rng(0).uniform(-1, 1, (steps, *env.action_space.shape)).astype(np.float32)
     for a in actions[:200]:  # warm-up
         env.step(a)
-    env.reset(seed=0)
-    start = time.perf_counter()
-    for a in actions:
-        _, _, terminated, truncated, _ = env.step(a)
-        if terminated or truncated:
-            env.reset()
-    rate = steps / (time.perf_counter() - start)
+    best = 0.0
+    for _ in range(REPEATS):
+        env.reset(seed=0)
+        start = time.perf_counter()
+        for a in actions:
+            _, _, terminated, truncated, _ = env.step(a)
+            if terminated or truncated:
+                env.reset()
+        best = max(best, steps / (time.perf_counter() - start))
     env.close()
-    return rate
+    return best
 
 
 def raw_rate(env_id: str, steps: int) -> float:
@@ -47,11 +52,15 @@ def raw_rate(env_id: str, steps: int) -> float:
     model, data = u.model, u.data
     lo, hi = model.actuator_ctrlrange.T
     ctrl = np.random.default_rng(0).uniform(lo, hi, (steps, model.nu))
-    start = time.perf_counter()
-    for c in ctrl:
-        data.ctrl[:] = c
-        mujoco.mj_step(model, data, nstep=u.frame_skip)
-    return steps / (time.perf_counter() - start)
+    best = 0.0
+    for _ in range(REPEATS):
+        env.reset(seed=0)
+        start = time.perf_counter()
+        for c in ctrl:
+            data.ctrl[:] = c
+            mujoco.mj_step(model, data, nstep=u.frame_skip)
+        best = max(best, steps / (time.perf_counter() - start))
+    return best
 
 
 def vector_rate(env_id: str, steps: int, workers: int) -> float:

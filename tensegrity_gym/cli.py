@@ -24,8 +24,8 @@ def _plot_track(record, path: Path, title: str, dt: float, rest_height: float) -
     ax.plot(com[:, 0], com[:, 1], "r-", lw=1.5, label="centre of mass")
     ax.plot(*com[0, :2], "ko", label="start")
     reach = max(0.3, float(np.linalg.norm(com[-1, :2] - com[0, :2])))
-    ax.annotate("", xy=com[0, :2] + reach * cmd, xytext=com[0, :2], arrowprops={"arrowstyle": "->", "color": "tab:blue"})
-    ax.plot([], [], color="tab:blue", label="command")
+    end = com[0, :2] + reach * cmd
+    ax.plot([com[0, 0], end[0]], [com[0, 1], end[1]], "--", color="tab:blue", label="command")
     ax.set(xlabel="x (m)", ylabel="y (m)", title=title, aspect="equal")
     ax.legend(loc="best")
     ax.grid(alpha=0.3)
