@@ -118,9 +118,11 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         lo, hi = healthy_com_height_range
         if not 0 <= lo < hi:
             raise ValueError(f"healthy_com_height_range must satisfy 0 <= low < high, got {healthy_com_height_range}")
-        for name in ("forward_reward_weight", "shape_cost_weight", "ctrl_cost_weight", "healthy_reward", "reset_noise_scale"):
-            if not math.isfinite(kwargs[name]) or (name != "healthy_reward" and kwargs[name] < 0):
+        for name in ("forward_reward_weight", "shape_cost_weight", "ctrl_cost_weight", "reset_noise_scale"):
+            if not (math.isfinite(kwargs[name]) and kwargs[name] >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {kwargs[name]!r}")
+        if not math.isfinite(healthy_reward):
+            raise ValueError(f"healthy_reward must be a finite number, got {healthy_reward!r}")
 
         base = get_preset(preset)
         if isinstance(params, dict):
