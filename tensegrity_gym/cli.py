@@ -1,4 +1,4 @@
-"""Command line: ``tensegrity-gym demo | rollout | envs`` (``--help`` on each)."""
+"""Command line: ``tensegrity-gym demo | rollout | envs | train-rl`` (``--help`` on each)."""
 
 from __future__ import annotations
 
@@ -164,6 +164,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("envs", help="list the registered environments and their spaces")
     e.set_defaults(func=envs)
+
+    from training import rl
+
+    t = sub.add_parser("train-rl", help="train a PPO or SAC baseline with Stable-Baselines3 (training/rl.py)")
+    rl.build_parser(t)
+    t.set_defaults(func=lambda args: rl.run(args, t))
     return parser
 
 

@@ -1,4 +1,18 @@
-"""Behaviour cloning, DAgger and SB3 baselines on tensegrity-gym environments.
+"""Learning on tensegrity-gym environments: SB3 RL baselines (``training.rl``) and policy loading.
 
-Planned in the imitation-learning and RL issues; the package is installed with the project.
+Behaviour cloning and DAgger follow in the imitation-learning issue.
 """
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def load_policy(path: str, **kwargs: Any):
+    """Load a saved policy run folder; see :func:`training.policies.load_policy`."""
+    from .policies import load_policy as _load
+
+    return _load(path, **kwargs)
+
+
+__all__ = ["load_policy"]

@@ -1,0 +1,195 @@
+"""training.rl and training.policies: hyper-parameter files, argument errors, PPO/SAC smoke runs."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from training import rl  # noqa: E402
+from training.policies import load_policy  # noqa: E402
+
+ENV = "Tensegrity/SixBar-v0"
+TINY = ["policy_kwargs:dict(net_arch=[16])"]
+QUIET = ["--verbose", "0", "--no-progress-bar"]
+
+
+def _run(argv: list[str]) -> int:
+    return rl.main(argv + QUIET)
+
+
+@pytest.fixture(scope="module")
+def ppo_run(tmp_path_factory) -> Path:
+    """PPO, 1024 steps on 2 subprocess envs, VecNormalize (from ppo.yml), eval and checkpoints."""
+    out = tmp_path_factory.mktemp("ppo")
+    argv = ["--algo", "ppo", "--env", ENV, "--out", str(out), "-n", "1024", "--n-envs", "2", "--eval-freq", "512",
+            "--eval-episodes", "2", "--eval-max-steps", "20", "--checkpoint-freq", "512",
+            "-params", "n_steps:256", "batch_size:128", "n_epochs:2", *TINY]  # fmt: skip
+    assert _run(argv) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def sac_run(tmp_path_factory) -> Path:
+    """SAC, 800 steps on sensor observations (env kwargs from the command line)."""
+    out = tmp_path_factory.mktemp("sac")
+    argv = ["--algo", "sac", "--env", ENV, "--env-kwargs", '{"obs_mode": "sensors"}', "--out", str(out), "-n", "800",
+            "--eval-freq", "0", "--checkpoint-freq", "0",
+            "-params", "learning_starts:400", "batch_size:32", "buffer_size:1000", *TINY]  # fmt: skip
+    assert _run(argv) == 0
+    return out
+
+
+def _episode(policy, steps: int = 40) -> int:
+    env = gym.make(policy.env_id, max_episode_steps=steps, **policy.env_kwargs)
+    obs, _ = env.reset(seed=3)
+    assert obs.shape == policy.observation_space.shape
+    for t in range(steps):
+        action, _ = policy.predict(obs)
+        assert action.shape == env.action_space.shape
+        assert np.all(action >= -1) and np.all(action <= 1)
+        obs, reward, terminated, truncated, _ = env.step(action)
+        assert np.isfinite(reward)
+        if terminated or truncated:
+            break
+    env.close()
+    return t + 1
+
+
+def test_ppo_smoke(ppo_run: Path) -> None:
+    for name in ("model.zip", "vecnormalize.pkl", "env.json", "best/model.zip", "best/vecnormalize.pkl",
+                 "eval/evaluations.npz", "checkpoints/model_1024_steps.zip"):  # fmt: skip
+        assert (ppo_run / name).is_file(), name
+    assert any((ppo_run / "tb").rglob("events.out.tfevents.*"))
+    info = json.loads((ppo_run / "env.json").read_text())
+    assert info["env_id"] == ENV and info["algo"] == "ppo" and info["env_kwargs"] == {}
+    assert info["hyperparams"]["n_envs"] == 2 and "--n-envs" in info["command"]
+    evals = np.load(ppo_run / "eval" / "evaluations.npz")
+    assert evals["results"].shape == (2, 2)  # 2 evaluations x 2 held-out-heading episodes
+    policy = load_policy(ppo_run)
+    assert policy.algo == "ppo" and policy.vec_normalize is not None
+    assert _episode(policy) > 0
+    assert _episode(load_policy(ppo_run / "best")) > 0
+
+
+def test_sac_smoke(sac_run: Path) -> None:
+    policy = load_policy(sac_run / "model.zip")
+    assert policy.algo == "sac" and policy.env_kwargs == {"obs_mode": "sensors"}
+    assert policy.observation_space.shape == (44,)
+    assert (sac_run / "vecnormalize.pkl").is_file()  # sac.yml: normalise observations, not rewards
+    assert policy.vec_normalize.norm_obs and not policy.vec_normalize.norm_reward
+    assert _episode(policy) > 0
+
+
+def test_vecnormalize_saved_and_applied(ppo_run: Path) -> None:
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    policy = load_policy(ppo_run)
+    stats = VecNormalize.load(str(ppo_run / "vecnormalize.pkl"), DummyVecEnv([lambda: rl.make_env(ENV)]))
+    assert stats.obs_rms.count > 1000 and np.any(np.abs(stats.obs_rms.mean) > 1e-3)
+    env = rl.make_env(ENV)
+    obs = np.stack([env.reset(seed=s)[0] for s in range(4)]).astype(np.float32)
+    normed = stats.normalize_obs(obs)
+    assert not np.allclose(normed, obs)
+    np.testing.assert_allclose(policy.normalize_obs(obs), normed, rtol=1e-5, atol=1e-6)
+    expected, _ = policy.model.predict(normed, deterministic=True)
+    actual, _ = policy.predict(obs)
+    np.testing.assert_allclose(actual, expected, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(policy.predict(obs[0])[0], expected[0], rtol=1e-5, atol=1e-6)  # a single observation
+    # without the statistics the network would act differently
+    assert not np.allclose(policy.model.predict(obs, deterministic=True)[0], expected)
+
+
+@pytest.mark.parametrize("algo", rl.ALGOS)
+@pytest.mark.parametrize("env_id", ["Tensegrity/SixBar-v0", "Tensegrity/SixBarPaired-v0"])
+def test_shipped_hyperparams_parse(algo: str, env_id: str) -> None:
+    hp = rl.load_hyperparams(algo, env_id)
+    assert hp["policy"] == "MlpPolicy" and int(hp["n_timesteps"]) >= 100_000 and hp["n_envs"] >= 1
+    kwargs = rl.algo_kwargs(hp, algo)
+    assert isinstance(kwargs["policy_kwargs"], dict) and kwargs["gamma"] < 1
+    assert rl.normalize_kwargs(hp) is not None
+
+
+def test_unknown_hyperparameter_errors(tmp_path: Path, capsys) -> None:
+    conf = tmp_path / "ppo.yml"
+    conf.write_text(f"{ENV}:\n  n_timesteps: 1000\n  policy: 'MlpPolicy'\n  learning_rat: 0.001\n")
+    with pytest.raises(ValueError, match="unknown hyper-parameter.*learning_rat"):
+        rl.load_hyperparams("ppo", ENV, conf)
+    with pytest.raises(SystemExit) as exc:
+        _run(["--algo", "ppo", "-conf", str(conf)])
+    assert exc.value.code == 2 and "learning_rat" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:  # the same check applies to command-line overrides
+        _run(["--algo", "sac", "-params", "n_epochs:3"])
+    assert exc.value.code == 2 and "n_epochs" in capsys.readouterr().err
+
+
+def test_init_from_bc_fails_clearly(tmp_path: Path, capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        _run(["--init-from-bc", str(tmp_path / "bc.pt")])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2
+    assert f"behaviour cloning checkpoints arrive with the imitation-learning issue; no BC policy at {tmp_path}" in err
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--env", "Tensegrity/NoSuchRobot-v0"], "unknown env id"),
+        (["--env-kwargs", "{obs_mode: sensors}"], "not valid JSON"),
+        (["--env-kwargs", "[1, 2]"], "JSON object"),
+        (["--env-kwargs", '{"obs_mode": "pixels"}'], "obs_mode"),
+        (["--algo", "td3"], "invalid choice"),
+        (["-params", "n_steps=64"], "key:value"),
+        (["--timesteps", "-5"], "positive integer"),
+        (["--env", "Tensegrity/CenterPayload-v0"], "pass --timesteps"),  # no YAML entry for it
+    ],
+)
+def test_bad_arguments_exit_2(argv: list[str], message: str, capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        _run(argv)
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_help_runs_as_a_module() -> None:
+    proc = subprocess.run([sys.executable, "-m", "training.rl", "--help"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and "--init-from-bc" in proc.stdout
+
+
+def test_eval_env_cycles_held_out_headings() -> None:
+    env = rl.HeadingCycle(rl.make_env(ENV))
+    seen = []
+    for _ in range(len(rl.EVAL_HEADINGS) + 1):
+        env.reset(seed=0)
+        seen.append(env.unwrapped.task.heading)
+    assert seen == [*rl.EVAL_HEADINGS, rl.EVAL_HEADINGS[0]]
+    assert all(not math.isclose(h % (math.pi / 2), 0.0, abs_tol=1e-9) for h in rl.EVAL_HEADINGS)
+
+
+def test_progress_bar_needs_rich(monkeypatch) -> None:
+    monkeypatch.setitem(sys.modules, "rich", None)  # import rich -> ImportError
+    assert rl._progress_bar_available() is False
+
+
+def test_load_policy_errors(tmp_path: Path, ppo_run: Path) -> None:
+    with pytest.raises(FileNotFoundError, match="no run folder"):
+        load_policy(tmp_path / "missing")
+    with pytest.raises(FileNotFoundError, match="model.zip is missing"):
+        load_policy(tmp_path)
+    (tmp_path / "model.zip").write_bytes((ppo_run / "model.zip").read_bytes())
+    with pytest.raises(FileNotFoundError, match="env.json is missing"):
+        load_policy(tmp_path)
+    (tmp_path / "env.json").write_text(json.dumps({"env_id": ENV, "env_kwargs": {}, "algo": "ddpg"}))
+    with pytest.raises(ValueError, match="unknown algo"):
+        load_policy(tmp_path)
+    (tmp_path / "env.json").write_text("{not json")
+    with pytest.raises(ValueError, match="not valid JSON"):
+        load_policy(tmp_path)

@@ -1,0 +1,355 @@
+"""Train a PPO or SAC baseline (Stable-Baselines3) on a tensegrity-gym environment.
+
+    python -m training.rl --algo ppo --env Tensegrity/SixBar-v0 --out outputs/rl/ppo_sixbar
+    python -m training.rl --algo sac --env Tensegrity/SixBarPaired-v0 --env-kwargs '{"obs_mode": "sensors"}'
+
+Read top to bottom: hyper-parameters (rl-zoo3 YAML) -> vectorised envs (+ VecNormalize) -> a
+held-out-heading eval env -> callbacks (eval, checkpoints) -> ``learn`` -> save the run folder:
+
+    OUT/model.zip          the SB3 model
+    OUT/vecnormalize.pkl   observation/reward statistics (only with ``normalize``)
+    OUT/env.json           env_id, env_kwargs, algo, hyper-parameters and the command line
+    OUT/best/              the same three files for the best evaluation so far
+    OUT/checkpoints/       periodic checkpoints; OUT/eval/evaluations.npz; OUT/tb/ TensorBoard logs
+
+``training.policies.load_policy(OUT)`` loads a run folder back as a policy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import functools
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+
+HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
+ALGOS = ("ppo", "sac")
+
+# Held-out evaluation headings (rad). Training draws headings uniformly in [-pi, pi) per episode;
+# evaluation cycles through these four diagonals, one per episode.
+EVAL_HEADINGS = (math.pi / 4, 3 * math.pi / 4, -3 * math.pi / 4, -math.pi / 4)
+
+# --- hyper-parameters --------------------------------------------------------------------------
+
+# Keys that this script handles itself (same meaning as in rl-zoo3) ...
+ZOO_KEYS = {"n_timesteps", "policy", "n_envs", "normalize", "policy_kwargs", "env_kwargs"}
+# ... and keys passed on to the algorithm's constructor.
+ALGO_KEYS = {
+    "ppo": {"learning_rate", "n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range",
+            "clip_range_vf", "normalize_advantage", "ent_coef", "vf_coef", "max_grad_norm", "use_sde",
+            "sde_sample_freq", "target_kl"},
+    "sac": {"learning_rate", "buffer_size", "learning_starts", "batch_size", "tau", "gamma", "train_freq",
+            "gradient_steps", "ent_coef", "target_update_interval", "target_entropy", "use_sde",
+            "sde_sample_freq", "use_sde_at_warmup", "optimize_memory_usage"},
+}  # fmt: skip
+SCHEDULE_KEYS = {"learning_rate", "clip_range", "clip_range_vf"}  # "lin_3e-4" = linear decay to 0
+
+
+def read_hyperparams_file(path: str | Path) -> dict[str, dict[str, Any]]:
+    """All entries of an rl-zoo3 hyper-parameter YAML file, keyed by env id."""
+    import yaml
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no hyper-parameter file at {path}")
+    data = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
+        raise ValueError(f"{path}: expected a mapping of env id -> mapping of hyper-parameters")
+    return data
+
+
+def check_hyperparams(hp: dict[str, Any], algo: str, where: str) -> dict[str, Any]:
+    """Reject keys this script does not support (rather than silently ignoring them)."""
+    unknown = sorted(set(hp) - ZOO_KEYS - ALGO_KEYS[algo])
+    if unknown:
+        allowed = ", ".join(sorted(ZOO_KEYS | ALGO_KEYS[algo]))
+        raise ValueError(f"{where}: unknown hyper-parameter(s) {', '.join(unknown)} for {algo}; supported: {allowed}")
+    return hp
+
+
+def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None) -> dict[str, Any]:
+    """The checked entry for ``env_id`` in ``path`` (default ``training/hyperparams/{algo}.yml``).
+
+    An env without an entry gets ``{}`` (SB3 defaults; ``--timesteps`` then required)."""
+    path = Path(path) if path else HYPERPARAMS_DIR / f"{algo}.yml"
+    data = read_hyperparams_file(path)
+    for where, hp in data.items():
+        check_hyperparams(hp, algo, f"{path} [{where}]")
+    return dict(data.get(env_id, {}))
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """``key:value`` pairs, as rl-zoo3's ``--hyperparams`` (values parsed as YAML scalars)."""
+    import yaml
+
+    out = {}
+    for item in items:
+        key, sep, value = item.partition(":")
+        if not sep or not key:
+            raise ValueError(f"hyper-parameter override must be key:value, got {item!r}")
+        out[key.strip()] = yaml.safe_load(value) if value.strip() else None
+    return out
+
+
+def _eval_kwargs(text: str, what: str) -> dict[str, Any]:
+    """rl-zoo3 writes ``policy_kwargs`` as a Python expression, e.g. ``dict(net_arch=[64, 64])``."""
+    import torch.nn as nn
+
+    try:
+        value = eval(text, {"__builtins__": {}}, {"dict": dict, "nn": nn, "True": True, "False": False})
+    except Exception as exc:
+        raise ValueError(f"cannot evaluate {what} {text!r}: {exc}") from exc
+    if not isinstance(value, dict):
+        raise ValueError(f"{what} must evaluate to a dict, got {text!r}")
+    return value
+
+
+def algo_kwargs(hp: dict[str, Any], algo: str) -> dict[str, Any]:
+    """Constructor kwargs for the SB3 algorithm: schedules and ``policy_kwargs`` turned into objects."""
+    from stable_baselines3.common.utils import LinearSchedule
+
+    kwargs = {k: v for k, v in hp.items() if k in ALGO_KEYS[algo]}
+    for key in SCHEDULE_KEYS & kwargs.keys():
+        if isinstance(kwargs[key], str):
+            kind, _, value = kwargs[key].partition("_")
+            if kind != "lin":
+                raise ValueError(f"{key}: only 'lin_<value>' schedules are supported, got {kwargs[key]!r}")
+            kwargs[key] = LinearSchedule(float(value), 0.0, 1.0)
+    if isinstance(kwargs.get("train_freq"), list):
+        kwargs["train_freq"] = tuple(kwargs["train_freq"])
+    if "policy_kwargs" in hp:
+        pk = hp["policy_kwargs"]
+        kwargs["policy_kwargs"] = _eval_kwargs(pk, "policy_kwargs") if isinstance(pk, str) else dict(pk)
+    return kwargs
+
+
+def normalize_kwargs(hp: dict[str, Any]) -> dict[str, Any] | None:
+    """VecNormalize kwargs from ``normalize`` (bool, or a dict / dict string as in rl-zoo3), or None."""
+    value = hp.get("normalize", False)
+    if isinstance(value, str):
+        try:
+            value = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            value = _eval_kwargs(value, "normalize")
+    if value is False or value is None:
+        return None
+    kwargs = {} if value is True else dict(value)
+    if "gamma" in hp:
+        kwargs["gamma"] = hp["gamma"]
+    return kwargs
+
+
+# --- environments ------------------------------------------------------------------------------
+
+
+def make_env(env_id: str, **kwargs: Any) -> gym.Env:
+    """``gym.make`` after registering the envs (a module-level function: picklable for subprocesses)."""
+    import tensegrity_gym  # noqa: F401
+
+    return gym.make(env_id, **kwargs)
+
+
+class HeadingCycle(gym.Wrapper):
+    """Each reset commands the next heading of ``headings`` (held-out evaluation headings)."""
+
+    def __init__(self, env: gym.Env, headings: tuple[float, ...] = EVAL_HEADINGS) -> None:
+        super().__init__(env)
+        self.headings, self._next = tuple(headings), 0
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        heading = self.headings[self._next % len(self.headings)]
+        self._next += 1
+        return self.env.reset(seed=seed, options={**(options or {}), "heading": heading})
+
+
+# --- command line ------------------------------------------------------------------------------
+
+
+def _json_dict(text: str) -> dict[str, Any]:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"not valid JSON ({exc}): {text!r}") from exc
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"must be a JSON object like '{{\"obs_mode\": \"sensors\"}}', got {text!r}")
+    return value
+
+
+def _env_id(text: str) -> str:
+    import tensegrity_gym  # noqa: F401
+
+    if text not in gym.registry:
+        ours = ", ".join(tensegrity_gym.ENV_IDS)
+        raise argparse.ArgumentTypeError(f"unknown env id {text!r} (tensegrity-gym registers: {ours})")
+    return text
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(float(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return value
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    """The ``train-rl`` arguments (pass a subparser to add them to another CLI)."""
+    p = parser or argparse.ArgumentParser(prog="python -m training.rl", description=__doc__.split("\n")[0])
+    p.add_argument("--algo", default="ppo", choices=ALGOS, help="SB3 algorithm (default ppo)")
+    p.add_argument("--env", type=_env_id, default="Tensegrity/SixBar-v0", help="registered env id")
+    p.add_argument("--env-kwargs", type=_json_dict, default=None,
+                   help="JSON object of env kwargs, e.g. '{\"obs_mode\": \"sensors\"}' (replaces the YAML env_kwargs)")
+    p.add_argument("-conf", "--conf-file", default=None,
+                   help="rl-zoo3 hyper-parameter YAML (default training/hyperparams/ALGO.yml)")
+    p.add_argument("-params", "--hyperparams", nargs="+", default=[], metavar="KEY:VALUE",
+                   help="override hyper-parameters, e.g. n_steps:256 'policy_kwargs:dict(net_arch=[64])'")
+    p.add_argument("-n", "--timesteps", type=_positive_int, default=None, help="override n_timesteps")
+    p.add_argument("--n-envs", type=_positive_int, default=None, help="override n_envs (SubprocVecEnv when > 1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the model and the envs (default 0)")
+    p.add_argument("--out", default=None, help="run folder (default outputs/rl/ALGO_ENV_seedSEED)")
+    p.add_argument("--eval-freq", type=int, default=50_000,
+                   help="evaluate every this many timesteps, 0 or less to disable (default 50000)")
+    p.add_argument("--eval-episodes", type=_positive_int, default=len(EVAL_HEADINGS),
+                   help=f"episodes per evaluation, cycling through {len(EVAL_HEADINGS)} held-out headings")
+    p.add_argument("--eval-max-steps", type=_positive_int, default=None, help="cut evaluation episodes to this length")
+    p.add_argument("--checkpoint-freq", type=int, default=100_000,
+                   help="checkpoint every this many timesteps, 0 or less to disable (default 100000)")
+    p.add_argument("--device", default="auto", help="torch device (default auto)")
+    p.add_argument("--no-progress-bar", action="store_true", help="no tqdm/rich progress bar")
+    p.add_argument("--init-from-bc", metavar="PATH", default=None, help="start from a behaviour-cloning policy")
+    p.add_argument("--verbose", type=int, default=1, help="SB3 verbosity (default 1)")
+    return p  # fmt: skip
+
+
+def _progress_bar_available() -> bool:
+    try:
+        import rich  # noqa: F401
+        import tqdm  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
+    """Hyper-parameters from the YAML, the overrides and the command line (raises ValueError)."""
+    where = args.conf_file or str(HYPERPARAMS_DIR / f"{args.algo}.yml")
+    hp = load_hyperparams(args.algo, args.env, args.conf_file)
+    hp.update(check_hyperparams(parse_overrides(args.hyperparams), args.algo, "--hyperparams"))
+    if args.timesteps is not None:
+        hp["n_timesteps"] = args.timesteps
+    if args.n_envs is not None:
+        hp["n_envs"] = args.n_envs
+    if args.env_kwargs is not None:
+        hp["env_kwargs"] = args.env_kwargs
+    if "n_timesteps" not in hp:
+        raise ValueError(f"no n_timesteps for {args.env} in {where}: pass --timesteps")
+    hp["n_timesteps"] = int(hp["n_timesteps"])
+    hp.setdefault("policy", "MlpPolicy")
+    hp.setdefault("n_envs", 1)
+    if not isinstance(hp.get("env_kwargs", {}), dict):
+        raise ValueError(f"env_kwargs must be a mapping, got {hp['env_kwargs']!r}")
+    return hp
+
+
+def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> Path:
+    """Build the envs, the model and the callbacks from ``hp``; learn; save the run folder."""
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+
+    out = Path(args.out or f"outputs/rl/{args.algo}_{args.env.split('/')[-1]}_seed{args.seed}")
+    out.mkdir(parents=True, exist_ok=True)
+    env_kwargs = dict(hp.get("env_kwargs", {}))
+    n_envs = int(hp["n_envs"])
+
+    # Training envs draw a random heading every episode; the eval env cycles through held-out ones.
+    env = make_vec_env(functools.partial(make_env, args.env), n_envs=n_envs, seed=args.seed, env_kwargs=env_kwargs,
+                       vec_env_cls=SubprocVecEnv if n_envs > 1 else DummyVecEnv)  # fmt: skip
+    eval_kwargs = {**env_kwargs, **({"max_episode_steps": args.eval_max_steps} if args.eval_max_steps else {})}
+    eval_env = make_vec_env(functools.partial(make_env, args.env), n_envs=1, seed=args.seed + 10_000,
+                            env_kwargs=eval_kwargs, wrapper_class=HeadingCycle)  # fmt: skip
+    norm = normalize_kwargs(hp)
+    if norm is not None:  # the eval env uses the training statistics (EvalCallback syncs them), raw rewards
+        env = VecNormalize(env, **norm)
+        eval_env = VecNormalize(eval_env, **{**norm, "training": False, "norm_reward": False})
+
+    info = {"env_id": args.env, "env_kwargs": env_kwargs, "algo": args.algo, "seed": args.seed,
+            "hyperparams": hp, "command": command}  # fmt: skip
+
+    def save_run(folder: Path, model: Any) -> None:
+        folder.mkdir(parents=True, exist_ok=True)
+        model.save(folder / "model.zip")
+        if isinstance(model.get_env(), VecNormalize):
+            model.get_env().save(str(folder / "vecnormalize.pkl"))
+        (folder / "env.json").write_text(json.dumps(info, indent=2, default=str))
+
+    class SaveBest(BaseCallback):
+        """On a new best evaluation, write a loadable run folder to OUT/best."""
+
+        def _on_step(self) -> bool:
+            save_run(out / "best", self.model)
+            return True
+
+    algo_cls = {"ppo": PPO, "sac": SAC}[args.algo]
+    model = algo_cls(hp["policy"], env, seed=args.seed, tensorboard_log=str(out / "tb"), verbose=args.verbose,
+                     device=args.device, **algo_kwargs(hp, args.algo))  # fmt: skip
+
+    # Frequencies are in timesteps; SB3 callbacks count vectorised steps (n_envs timesteps each).
+    callbacks: list[BaseCallback] = []
+    if args.eval_freq > 0:
+        eval_freq = max(args.eval_freq // n_envs, 1)
+        evaluate = EvalCallback(eval_env, n_eval_episodes=args.eval_episodes, eval_freq=eval_freq,
+                                log_path=str(out / "eval"), callback_on_new_best=SaveBest(), verbose=args.verbose)
+        callbacks.append(evaluate)
+    if args.checkpoint_freq > 0:
+        save_freq = max(args.checkpoint_freq // n_envs, 1)
+        callbacks.append(CheckpointCallback(save_freq, str(out / "checkpoints"), "model", save_vecnormalize=True))
+
+    progress_bar = not args.no_progress_bar and _progress_bar_available()
+    if not args.no_progress_bar and not progress_bar:
+        print("progress bar off: it needs tqdm and rich (pip install rich)", file=sys.stderr)
+    model.learn(hp["n_timesteps"], callback=callbacks, progress_bar=progress_bar, tb_log_name=args.algo)
+    save_run(out, model)
+    env.close()
+    eval_env.close()
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``python -m training.rl`` and ``tensegrity-gym train-rl``."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    return run(args, parser, argv)
+
+
+def run(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: list[str] | None = None) -> int:
+    """Validate the parsed ``args`` (errors exit 2 through ``parser.error``), then train."""
+    if args.init_from_bc is not None:
+        parser.error(f"behaviour cloning checkpoints arrive with the imitation-learning issue; "
+                     f"no BC policy at {args.init_from_bc}")  # fmt: skip
+    try:
+        hp = resolve_config(args)
+        make_env(args.env, **hp.get("env_kwargs", {})).close()  # bad env kwargs fail here, not mid-run
+    except (ValueError, TypeError, FileNotFoundError) as exc:
+        parser.error(str(exc))
+    if argv is None:  # as typed: "python -m training.rl ..." or "tensegrity-gym train-rl ..."
+        as_module = Path(sys.argv[0]).resolve() == Path(__file__).resolve()
+        command = [*(["python", "-m", "training.rl"] if as_module else sys.argv[:1]), *sys.argv[1:]]
+    else:
+        command = [*parser.prog.split(), *argv]
+    out = train(args, hp, command)
+    print(f"wrote {out / 'model.zip'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
