@@ -26,7 +26,8 @@ def _plot_track(record, path: Path, title: str, dt: float, rest_height: float) -
     reach = max(0.3, float(np.linalg.norm(com[-1, :2] - com[0, :2])))
     end = com[0, :2] + reach * cmd
     ax.plot([com[0, 0], end[0]], [com[0, 1], end[1]], "--", color="tab:blue", label="command")
-    ax.set(xlabel="x (m)", ylabel="y (m)", title=title, aspect="equal")
+    ax.set(xlabel="x (m)", ylabel="y (m)", title=title)
+    ax.set_aspect("equal", adjustable="datalim")
     ax.legend(loc="best")
     ax.grid(alpha=0.3)
     t = np.arange(len(record.com_height)) * dt
