@@ -19,9 +19,15 @@ from .costs import RollingCost, RollingWeights
 from .ilqr import ILQR, shift, shift_jacobians
 
 MODELS = ("mujoco", "point_mass")
-# The payload's inner cables must move far from neutral to shift the centre of mass: a lighter
-# shape penalty (measured at 45 deg: 12.9 cm/s with 0.5, 1.7 cm/s with 2.0).
-VARIANT_WEIGHTS = {"center_payload": RollingWeights(shape=0.5)}
+# Per-variant defaults, from short sweeps (6 s runs, preset 4.3):
+# - centre payload: the inner cables must move far from neutral to shift the centre of mass, so
+#   a lighter shape penalty (at 45 deg: 12.9 cm/s with 0.5, 1.7 cm/s with 2.0);
+# - 6 motors: a tip needs a longer plan (at 0 deg: 23.3 cm/s with 20 knots and shape 2, 12.3
+#   with the 10-knot, shape-5 defaults).
+VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
+    "center_payload": {"weights": RollingWeights(shape=0.5)},
+    "six_bar_underactuated": {"weights": RollingWeights(shape=2.0), "horizon": 20},
+}
 # Small dense products (~100 x 100) run 3-15x slower with a threaded BLAS on a busy machine.
 _BLAS = ThreadpoolController()
 
@@ -43,11 +49,12 @@ class ILQRExpert:
     Args:
         env: a ``Tensegrity/*`` env (wrapped or not).
         model: ``"mujoco"`` (the env's own physics: no model mismatch) or ``"point_mass"``.
-        horizon: knots of one control step each (10 ms by default).
+        horizon: knots of one control step each (10 ms by default); default 10, or the variant's
+            entry in ``VARIANT_DEFAULTS``.
         iterations: iLQR iterations per control update (warm-started from the shifted plan).
         min_height_ratio: CoM height, as a fraction of the settled rest height, below which the
             cost penalises (keeps the robot rolling rather than crawling).
-        weights: cost weights (see :class:`experts.costs.RollingWeights`).
+        weights: cost weights (see :class:`experts.costs.RollingWeights`); default as ``horizon``.
         reuse_jacobians: re-use the Jacobians of the shifted plan and linearise only the newest knot.
         input_change_weight: thesis 4.7.3 penalty on successive input changes (None: off).
     """
@@ -56,7 +63,7 @@ class ILQRExpert:
         self,
         env: gym.Env,
         model: str = "point_mass",
-        horizon: int = 10,
+        horizon: int | None = None,
         iterations: int = 1,
         min_height_ratio: float = 0.9,
         weights: RollingWeights | None = None,
@@ -64,13 +71,15 @@ class ILQRExpert:
         input_change_weight: float | None = None,
         model_kwargs: dict[str, Any] | None = None,
     ) -> None:
+        u = env.unwrapped
+        defaults = VARIANT_DEFAULTS.get(u.topology.name, {})
+        horizon = defaults.get("horizon", 10) if horizon is None else horizon
+        weights = weights or defaults.get("weights", RollingWeights())
         if horizon < 1 or iterations < 1:
             raise ValueError(f"horizon and iterations must be >= 1, got {horizon} and {iterations}")
         self.env = env
-        u = env.unwrapped
         self.model = make_model(model, env, **(model_kwargs or {}))
         neutral = u.rest.rest_lengths[u.topology.actuated_cables]
-        weights = weights or VARIANT_WEIGHTS.get(u.topology.name, RollingWeights())
         self.cost = RollingCost(self.model, neutral, min_height_ratio * u.rest_com_height, weights)
         self.solver = ILQR(self.model, self.cost, horizon, max_iter=iterations, input_change_weight=input_change_weight)
         self.reuse_jacobians = reuse_jacobians
