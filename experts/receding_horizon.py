@@ -26,7 +26,7 @@ MODELS = ("mujoco", "point_mass")
 #   with the 10-knot, shape-5 defaults).
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
     "center_payload": {"weights": RollingWeights(shape=0.5)},
-    "six_bar_underactuated": {"weights": RollingWeights(shape=2.0), "horizon": 20},
+    "six_bar_underactuated": {"weights": RollingWeights(shape=2.0), "horizon": 20, "min_height_ratio": 0.95},
 }
 # Small dense products (~100 x 100) run 3-15x slower with a threaded BLAS on a busy machine.
 _BLAS = ThreadpoolController()
@@ -53,7 +53,8 @@ class ILQRExpert:
             entry in ``VARIANT_DEFAULTS``.
         iterations: iLQR iterations per control update (warm-started from the shifted plan).
         min_height_ratio: CoM height, as a fraction of the settled rest height, below which the
-            cost penalises (keeps the robot rolling rather than crawling).
+            cost penalises (keeps the robot rolling rather than crawling); default 0.9, or the
+            variant's entry in ``VARIANT_DEFAULTS``.
         weights: cost weights (see :class:`experts.costs.RollingWeights`); default as ``horizon``.
         reuse_jacobians: re-use the Jacobians of the shifted plan and linearise only the newest knot.
         input_change_weight: thesis 4.7.3 penalty on successive input changes (None: off).
@@ -65,7 +66,7 @@ class ILQRExpert:
         model: str = "point_mass",
         horizon: int | None = None,
         iterations: int = 1,
-        min_height_ratio: float = 0.9,
+        min_height_ratio: float | None = None,
         weights: RollingWeights | None = None,
         reuse_jacobians: bool = True,
         input_change_weight: float | None = None,
@@ -75,6 +76,7 @@ class ILQRExpert:
         defaults = VARIANT_DEFAULTS.get(u.topology.name, {})
         horizon = defaults.get("horizon", 10) if horizon is None else horizon
         weights = weights or defaults.get("weights", RollingWeights())
+        min_height_ratio = defaults.get("min_height_ratio", 0.9) if min_height_ratio is None else min_height_ratio
         if horizon < 1 or iterations < 1:
             raise ValueError(f"horizon and iterations must be >= 1, got {horizon} and {iterations}")
         self.env = env
