@@ -178,7 +178,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self._dt = self.dt
         # Views into MjData (MuJoCo updates them in place; cached to keep step() lean).
         self._com, self._qvel, self._act = self.data.subtree_com[0], self.data.qvel, self.data.act
-        self._linear_velocity = self.data.qvel.reshape(-1, 6)[:, :3]  # free-body linear velocities
+        self._speed = np.zeros(self.model.nv)
         self._warnings = self.data.warning.number
         w = mujoco.mjtWarning
         self._bad_warnings = (int(w.mjWARN_BADQPOS), int(w.mjWARN_BADQVEL), int(w.mjWARN_BADQACC))
@@ -331,7 +331,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         # velocities are left out: a thin rod may legitimately spin fast about its own axis.
         w, (i, j, k) = self._warnings, self._bad_warnings
         bad = int(w[i]) + int(w[j]) + int(w[k])
-        diverged = bad > self._bad_count or not float(np.abs(self._linear_velocity).max()) <= MAX_SPEED
+        speed = np.abs(self._qvel, out=self._speed).reshape(-1, 6)[:, :3].max()  # free-body linear velocities
+        diverged = bad > self._bad_count or not float(speed) <= MAX_SPEED
         self._bad_count = bad
         if diverged:  # the last finite observation and read-outs, flagged
             zero = {"reward_forward": 0.0, "reward_shape": 0.0, "reward_ctrl": 0.0, "reward_survive": 0.0}
