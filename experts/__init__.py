@@ -16,6 +16,15 @@ EXPERTS = ("ilqr", "mpc", "gait")
 
 def make(name: str, env: Any, **kwargs: Any) -> Any:
     """The expert called ``name`` for ``env``; ``kwargs`` go to its constructor."""
+    try:
+        return _make(name, env, **kwargs)
+    except ModuleNotFoundError as e:
+        raise ModuleNotFoundError(
+            f"the {name!r} expert needs {e.name!r}: pip install 'tensegrity-gym[experts]'"
+        ) from e
+
+
+def _make(name: str, env: Any, **kwargs: Any) -> Any:
     if name == "ilqr":
         from .receding_horizon import ILQRExpert
 
