@@ -33,6 +33,10 @@ deviations of the actuated cables from neutral (A, m), command (2): 44 values fo
 ``shape_cost = shape_cost_weight * mean |rest - neutral rest|`` over actuated cables (m; the
 thesis's L1 "stay spherical" term, eq. 4.4a) and ``ctrl_cost = ctrl_cost_weight * mean(action^2)``.
 
+The default ``healthy_reward`` (0.5) outweighs the shape and control costs of a wandering policy:
+with 0.05, PPO learned to fall early (mean episode length 343 -> 202 steps over 360k steps),
+with 0.5 it kept episodes at 350-480 steps over the same budget.
+
 ## Episode end
 Terminates when unhealthy (centre-of-mass height above the ground outside
 ``healthy_com_height_range`` times the settled rest height) if ``terminate_when_unhealthy``, when
@@ -95,7 +99,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         forward_reward_weight: float = 1.0,
         shape_cost_weight: float = 1.0,
         ctrl_cost_weight: float = 0.01,
-        healthy_reward: float = 0.05,
+        healthy_reward: float = 0.5,
         terminate_when_unhealthy: bool = True,
         healthy_com_height_range: tuple[float, float] = (0.75, 2.0),
         reset_noise_scale: float = 0.0,
