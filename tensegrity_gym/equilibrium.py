@@ -17,8 +17,9 @@ from functools import lru_cache
 import mujoco
 import numpy as np
 
-from .mjcf import BUILD_HEIGHT, build_model, neutral_rest_lengths
+from .mjcf import build_model, cable_stiffness, neutral_rest_lengths
 from .params import Params
+from .physics import TensegrityPhysics
 from .topology import Topology, make_topology
 
 
@@ -43,16 +44,13 @@ class RestStates:
     shape: np.ndarray
 
 
-def _node_sites(model: mujoco.MjModel, n_nodes: int) -> np.ndarray:
-    return np.array([model.site(f"n{i + 1}").id for i in range(n_nodes)])
-
-
-def _settle(model: mujoco.MjModel, data: mujoco.MjData, max_steps: int, tol: float = 1e-10) -> int:
+def _settle(physics: TensegrityPhysics, max_steps: int, tol: float = 1e-10) -> int:
     """Step with kinetic-energy damping until a kinetic-energy peak falls below ``tol`` (J)."""
+    model, data = physics.model, physics.data
     prev_ke, rising = 0.0, False
     for step in range(max_steps):
         mujoco.mj_step(model, data)
-        ke = 0.5 * float(data.qvel @ _mass_times(model, data, data.qvel))
+        ke = physics.kinetic_energy()
         if ke < prev_ke and rising:  # a peak: remove all kinetic energy
             if prev_ke < tol:
                 return step
@@ -61,12 +59,6 @@ def _settle(model: mujoco.MjModel, data: mujoco.MjData, max_steps: int, tol: flo
         rising = ke > prev_ke
         prev_ke = ke
     raise RuntimeError(f"tensegrity did not settle within {max_steps} steps (kinetic energy {prev_ke:.3g} J)")
-
-
-def _mass_times(model: mujoco.MjModel, data: mujoco.MjData, v: np.ndarray) -> np.ndarray:
-    out = np.zeros(model.nv)
-    mujoco.mj_mulM(model, data, out, v)
-    return out
 
 
 def _rotation_to(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -98,11 +90,10 @@ def compute_rest_states(topology: Topology, params: Params, timestep: float = 0.
     """Settle ``topology`` with ``params`` (see module docstring). Takes well under a second."""
     model = build_model(topology, params, timestep=timestep)
     data = mujoco.MjData(model)
-    sites = _node_sites(model, topology.n_nodes)
+    physics = TensegrityPhysics(model, data, topology)
     act_cables = topology.actuated_cables
     passive = np.setdiff1d(np.arange(topology.n_cables), act_cables)
-    k = model.actuator_gainprm[:, 0].copy()
-    k[passive] = -model.actuator_biasprm[passive, 1]
+    k = cable_stiffness(topology, params)
     target = neutral_rest_lengths(topology, params)
 
     # 1. Zero-gravity shape, rest lengths ramped over 0.2 s.
@@ -120,10 +111,10 @@ def compute_rest_states(topology: Topology, params: Params, timestep: float = 0.
         data.qvel[:] = 0.0
     model.actuator_biasprm[:] = biasprm
     data.act[:] = target[act_cables]
-    _settle(model, data, max_steps=50000)
+    _settle(physics, max_steps=50000)
     mujoco.mj_forward(model, data)
-    center = data.subtree_com[0].copy()
-    shape = data.site_xpos[sites] - center
+    center = physics.com()
+    shape = physics.node_positions() - center
     zero_g_qpos = data.qpos.copy()
 
     # 2. Rest on every closed face under gravity.
@@ -140,9 +131,9 @@ def compute_rest_states(topology: Topology, params: Params, timestep: float = 0.
         mujoco.mj_resetData(model, data)
         data.qpos[:] = transform_free_bodies(model, zero_g_qpos, rot, center, shift)
         data.act[:] = target[act_cables]
-        _settle(model, data, max_steps=50000)
+        _settle(physics, max_steps=50000)
         mujoco.mj_forward(model, data)
-        com = data.subtree_com[0].copy()
+        com = physics.com()
         q = transform_free_bodies(model, data.qpos, np.eye(3), np.zeros(3), np.array([-com[0], -com[1], 0.0]))
         qpos.append(q)
         heights.append(com[2])
@@ -163,4 +154,4 @@ def rest_states(variant: str, params: Params, timestep: float = 0.002, rod_bend_
     return compute_rest_states(make_topology(variant, **kwargs), params, timestep)
 
 
-__all__ = ["RestStates", "compute_rest_states", "rest_states", "transform_free_bodies", "BUILD_HEIGHT"]
+__all__ = ["RestStates", "compute_rest_states", "rest_states", "transform_free_bodies"]

@@ -94,13 +94,16 @@ class TensegrityPhysics:
         stretch = np.maximum(self.data.ten_length - self.rest_lengths(), 0.0)
         return float(0.5 * self.stiffness @ stretch**2)
 
+    def kinetic_energy(self) -> float:
+        """Kinetic energy (J) of all bodies, from the mass matrix of the last kinematics pass."""
+        mv = np.zeros(self.model.nv)
+        mujoco.mj_mulM(self.model, self.data, mv, self.data.qvel)
+        return 0.5 * float(self.data.qvel @ mv)
+
     def mechanical_energy(self) -> float:
         """Kinetic + gravitational + cable elastic energy (J)."""
-        m = np.zeros(self.model.nv)
-        mujoco.mj_mulM(self.model, self.data, m, self.data.qvel)
-        kinetic = 0.5 * float(self.data.qvel @ m)
         potential = -float(self.body_mass @ self.data.xipos[self.bodies] @ self.model.opt.gravity)
-        return kinetic + potential + self.cable_energy()
+        return self.kinetic_energy() + potential + self.cable_energy()
 
     # --- contacts -------------------------------------------------------------------------
     def ground_penetration(self) -> float:
@@ -137,7 +140,3 @@ class TensegrityPhysics:
         p = self.node_positions()
         near = np.linalg.norm(p[None, :, :] - points[:, None, :], axis=2).argmin(axis=1)
         return np.unique(near)
-
-    def is_finite(self) -> bool:
-        d = self.data
-        return bool(np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all() and np.isfinite(d.act).all())

@@ -17,17 +17,13 @@ def input_bounds(
         (M,) lower and upper motor bounds.
     """
     u_lo, u_hi = -np.ones(actuation.shape[1]), np.ones(actuation.shape[1])
-    for cable in np.flatnonzero(rest >= hi - tol):  # may only shorten: sign(a) * u <= 0
-        motor = np.flatnonzero(actuation[cable])
-        for m in motor:
-            if actuation[cable, m] > 0:
-                u_hi[m] = 0.0
-            else:
-                u_lo[m] = 0.0
-    for cable in np.flatnonzero(rest <= lo + tol):  # may only lengthen
+    # side +1: at the upper bound, the cable may only shorten; -1: at the lower, only lengthen.
+    at_bound = [(c, 1.0) for c in np.flatnonzero(rest >= hi - tol)]
+    at_bound += [(c, -1.0) for c in np.flatnonzero(rest <= lo + tol)]
+    for cable, side in at_bound:
         for m in np.flatnonzero(actuation[cable]):
-            if actuation[cable, m] > 0:
-                u_lo[m] = 0.0
-            else:
+            if side * actuation[cable, m] > 0:  # a positive input would push it past its bound
                 u_hi[m] = 0.0
+            else:
+                u_lo[m] = 0.0
     return u_lo, u_hi

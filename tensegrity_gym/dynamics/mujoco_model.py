@@ -38,7 +38,6 @@ class MujocoModel:
         self.ctrl_map[actuated] = self.topology.actuation[actuated] * u.params.max_cable_speed
         self.rest_lo, self.rest_hi = m.actuator_actrange[actuated].T
         self.fd_eps, self.centered = fd_eps, centered
-        self._mass = float(m.body_subtreemass[0])
 
     # --- state ------------------------------------------------------------------------------
     def state_from_env(self, env: gym.Env) -> np.ndarray:

@@ -248,7 +248,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         # Rough: lift the resting robot just clear of the highest ground below its nodes.
         self.data.qpos[:] = qpos
         mujoco.mj_kinematics(self.model, self.data)
-        nodes = self.data.site_xpos[[self.model.site(f"n{i + 1}").id for i in range(self.topology.n_nodes)]]
+        nodes = self.physics.node_positions()
         lift = max(self.terrain.height_at(x, y) - z for x, y, z in nodes) + 2e-3
         return transform_free_bodies(self.model, qpos, np.eye(3), np.zeros(3), np.array([0.0, 0.0, max(lift, 0.0)]))
 
