@@ -54,7 +54,7 @@ def _write_video(frames: list[np.ndarray], path: Path, fps: int) -> Path:
 
 
 def _roll(args: argparse.Namespace, render_every: int = 0):
-    """Build the env and the controller named by ``args``, run one episode, return (env, record)."""
+    """Build the env and the controller named by ``args``, run one episode; (env, policy, record)."""
     import gymnasium as gym
 
     import experts
@@ -71,14 +71,13 @@ def _roll(args: argparse.Namespace, render_every: int = 0):
     print(f"{args.env}: settled at rest, centre of mass {u.rest_com_height * 100:.1f} cm above the ground; "
           f"rolling toward {args.heading:.0f} deg for {args.seconds:g} s with the {controller}")  # fmt: skip
     record = run_episode(env, policy, seed=args.seed, render_every=render_every, progress=True)
-    record.solve_times = getattr(policy, "solve_times", [])
-    return env, record
+    return env, policy, record
 
 
-def _report(env, record) -> dict[str, float]:
+def _report(env, policy, record) -> dict[str, float]:
     s = record.summary(env)
-    if record.solve_times:
-        t = np.array(record.solve_times) * 1000
+    if getattr(policy, "solve_times", None):
+        t = np.array(policy.solve_times) * 1000
         s["solve_ms_median"], s["solve_ms_p95"] = float(np.median(t)), float(np.percentile(t, 95))
     print(
         f"distance {s['distance_m']:.2f} m in {s['duration_s']:.1f} s | speed along command "
@@ -93,9 +92,9 @@ def demo(args: argparse.Namespace) -> int:
     if args.video:
         os.environ.setdefault("MUJOCO_GL", "egl")
     frame_every = 3  # 10 ms steps: ~33 fps video
-    env, record = _roll(args, render_every=frame_every if args.video else 0)
+    env, policy, record = _roll(args, render_every=frame_every if args.video else 0)
     u = env.unwrapped
-    _report(env, record)
+    _report(env, policy, record)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = args.env.split("/")[-1]
@@ -110,8 +109,8 @@ def demo(args: argparse.Namespace) -> int:
 
 
 def rollout(args: argparse.Namespace) -> int:
-    env, record = _roll(args)
-    s = _report(env, record)
+    env, policy, record = _roll(args)
+    s = _report(env, policy, record)
     width = max(map(len, s))
     for k, v in s.items():
         print(f"  {k:<{width}}  {v:.4g}")
