@@ -155,6 +155,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self._healthy_height = (lo * self.rest.com_height.mean(), hi * self.rest.com_height.mean())
         self._reset_noise_scale = reset_noise_scale
 
+        self._reset_options: dict | None = None  # set by reset(), read by reset_model()
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / (timestep * frame_skip)))}
         MujocoEnv.__init__(
             self,
@@ -200,7 +201,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         return model, mujoco.MjData(model)
 
     def reset_model(self) -> np.ndarray:
-        options = getattr(self, "_reset_options", None)
+        options = self._reset_options
         face = int(self.np_random.integers(len(self.rest.faces)))
         yaw = float(self.np_random.uniform(-math.pi, math.pi))
         if options and "face" in options:
