@@ -1,4 +1,4 @@
-"""Command line: ``tensegrity-gym demo | rollout | envs | train-rl`` (``--help`` on each)."""
+"""Command line: ``tensegrity-gym demo | rollout | envs | train-rl | evaluate`` (``--help`` on each)."""
 
 from __future__ import annotations
 
@@ -170,6 +170,28 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("train-rl", help="train a PPO or SAC baseline with Stable-Baselines3 (training/rl.py)")
     rl.build_parser(t)
     t.set_defaults(func=lambda args: rl.run(args, t))
+
+    from experts import datasets
+
+    g = sub.add_parser("generate", help="record expert demonstrations into a Minari dataset (experts/datasets.py)")
+    datasets.build_parser(g)
+    g.set_defaults(func=lambda args: datasets.run(args, g))
+
+    from training import bc, dagger
+
+    b = sub.add_parser("train-bc", help="behaviour-clone a dataset into a policy (training/bc.py)")
+    bc.build_parser(b)
+    b.set_defaults(func=lambda args: bc.run(args, b))
+
+    dg = sub.add_parser("dagger", help="DAgger: roll the learner, label with the expert, retrain (training/dagger.py)")
+    dagger.build_parser(dg)
+    dg.set_defaults(func=lambda args: dagger.run(args, dg))
+
+    from training import evaluate as ev
+
+    v = sub.add_parser("evaluate", help="evaluate a policy or an expert on held-out headings and the square route")
+    ev.build_parser(v)
+    v.set_defaults(func=lambda args: ev.run(args, v))
     return parser
 
 

@@ -17,25 +17,54 @@ SQUARE_ROUTE = ((1.0, 0.0), (1.0, 1.0), (0.0, 1.0), (0.0, 0.0))
 
 
 class HeadingTask:
-    """Roll along ``heading`` (rad); ``None`` draws a new heading uniformly each episode."""
+    """Roll along ``heading`` (rad); ``None`` draws a new heading uniformly each episode.
 
-    def __init__(self, heading: float | None = None) -> None:
+    With ``line_tolerance`` (m) the task also keeps the robot on the straight line through its
+    start point along the heading (thesis sec. 6.3, corrective headings): while the centre of mass
+    is more than ``line_tolerance`` to the side of that line, the command points at the line
+    ``lookahead`` metres further along it, and returns to the heading once the drift is under half
+    the tolerance.
+    """
+
+    def __init__(self, heading: float | None = None, line_tolerance: float | None = None, lookahead: float = 0.3) -> None:
         if heading is not None and not math.isfinite(heading):
             raise ValueError(f"heading must be a finite angle in radians or None, got {heading}")
+        if line_tolerance is not None and not (math.isfinite(line_tolerance) and line_tolerance > 0):
+            raise ValueError(f"heading_correction must be a distance > 0 m or None, got {line_tolerance}")
+        if not (math.isfinite(lookahead) and lookahead > 0):
+            raise ValueError(f"lookahead must be > 0 m, got {lookahead}")
         self.fixed_heading = heading
+        self.line_tolerance, self.lookahead = line_tolerance, float(lookahead)
         self.heading = 0.0 if heading is None else float(heading)
-        self._command = np.array([math.cos(self.heading), math.sin(self.heading)])
+        self._direction = np.array([math.cos(self.heading), math.sin(self.heading)])
+        self._command = self._direction
+        self._origin: np.ndarray | None = None
+        self.correcting = False
 
     def reset(self, rng: np.random.Generator, options: dict | None = None) -> None:
         heading = (options or {}).get("heading", self.fixed_heading)
         self.heading = float(rng.uniform(-math.pi, math.pi)) if heading is None else float(heading)
-        self._command = np.array([math.cos(self.heading), math.sin(self.heading)])
+        self._direction = np.array([math.cos(self.heading), math.sin(self.heading)])
+        self._command = self._direction
+        self._origin, self.correcting = None, False
 
     def update(self, com_xy: np.ndarray) -> None:
         """Nothing to advance."""
 
     def command(self, com_xy: np.ndarray) -> np.ndarray:
-        return self._command
+        if self.line_tolerance is None:
+            return self._command
+        if self._origin is None:
+            self._origin = np.array(com_xy, dtype=float)
+        d = self._direction
+        rel = np.asarray(com_xy) - self._origin
+        along, side = float(d @ rel), float(d[0] * rel[1] - d[1] * rel[0])
+        limit = self.line_tolerance if not self.correcting else 0.5 * self.line_tolerance
+        self.correcting = abs(side) > limit
+        if not self.correcting:
+            return self._direction
+        aim = self._origin + (along + self.lookahead) * d - np.asarray(com_xy)
+        return aim / np.linalg.norm(aim)
 
     @property
     def goal_index(self) -> int:

@@ -28,7 +28,7 @@ PAIRED_CABLES = (
 
 # 6-motor underactuated set (1-based cable numbers): the closed loop 1-5-12-3-7-10-1. It passes
 # through exactly one end of every rod, touches six nodes and is invariant under the 3-fold
-# rotation about the (1, 1, 1) axis, so no rod or direction is privileged by the choice.
+# rotation about the (1, 1, -1) axis (tests/test_symmetry.py pins it), so no rod or direction is privileged by the choice.
 UNDERACTUATED_CABLES = (1, 4, 9, 12, 18, 21)
 
 GOLDEN_RATIO = (1.0 + 5.0**0.5) / 2.0

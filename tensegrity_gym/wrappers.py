@@ -107,31 +107,33 @@ class SensorNoise(gym.ObservationWrapper, RecordConstructorArgs):
         self.node_position_std = _check_std("node_position", node_position, "m")
         base = _tensegrity(env, "SensorNoise")
         self.obs_mode: str = base.obs_mode
-        self.layout = base.obs_layout()
-        size = self.layout["command"].stop
-        shape = env.observation_space.shape
-        if shape != (size,):
-            raise ValueError(
-                f"SensorNoise expects the env's own {self.obs_mode!r} observation of shape ({size},), got {shape}; "
-                "wrap the env before any observation-changing wrapper"
-            )
-        # (slice, std) of the additive parts.
-        L = self.layout
-        if self.obs_mode == "sensors":
-            self._additive = [(L["rest_deviation"], self.rest_length_std)]
+        modes = ("state", "sensors") if self.obs_mode == "both" else (self.obs_mode,)
+        self.layouts = {m: base.obs_layout(m) for m in modes}
+        spaces_ = env.observation_space.spaces if self.obs_mode == "both" else {self.obs_mode: env.observation_space}
+        for m, layout in self.layouts.items():
+            size, shape = layout["command"].stop, getattr(spaces_.get(m), "shape", None)
+            if shape != (size,):
+                raise ValueError(
+                    f"SensorNoise expects the env's own {m!r} observation of shape ({size},), got {shape}; "
+                    "wrap the env before any observation-changing wrapper"
+                )
+        self.layout = self.layouts[modes[-1]]
+        # (slice, std) of the additive parts, per mode.
+        self._additive = {m: self._additive_parts(m, L) for m, L in self.layouts.items()}
+        self._rng: np.random.Generator | None = None
+
+    def _additive_parts(self, mode: str, L: dict[str, slice]) -> list[tuple[slice, float]]:
+        if mode == "sensors":
+            parts = [(L["rest_deviation"], self.rest_length_std)]
         else:
-            self._additive = [
+            parts = [
                 (L["node_positions"], self.node_position_std),
                 (L["node_velocities"], self.node_velocity_std),
                 (L["rest_lengths"], self.rest_length_std),
             ]
             if "payload_position" in L:
-                self._additive += [
-                    (L["payload_position"], self.node_position_std),
-                    (L["payload_velocity"], self.node_velocity_std),
-                ]
-        self._additive = [(s, std) for s, std in self._additive if std > 0 and s.stop > s.start]
-        self._rng: np.random.Generator | None = None
+                parts += [(L["payload_position"], self.node_position_std), (L["payload_velocity"], self.node_velocity_std)]
+        return [(s, std) for s, std in parts if std > 0 and s.stop > s.start]
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -142,18 +144,23 @@ class SensorNoise(gym.ObservationWrapper, RecordConstructorArgs):
             self._rng = _derive_rng(self.env, seed, _NOISE_KEY)
         return self.observation(obs), info
 
-    def observation(self, observation: np.ndarray) -> np.ndarray:
-        """A noisy copy of ``observation`` (same shape and dtype)."""
+    def observation(self, observation: np.ndarray | dict[str, np.ndarray]) -> np.ndarray | dict[str, np.ndarray]:
+        """A noisy copy of ``observation`` (same shape and dtype; each key of a ``"both"`` observation)."""
         if self._rng is None:
             self._rng = _derive_rng(self.env, None, _NOISE_KEY)
+        if self.obs_mode == "both":
+            return {m: self._noisy(m, observation[m], self.observation_space[m].dtype) for m in self.layouts}
+        return self._noisy(self.obs_mode, observation, self.observation_space.dtype)
+
+    def _noisy(self, mode: str, observation: np.ndarray, dtype: np.dtype) -> np.ndarray:
         rng = self._rng
         out = np.array(observation, dtype=np.float64, copy=True)
-        if self.obs_mode == "sensors" and self.orientation_std > 0:
-            s = self.layout["rod_vectors"]
+        if mode == "sensors" and self.orientation_std > 0:
+            s = self.layouts[mode]["rod_vectors"]
             out[s] = _rotate_randomly(out[s].reshape(-1, 3), self.orientation_std, rng).ravel()
-        for s, std in self._additive:
+        for s, std in self._additive[mode]:
             out[s] += rng.normal(0.0, std, s.stop - s.start)
-        return out.astype(self.observation_space.dtype, copy=False)
+        return out.astype(dtype, copy=False)
 
 
 def _rotate_randomly(v: np.ndarray, std: float, rng: np.random.Generator) -> np.ndarray:

@@ -39,3 +39,26 @@ def test_bad_waypoints():
         WaypointTask([])
     with pytest.raises(ValueError, match="waypoint_radius"):
         WaypointTask([(0, 1)], radius=0)
+
+
+def test_heading_correction_steers_back_to_the_start_line_with_hysteresis():
+    task = HeadingTask(0.0, line_tolerance=0.05, lookahead=0.3)
+    task.reset(np.random.default_rng(0))
+    np.testing.assert_allclose(task.command(np.array([0.0, 0.0])), [1.0, 0.0])  # fixes the line through the start
+    np.testing.assert_allclose(task.command(np.array([0.5, 0.04])), [1.0, 0.0])  # within tolerance
+    c = task.command(np.array([0.5, 0.08]))  # 8 cm to the left: aim 30 cm ahead on the line
+    np.testing.assert_allclose(c, np.array([0.3, -0.08]) / np.hypot(0.3, 0.08))
+    assert task.correcting
+    assert task.command(np.array([0.6, 0.03]))[1] < 0  # still correcting above half the tolerance
+    np.testing.assert_allclose(task.command(np.array([0.7, 0.02])), [1.0, 0.0])
+    assert not task.correcting
+
+
+def test_heading_correction_in_the_env_and_its_errors():
+    import gymnasium as gym
+
+    with pytest.raises(ValueError, match="heading_correction"):
+        gym.make("Tensegrity/SixBar-v0", heading_correction=-1.0)
+    env = gym.make("Tensegrity/SixBar-v0", heading=0.0, heading_correction=0.05)
+    _, info = env.reset(seed=0)
+    np.testing.assert_allclose(info["command"], [1.0, 0.0])

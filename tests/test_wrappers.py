@@ -269,3 +269,17 @@ def test_check_env_on_wrapped(obs_mode: str) -> None:
     obs, reward, terminated, truncated, step_info = env.step(env.action_space.sample())
     assert env.observation_space.contains(obs) and isinstance(reward, float)
     assert set(step_info) == set(info)
+
+
+def test_sensor_noise_on_both_observations_noises_each_like_its_own_mode() -> None:
+    both = SensorNoise(gym.make("Tensegrity/SixBar-v0", obs_mode="both"))
+    obs, _ = both.reset(seed=0)
+    clean = both.unwrapped._get_obs()
+    assert set(obs) == {"state", "sensors"} and both.observation_space.contains(obs)
+    L = both.unwrapped.obs_layout("sensors")
+    rods = obs["sensors"][L["rod_vectors"]].reshape(-1, 3)
+    np.testing.assert_allclose(np.linalg.norm(rods, axis=1), 1.0)
+    assert not np.allclose(rods, clean["sensors"][L["rod_vectors"]].reshape(-1, 3))
+    S = both.unwrapped.obs_layout("state")
+    np.testing.assert_array_equal(obs["state"][S["node_positions"]], clean["state"][S["node_positions"]])
+    assert not np.allclose(obs["state"][S["node_velocities"]], clean["state"][S["node_velocities"]])

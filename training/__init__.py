@@ -1,6 +1,6 @@
-"""Learning on tensegrity-gym environments: SB3 RL baselines (``training.rl``) and policy loading.
-
-Behaviour cloning and DAgger follow in the imitation-learning issue.
+"""Learning on tensegrity-gym environments: behaviour cloning (``training.bc``), DAgger
+(``training.dagger``), SB3 RL baselines (``training.rl``), evaluation (``training.evaluate``) and
+policy loading (:func:`load_policy`).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Load a trained SB3 run folder (written by ``training.rl``) as a policy.
+"""Load a saved policy: an SB3 run folder (written by ``training.rl``) or a BC / DAgger folder.
 
     from training.policies import load_policy
     p = load_policy("outputs/rl/ppo_SixBar-v0_seed0")
@@ -50,16 +50,26 @@ class Policy:
         return f"Policy({self.algo} on {self.env_id}, env_kwargs={self.env_kwargs}, {norm} VecNormalize)"
 
 
-def load_policy(path: str | Path, device: str = "cpu") -> Policy:
-    """Load a run folder (or its ``model.zip``) written by ``training.rl``."""
-    from stable_baselines3 import PPO, SAC
+def load_policy(path: str | Path, device: str = "cpu") -> Any:
+    """Load a saved policy: a ``training.rl`` run folder (or its ``model.zip``) or a BC / DAgger
+    folder (``policy.pt``, from ``training.bc`` / ``training.dagger``).
 
+    Either way the result has SB3-style ``predict(obs, state, episode_start, deterministic)`` and
+    ``env_id`` / ``env_kwargs``.
+    """
     import tensegrity_gym  # noqa: F401  (registers the envs, so gym.make(policy.env_id) works)
 
     path = Path(path)
+    if path.name == "policy.pt" or (path / "policy.pt").is_file():
+        from .bc import load_bc_policy
+
+        return load_bc_policy(path)
+    from stable_baselines3 import PPO, SAC
+
     folder = path.parent if path.suffix == ".zip" else path
     if not folder.is_dir():
-        raise FileNotFoundError(f"no run folder at {folder} (expected model.zip, env.json, optional vecnormalize.pkl)")
+        raise FileNotFoundError(f"no policy folder at {folder} (expected policy.pt from BC/DAgger, "
+                                "or model.zip + env.json from training.rl)")
     model_file, info_file, norm_file = folder / "model.zip", folder / "env.json", folder / "vecnormalize.pkl"
     for f in (model_file, info_file):
         if not f.is_file():

@@ -27,6 +27,9 @@ Rest lengths stop at their bounds (``rest_length_range``).
 ``obs_mode="sensors"`` (onboard sensing, thesis ch. 6): rod unit vectors (18), rest-length
 deviations of the actuated cables from neutral (A, m), command (2): 44 values for SixBar.
 
+``obs_mode="both"``: ``Dict({"state": ..., "sensors": ...})`` with the two vectors above (what the
+demonstration datasets store, so a policy can be trained on either).
+
 ## Rewards
 ``reward = healthy_reward + forward_reward - shape_cost - ctrl_cost`` with
 ``forward_reward = forward_reward_weight * (CoM displacement along the command) / dt`` (m/s),
@@ -69,7 +72,7 @@ from ..tasks import SQUARE_ROUTE, TASKS, HeadingTask, WaypointTask
 from ..terrain import Terrain
 from ..topology import make_topology
 
-OBS_MODES = ("state", "sensors")
+OBS_MODES = ("state", "sensors", "both")
 DEFAULT_CAMERA_CONFIG = {"type": 1, "trackbodyid": 0, "distance": 2.2, "elevation": -25.0, "azimuth": 135.0}
 MAX_SPEED = 50.0  # m/s: a body moving faster than this is treated as a numerical blow-up
 
@@ -87,6 +90,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         rod_bend_deg: float | None = None,
         task: str = "heading",
         heading: float | None = None,
+        heading_correction: float | None = None,
         waypoints: Sequence[Sequence[float]] = SQUARE_ROUTE,
         waypoint_radius: float = 0.2,
         terrain: str = "flat",
@@ -144,7 +148,10 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self.rest = rest_states(variant, self.params, timestep, self.topology.rod_bend_deg if self.topology.has_payload else None)
         self._xml = build_mjcf(self.topology, self.params, self.terrain, timestep)
 
-        self.task = HeadingTask(heading) if task == "heading" else WaypointTask(waypoints, waypoint_radius)
+        if task == "heading":
+            self.task = HeadingTask(heading, line_tolerance=heading_correction)
+        else:
+            self.task = WaypointTask(waypoints, waypoint_radius)
         self._obs_mode = obs_mode
         self._flat = terrain == "flat"
         self._forward_reward_weight = forward_reward_weight
@@ -191,7 +198,12 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self._set_physics_state(0, 0.0)
         self._command = self.task.command(np.zeros(2))
         self._last_obs = self._get_obs()
-        self.observation_space = spaces.Box(-np.inf, np.inf, self._last_obs.shape, dtype=np.float64)
+        if obs_mode == "both":
+            self.observation_space = spaces.Dict(
+                {k: spaces.Box(-np.inf, np.inf, v.shape, dtype=np.float64) for k, v in self._last_obs.items()}
+            )
+        else:
+            self.observation_space = spaces.Box(-np.inf, np.inf, self._last_obs.shape, dtype=np.float64)
 
     # --- MujocoEnv hooks ------------------------------------------------------------------
     def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
@@ -287,16 +299,19 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         """``"state"`` or ``"sensors"``."""
         return self._obs_mode
 
-    def obs_layout(self) -> dict[str, slice]:
-        """Slices of the named parts of an observation (see the module docstring).
+    def obs_layout(self, mode: str | None = None) -> dict[str, slice]:
+        """Slices of the named parts of an observation vector of ``mode`` (default: the env's mode).
 
         ``"sensors"``: ``rod_vectors`` (3R), ``rest_deviation`` (A, m), ``command`` (2).
         ``"state"``: ``node_positions`` (3N, m), ``node_velocities`` (3N, m/s), with a payload
         ``payload_position`` (3, m) and ``payload_velocity`` (3, m/s), ``rest_lengths`` (A, m),
-        ``command`` (2). R rods, N nodes, A actuated cables.
+        ``command`` (2). R rods, N nodes, A actuated cables. For ``obs_mode="both"`` pass the key.
         """
+        mode = self._obs_mode if mode is None else mode
+        if mode not in ("state", "sensors"):
+            raise ValueError(f"mode must be 'state' or 'sensors' (the keys of a 'both' observation), got {mode!r}")
         topo, n_act = self.topology, len(self._actuated)
-        if self._obs_mode == "sensors":
+        if mode == "sensors":
             sizes = [("rod_vectors", 3 * topo.n_rods), ("rest_deviation", n_act)]
         else:
             sizes = [("node_positions", 3 * topo.n_nodes), ("node_velocities", 3 * topo.n_nodes)]
@@ -343,7 +358,9 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
             zero = {"reward_forward": 0.0, "reward_shape": 0.0, "reward_ctrl": 0.0, "reward_survive": 0.0}
             last = {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in self._last_info.items()}
             info = {**last, **zero, "is_healthy": False, "diverged": True}
-            return self._last_obs.copy(), 0.0, True, False, info
+            obs = self._last_obs
+            obs = {k: v.copy() for k, v in obs.items()} if isinstance(obs, dict) else obs.copy()
+            return obs, 0.0, True, False, info
 
         x1, y1 = float(com[0]), float(com[1])
         forward = self._forward_reward_weight * (command[0] * (x1 - x0) + command[1] * (y1 - y0)) / self._dt
@@ -379,10 +396,18 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         mujoco.mj_step1(self.model, self.data)
 
     # --- observation and info ---------------------------------------------------------------
-    def _get_obs(self) -> np.ndarray:
+    def _get_obs(self) -> np.ndarray | dict[str, np.ndarray]:
         if self._obs_mode == "sensors":
-            parts = [self.physics.rod_vectors().ravel(), self._act - self._neutral_rest, self._command]
-            return np.concatenate(parts)
+            return self._sensor_obs()
+        if self._obs_mode == "both":
+            return {"state": self._state_obs(), "sensors": self._sensor_obs()}
+        return self._state_obs()
+
+    def _sensor_obs(self) -> np.ndarray:
+        parts = [self.physics.rod_vectors().ravel(), self._act - self._neutral_rest, self._command]
+        return np.concatenate(parts)
+
+    def _state_obs(self) -> np.ndarray:
         com = self._com
         parts = [(self.physics.node_positions() - com).ravel(), self.physics.node_velocity_data]
         if self.physics.payload is not None:

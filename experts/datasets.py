@@ -1,0 +1,536 @@
+"""Expert demonstration datasets in Minari (thesis sec. 6.3), generated in parallel and resumable.
+
+    tensegrity-gym generate --dataset-id tensegrity/sixbar-ilqr-v0 --episodes 150 --workers 2
+    dataset = minari.load_dataset("tensegrity/sixbar-ilqr-v0"); env = dataset.recover_environment()
+
+Every episode starts on a seeded random base triangle with a random yaw and a random heading;
+rod masses are rescaled by U(0.9, 1.1) each (``DomainRandomization``); the task turns the command
+back toward the straight line through the start whenever the robot drifts more than
+``heading_correction`` metres from it (corrective headings, recorded per step in the observation's
+command and in ``infos["heading_corrected"]``). The expert acts on the true simulator state; the
+dataset stores both observation vectors (``obs_mode="both"``: ``"state"`` and ``"sensors"``), the
+expert's actions and the env's info dict at every step.
+
+Safety: each finished episode is written at once to a staging folder (``.npz``, atomic rename)
+keyed by the dataset id; the Minari dataset is built only when all episodes exist, in a temporary
+folder renamed into place, so a dataset is never half-written. An interrupted run keeps every
+finished episode and ``resume=True`` (``--resume``) generates only the missing ones.
+
+The same episode collector labels the states a learner visits for DAgger (``actor``, ``beta``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import multiprocessing as mp
+import os
+import shutil
+import tempfile
+import time
+import warnings
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+FORMAT_VERSION = 1
+STEPS_PER_SECOND = 100  # the envs' 10 ms control step
+
+
+@dataclass(frozen=True)
+class GenerationConfig:
+    """What to generate. Everything here goes into the dataset metadata (``tensegrity_gym`` key).
+
+    Attributes:
+        dataset_id: Minari id, ``namespace/name-vN`` (e.g. ``tensegrity/sixbar-ilqr-v0``).
+        env_id: registered env id; ``env_kwargs`` go to ``gym.make`` (not ``obs_mode``, which is
+            ``"both"``, nor ``heading``, drawn per episode).
+        expert: ``experts.make`` name; ``expert_kwargs`` go to its constructor.
+        episodes: number of episodes; episode i is reset with seed ``seed + i``.
+        seconds: episode length (s; 100 control steps per second).
+        rod_mass: half-width of the rod-mass randomisation (fraction, 0 disables).
+        heading_correction: lateral drift (m) that triggers a corrective heading (None: off).
+        obs_noise: store observations with the thesis's Table 5.2 sensor noise (``SensorNoise``).
+    """
+
+    dataset_id: str
+    env_id: str = "Tensegrity/SixBar-v0"
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    expert: str = "ilqr"
+    expert_kwargs: dict[str, Any] = field(default_factory=lambda: {"model": "point_mass"})
+    episodes: int = 150
+    seconds: float = 10.0
+    seed: int = 0
+    rod_mass: float = 0.10
+    heading_correction: float | None = 0.05
+    obs_noise: bool = False
+
+    def __post_init__(self) -> None:
+        import tensegrity_gym
+
+        if self.env_id not in tensegrity_gym.ENV_IDS:
+            raise ValueError(f"env_id must be one of {sorted(tensegrity_gym.ENV_IDS)}, got {self.env_id!r}")
+        for key in ("obs_mode", "heading", "heading_correction"):
+            if key in self.env_kwargs:
+                raise ValueError(f"env_kwargs may not set {key!r}: the generator sets it")
+        if not (isinstance(self.episodes, int) and self.episodes >= 1):
+            raise ValueError(f"episodes must be an integer >= 1, got {self.episodes!r}")
+        if not (math.isfinite(self.seconds) and self.seconds > 0):
+            raise ValueError(f"seconds must be > 0, got {self.seconds!r}")
+        if not 0 <= self.rod_mass < 1:
+            raise ValueError(f"rod_mass must be a fraction in [0, 1), got {self.rod_mass!r}")
+        _check_dataset_id(self.dataset_id)
+
+    @property
+    def max_steps(self) -> int:
+        return max(1, int(round(self.seconds * STEPS_PER_SECOND)))
+
+    def to_json(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _check_dataset_id(dataset_id: str) -> None:
+    from minari.dataset.minari_dataset import parse_dataset_id
+
+    try:
+        namespace, _, version = parse_dataset_id(dataset_id)
+    except Exception as exc:  # minari raises several types for malformed ids
+        raise ValueError(f"dataset_id must look like 'namespace/name-v0', got {dataset_id!r} ({exc})") from exc
+    if version is None:
+        raise ValueError(f"dataset_id needs a version suffix such as '-v0', got {dataset_id!r}")
+
+
+# --- env and episodes ----------------------------------------------------------------------------
+
+
+def make_env(config: GenerationConfig) -> gym.Env:
+    """The generation env: ``obs_mode="both"``, corrective headings, rod-mass randomisation, noise."""
+    import tensegrity_gym  # noqa: F401  (registers the envs)
+    from tensegrity_gym.wrappers import DomainRandomization, SensorNoise
+
+    env = gym.make(config.env_id, max_episode_steps=config.max_steps, obs_mode="both",
+                   heading_correction=config.heading_correction, **config.env_kwargs)  # fmt: skip
+    if config.rod_mass > 0:
+        env = DomainRandomization(env, rod_mass=config.rod_mass)
+    if config.obs_noise:
+        env = SensorNoise(env)
+    return env
+
+
+def record_episode(
+    env: gym.Env, expert: Any, seed: int, actor: Any = None, beta: float = 0.0, options: dict | None = None
+) -> dict[str, np.ndarray]:
+    """Roll one episode; the expert labels every step. Returns flat arrays (``.npz``-ready).
+
+    ``actor=None`` executes the expert's action. With an ``actor`` (a policy with ``predict`` and an
+    ``obs_mode`` attribute), each step executes the expert's action with probability ``beta`` and
+    the actor's otherwise (DAgger); ``actions`` are always the expert's labels and ``executed`` what
+    was applied. Keys: ``obs/state``, ``obs/sensors`` (T+1 rows), ``actions``, ``executed``,
+    ``rewards``, ``terminations``, ``truncations`` (T rows), ``info/<key>`` (T+1 rows), ``seed``.
+    """
+    rng = np.random.default_rng(seed)
+    obs, info = env.reset(seed=seed, options=options)
+    expert.reset()
+    if actor is not None and hasattr(actor, "reset"):
+        actor.reset()
+    task = env.unwrapped.task
+    observations, infos, labels, executed = [obs], [_flat_info(info, task)], [], []
+    rewards, terms, truncs = [], [], []
+    while True:
+        label = np.asarray(expert.predict(obs)[0], dtype=np.float32)
+        action = label
+        if actor is not None and rng.random() >= beta:
+            action = np.asarray(actor.predict(obs[actor.obs_mode])[0], dtype=np.float32)
+        obs, reward, terminated, truncated, info = env.step(action)
+        observations.append(obs)
+        infos.append(_flat_info(info, task))
+        labels.append(label)
+        executed.append(action)
+        rewards.append(float(reward))
+        terms.append(bool(terminated))
+        truncs.append(bool(truncated))
+        if terminated or truncated:
+            break
+    out = {f"obs/{k}": np.stack([o[k] for o in observations]) for k in observations[0]}
+    out.update(actions=np.stack(labels), executed=np.stack(executed), rewards=np.array(rewards),
+               terminations=np.array(terms), truncations=np.array(truncs), seed=np.array(seed))  # fmt: skip
+    out.update({f"info/{k}": np.stack([np.asarray(i[k]) for i in infos]) for k in infos[0]})
+    return out
+
+
+def _flat_info(info: dict[str, Any], task: Any) -> dict[str, Any]:
+    flat = {}
+    for key, value in info.items():
+        if isinstance(value, dict):  # e.g. domain_randomization factors
+            flat.update({f"{key}/{k}": v for k, v in value.items()})
+        else:
+            flat[key] = value
+    flat["heading_corrected"] = bool(getattr(task, "correcting", False))
+    return flat
+
+
+def load_episode(path: str | Path) -> dict[str, np.ndarray]:
+    """One staged episode (``.npz`` written by :func:`collect_episodes`)."""
+    with np.load(path) as data:
+        return {k: data[k] for k in data.files}
+
+
+def episode_path(folder: Path, index: int) -> Path:
+    return folder / f"episode_{index:05d}.npz"
+
+
+# Worker state: one env and one expert (and actor) per process, built once.
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(config: GenerationConfig, actor_path: str | None, beta: float) -> None:
+    import experts
+
+    env = make_env(config)
+    actor = None
+    if actor_path is not None:
+        from training import load_policy
+
+        actor = load_policy(actor_path)
+    _WORKER.update(config=config, env=env, expert=experts.make(config.expert, env, **config.expert_kwargs),
+                   actor=actor, beta=beta)  # fmt: skip
+
+
+def _run_one(job: tuple[int, str]) -> tuple[int, float]:
+    index, folder = job
+    w = _WORKER
+    start = time.perf_counter()
+    data = record_episode(w["env"], w["expert"], w["config"].seed + index, actor=w["actor"], beta=w["beta"])
+    path = episode_path(Path(folder), index)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
+    np.savez_compressed(tmp, **data)
+    os.replace(tmp, path)  # atomic: a killed worker never leaves a partial episode behind
+    return index, time.perf_counter() - start
+
+
+def collect_episodes(
+    config: GenerationConfig,
+    folder: str | Path,
+    indices: Iterable[int],
+    workers: int = 1,
+    actor_path: str | None = None,
+    beta: float = 0.0,
+    progress: bool = True,
+) -> list[float]:
+    """Record episodes ``indices`` of ``config`` into ``folder`` (one ``.npz`` each); wall time per episode (s).
+
+    Episodes already in ``folder`` are skipped. ``workers > 1`` runs a process pool (spawned).
+    """
+    if not (isinstance(workers, int) and workers >= 1):
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    todo = [i for i in indices if not episode_path(folder, i).exists()]
+    times: list[float] = []
+    bar = tqdm(total=len(todo), desc=f"episodes ({workers} worker{'s' if workers > 1 else ''})", unit="ep",
+               disable=not progress)  # fmt: skip
+    jobs = [(i, str(folder)) for i in todo]
+    if workers == 1 or len(todo) <= 1:
+        _init_worker(config, actor_path, beta)
+        try:
+            for job in jobs:
+                times.append(_run_one(job)[1])
+                bar.update()
+        finally:
+            _WORKER["env"].close()
+            _WORKER.clear()
+    else:
+        with mp.get_context("spawn").Pool(min(workers, len(todo)), _init_worker, (config, actor_path, beta)) as pool:
+            for _, seconds in pool.imap_unordered(_run_one, jobs):
+                times.append(seconds)
+                bar.update()
+    bar.close()
+    return times
+
+
+# --- Minari dataset ------------------------------------------------------------------------------
+
+
+def staging_dir(dataset_id: str) -> Path:
+    """Where the finished episodes of ``dataset_id`` wait until the dataset is built."""
+    from tensegrity_gym.dynamics.point_mass import cache_dir
+
+    return cache_dir() / "datasets" / dataset_id.replace("/", "__")
+
+
+def dataset_exists(dataset_id: str) -> bool:
+    from minari.storage import get_dataset_path
+
+    return Path(get_dataset_path(dataset_id)).exists()
+
+
+def generate(config: GenerationConfig, workers: int = 1, resume: bool = False, progress: bool = True) -> dict[str, Any]:
+    """Generate the dataset of ``config`` (see the module docstring); returns a report dict.
+
+    Raises ``ValueError`` if the dataset already exists, if an interrupted run exists and
+    ``resume`` is False, or if ``resume`` finds a run with a different configuration.
+    """
+    if dataset_exists(config.dataset_id):
+        raise ValueError(f"Minari dataset {config.dataset_id!r} already exists; pick another id or version, "
+                         f"or delete it with `minari delete {config.dataset_id}`")  # fmt: skip
+    stage = staging_dir(config.dataset_id)
+    config_file = stage / "config.json"
+    if config_file.exists():
+        if not resume:
+            raise ValueError(f"an interrupted generation of {config.dataset_id!r} is in {stage}: "
+                             "pass --resume (resume=True) to finish it, or delete that folder")  # fmt: skip
+        saved = json.loads(config_file.read_text())
+        diff = sorted(k for k, v in config.to_json().items() if _jsonable(v) != saved.get(k))
+        if diff:
+            raise ValueError(f"--resume: the interrupted run in {stage} used different settings for {', '.join(diff)}")
+    else:
+        stage.mkdir(parents=True, exist_ok=True)
+        _write_json_atomic(config_file, config.to_json())
+    done_before = sum(episode_path(stage, i).exists() for i in range(config.episodes))
+
+    # Build the expert once here first: compiles the point-mass model into the cache before the
+    # workers start (they would otherwise all compile it at once).
+    import experts
+
+    with make_env(config) as env:
+        experts.make(config.expert, env, **config.expert_kwargs)
+    start = time.perf_counter()
+    times = collect_episodes(config, stage, range(config.episodes), workers=workers, progress=progress)
+    wall = time.perf_counter() - start
+    build_dataset(config, stage)
+    shutil.rmtree(stage)
+    return {"dataset_id": config.dataset_id, "episodes": config.episodes, "resumed_with": done_before,
+            "generated": len(times), "wall_time_s": wall, "episode_time_s": float(np.mean(times)) if times else 0.0,
+            "workers": workers}  # fmt: skip
+
+
+def build_dataset(config: GenerationConfig, folder: Path) -> Any:
+    """Write the Minari dataset from the staged episodes, atomically (temporary root, then rename)."""
+    import minari
+    from minari import create_dataset_from_buffers
+    from minari.data_collector import EpisodeBuffer
+    from minari.storage import get_dataset_path
+
+    paths = [episode_path(folder, i) for i in range(config.episodes)]
+    missing = [p.name for p in paths if not p.exists()]
+    if missing:
+        raise ValueError(f"cannot build {config.dataset_id!r}: {len(missing)} episodes missing in {folder}")
+    buffers = [_to_buffer(i, load_episode(p), EpisodeBuffer) for i, p in enumerate(paths)]
+    final = Path(get_dataset_path(config.dataset_id))
+    root = Path(get_dataset_path())
+    root.mkdir(parents=True, exist_ok=True)
+    tmp_root = Path(tempfile.mkdtemp(prefix=".partial-", dir=root.parent))
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    try:
+        os.environ["MINARI_DATASETS_PATH"] = str(tmp_root)
+        with make_env(config) as env, warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=".*(author_email|eval_env)", category=UserWarning)
+            dataset = create_dataset_from_buffers(
+                config.dataset_id, buffers, env=env, algorithm_name=_algorithm_name(config),
+                author="tensegrity-gym", code_permalink="https://github.com/tensegrity-gym/tensegrity-gym",
+                description=_description(config), requirements=_requirements(),
+            )  # fmt: skip
+        dataset.storage.update_metadata({"tensegrity_gym": _metadata(config)})
+        built = Path(get_dataset_path(config.dataset_id))
+    finally:
+        _restore_env("MINARI_DATASETS_PATH", old)
+    namespace = config.dataset_id.rsplit("/", 1)[0] if "/" in config.dataset_id else None
+    if namespace is not None:
+        from minari.namespace import create_namespace, list_local_namespaces
+
+        if namespace not in list_local_namespaces():
+            create_namespace(namespace)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    os.rename(built, final)
+    shutil.rmtree(tmp_root, ignore_errors=True)
+    return minari.load_dataset(config.dataset_id)
+
+
+def _to_buffer(index: int, ep: dict[str, np.ndarray], buffer_cls: Any) -> Any:
+    obs = {k[4:]: ep[k] for k in ep if k.startswith("obs/")}
+    infos: dict[str, Any] = {}
+    for key in (k for k in ep if k.startswith("info/")):
+        parts = key[5:].split("/")
+        node = infos
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = ep[key]
+    return buffer_cls(id=index, seed=int(ep["seed"]), observations=obs, actions=ep["actions"],
+                      rewards=list(ep["rewards"]), terminations=list(ep["terminations"]),
+                      truncations=list(ep["truncations"]), infos=infos)  # fmt: skip
+
+
+def _algorithm_name(config: GenerationConfig) -> str:
+    model = config.expert_kwargs.get("model")
+    return f"{config.expert} ({model} model)" if model else config.expert
+
+
+def _description(config: GenerationConfig) -> str:
+    return (f"{config.episodes} episodes of {config.seconds:g} s on {config.env_id} by the {_algorithm_name(config)} "
+            f"expert: random start face, yaw and heading (seeds {config.seed}..{config.seed + config.episodes - 1}), "
+            f"rod mass +-{100 * config.rod_mass:g} %, corrective headings beyond {config.heading_correction} m, "
+            f"{'noisy' if config.obs_noise else 'noise-free'} observations; observations hold the 'state' and "
+            "'sensors' vectors (tensegrity-gym obs_mode='both').")  # fmt: skip
+
+
+def _metadata(config: GenerationConfig) -> dict[str, Any]:
+    import tensegrity_gym
+
+    with make_env(config) as env:
+        u = env.unwrapped
+        layouts = {m: {k: [s.start, s.stop] for k, s in u.obs_layout(m).items()} for m in ("state", "sensors")}
+        preset = dataclasses.asdict(u.params)
+    return {"format_version": FORMAT_VERSION, "code_version": tensegrity_gym.__version__,
+            "config": config.to_json(), "params": preset, "obs_layouts": layouts}  # fmt: skip
+
+
+def _requirements() -> list[str]:
+    from importlib.metadata import version
+
+    return [f"tensegrity-gym=={version('tensegrity-gym')}", f"mujoco=={version('mujoco')}"]
+
+
+def _jsonable(value: Any) -> Any:
+    return json.loads(json.dumps(value))
+
+
+def _write_json_atomic(path: Path, data: dict[str, Any]) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    os.replace(tmp, path)
+
+
+def _restore_env(name: str, value: str | None) -> None:
+    if value is None:
+        os.environ.pop(name, None)
+    else:
+        os.environ[name] = value
+
+
+def dataset_source_config(source: str | Path) -> dict[str, Any]:
+    """The generation config (a ``GenerationConfig.to_json()`` dict) of a Minari id or an episode folder."""
+    folder = Path(source)
+    if folder.is_dir():
+        for f in (folder / "config.json", folder.parent / "config.json"):
+            if f.is_file():
+                return json.loads(f.read_text())
+        raise ValueError(f"{folder} has no config.json (written by tensegrity-gym generate / dagger)")
+    import minari
+
+    try:
+        dataset = minari.load_dataset(str(source))
+    except Exception as exc:
+        raise ValueError(f"{source!r} is neither an episode folder nor a local Minari dataset ({exc})") from exc
+    meta = dataset.storage.metadata.get("tensegrity_gym")
+    if not meta:
+        raise ValueError(f"Minari dataset {source!r} was not written by tensegrity-gym (no 'tensegrity_gym' metadata)")
+    return meta["config"]
+
+
+def load_transitions(
+    sources: Sequence[str | Path], obs_key: str = "sensors", limit: int | None = None
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Per-episode (observations (T, d), expert actions (T, M)) from Minari ids or folders of ``.npz`` episodes.
+
+    Observation row t is the one the expert's action t answered (the final observation is dropped).
+    ``limit`` keeps only the first ``limit`` episodes (in source order).
+    """
+    if limit is not None and limit < 1:
+        raise ValueError(f"episode limit must be >= 1, got {limit}")
+    obs, act = [], []
+    for source in sources:
+        for o, a in _episodes(source, obs_key):
+            if limit is not None and len(obs) >= limit:
+                return obs, act
+            obs.append(o)
+            act.append(a)
+    return obs, act
+
+
+def _episodes(source: str | Path, obs_key: str) -> Iterable[tuple[np.ndarray, np.ndarray]]:
+    folder = Path(source)
+    if folder.is_dir():
+        paths = sorted(folder.glob("episode_*.npz"))
+        if not paths:
+            raise ValueError(f"{folder} holds no episode_*.npz files")
+        for path in paths:
+            ep = load_episode(path)
+            if f"obs/{obs_key}" not in ep:
+                raise ValueError(f"{path} has no {obs_key!r} observations")
+            yield ep[f"obs/{obs_key}"][:-1], ep["actions"]
+        return
+    import minari
+
+    try:
+        dataset = minari.load_dataset(str(source))
+    except Exception as exc:
+        raise ValueError(f"{source!r} is neither a folder of episode_*.npz files nor a local Minari dataset "
+                         f"({exc})") from exc  # fmt: skip
+    for ep in dataset.iterate_episodes():
+        if not isinstance(ep.observations, dict) or obs_key not in ep.observations:
+            raise ValueError(f"dataset {source!r} has no {obs_key!r} observations")
+        yield np.asarray(ep.observations[obs_key])[:-1], np.asarray(ep.actions)
+
+
+# --- CLI ------------------------------------------------------------------------------------------
+
+
+def build_parser(parser: Any = None) -> Any:
+    import argparse
+
+    import tensegrity_gym
+
+    p = parser or argparse.ArgumentParser(prog="python -m experts.datasets", description=__doc__.split("\n")[0])
+    p.add_argument("--dataset-id", required=True, help="Minari id to create, e.g. tensegrity/sixbar-ilqr-v0")
+    p.add_argument("--env", default="Tensegrity/SixBar-v0", choices=sorted(tensegrity_gym.ENV_IDS), help="env id")
+    p.add_argument("--env-kwargs", default="{}", help="JSON dict of extra env kwargs, e.g. '{\"preset\": \"table_4_2\"}'")
+    p.add_argument("--expert", default="ilqr", choices=["ilqr", "mpc", "gait"], help="expert (default ilqr)")
+    p.add_argument("--model", default="point_mass", choices=["point_mass", "mujoco"], help="expert's dynamics model")
+    p.add_argument("--episodes", type=int, default=150, help="episodes to record (default 150)")
+    p.add_argument("--seconds", type=float, default=10.0, help="episode length in seconds (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="episode i is reset with seed + i (default 0)")
+    p.add_argument("--rod-mass", type=float, default=0.10, help="rod-mass randomisation half-width (default 0.10)")
+    p.add_argument("--heading-correction", type=float, default=0.05,
+                   help="lateral drift (m) that triggers a corrective heading; 0 disables (default 0.05)")  # fmt: skip
+    p.add_argument("--obs-noise", action="store_true", help="store observations with Table 5.2 sensor noise")
+    p.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
+    p.add_argument("--resume", action="store_true", help="finish an interrupted generation of this dataset id")
+    return p
+
+
+def run(args: Any, parser: Any) -> int:
+    try:
+        env_kwargs = json.loads(args.env_kwargs)
+        if not isinstance(env_kwargs, dict):
+            raise ValueError(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
+        config = GenerationConfig(
+            dataset_id=args.dataset_id, env_id=args.env, env_kwargs=env_kwargs, expert=args.expert,
+            expert_kwargs={} if args.expert == "gait" else {"model": args.model}, episodes=args.episodes,
+            seconds=args.seconds, seed=args.seed, rod_mass=args.rod_mass,
+            heading_correction=args.heading_correction or None, obs_noise=args.obs_noise,
+        )  # fmt: skip
+        if not args.workers >= 1:
+            raise ValueError(f"--workers must be >= 1, got {args.workers}")
+        report = generate(config, workers=args.workers, resume=args.resume)
+    except (ValueError, json.JSONDecodeError) as exc:
+        parser.error(str(exc))
+    print(json.dumps(report, indent=2))
+    print(f"load it with minari.load_dataset({config.dataset_id!r})")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    return run(parser.parse_args(argv), parser)
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

@@ -1,0 +1,148 @@
+"""experts.datasets: Minari round trip, kill-and-resume, DAgger-style labelling, CLI errors."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+minari = pytest.importorskip("minari")
+
+from experts import datasets  # noqa: E402
+from experts.datasets import GenerationConfig, generate, load_transitions, staging_dir  # noqa: E402
+
+GAIT = {"expert": "gait", "expert_kwargs": {}}
+
+
+@pytest.fixture(autouse=True)
+def private_roots(tmp_path, monkeypatch):
+    """Datasets and staging folders under tmp_path (the gait expert compiles nothing)."""
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    monkeypatch.setenv("TENSEGRITY_GYM_CACHE", str(tmp_path / "cache"))
+    return tmp_path
+
+
+def test_round_trip_recovers_env_and_every_step():
+    config = GenerationConfig("tensegrity/test-gait-v0", episodes=3, seconds=0.2, seed=5, **GAIT)
+    report = generate(config, workers=1, progress=False)
+    assert report["generated"] == 3 and not staging_dir(config.dataset_id).exists()
+    ds = minari.load_dataset("tensegrity/test-gait-v0")
+    assert ds.total_episodes == 3 and ds.total_steps == 60
+    meta = ds.storage.metadata["tensegrity_gym"]
+    assert meta["config"]["seed"] == 5 and meta["params"]["rod_length"] == pytest.approx(0.6)
+    env = ds.recover_environment()
+    assert env.spec.kwargs["obs_mode"] == "both" and env.observation_space == ds.observation_space
+    assert any(w.name == "DomainRandomization" for w in env.spec.additional_wrappers)
+    ep = next(ds.iterate_episodes([1]))
+    assert ep.observations["sensors"].shape == (21, 44) and ep.observations["state"].shape == (21, 98)
+    assert ep.actions.shape == (20, 24) and np.all(np.abs(ep.actions) <= 1)
+    assert ep.infos["com_position"].shape == (21, 3)
+    assert ep.infos["domain_randomization"]["rod_mass"].shape == (21, 6)
+    factors = ep.infos["domain_randomization"]["rod_mass"][0]
+    assert np.all(np.abs(factors - 1) <= 0.1) and np.ptp(factors) > 0
+    # Replaying the recorded actions from the recorded seed in the recovered env reproduces the episode.
+    obs, _ = env.reset(seed=int(next(iter(ds.storage.get_episode_metadata([1])))["seed"]))
+    np.testing.assert_allclose(obs["sensors"], ep.observations["sensors"][0])
+    for a in ep.actions[:10]:
+        obs, *_ = env.step(a)
+    np.testing.assert_allclose(obs["state"], ep.observations["state"][10], atol=1e-9)
+    obs_list, act_list = load_transitions(["tensegrity/test-gait-v0"], obs_key="state", limit=2)
+    assert len(obs_list) == 2 and obs_list[0].shape == (20, 98) and act_list[0].shape == (20, 24)
+
+
+def test_existing_dataset_and_unfinished_run_are_refused():
+    config = GenerationConfig("tensegrity/test-once-v0", episodes=1, seconds=0.05, **GAIT)
+    generate(config, progress=False)
+    with pytest.raises(ValueError, match="already exists"):
+        generate(config, progress=False)
+    other = GenerationConfig("tensegrity/test-other-v0", episodes=1, seconds=0.05, **GAIT)
+    staging_dir(other.dataset_id).mkdir(parents=True)
+    datasets._write_json_atomic(staging_dir(other.dataset_id) / "config.json", other.to_json())
+    with pytest.raises(ValueError, match="--resume"):
+        generate(other, progress=False)
+    changed = GenerationConfig("tensegrity/test-other-v0", episodes=1, seconds=0.05, seed=1, **GAIT)
+    with pytest.raises(ValueError, match="seed"):
+        generate(changed, resume=True, progress=False)
+
+
+def test_killed_run_resumes_without_losing_finished_episodes(private_roots):
+    args = [sys.executable, "-m", "experts.datasets", "--dataset-id", "tensegrity/test-kill-v0", "--expert", "gait",
+            "--episodes", "12", "--seconds", "3"]  # fmt: skip
+    env = dict(os.environ)
+    proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    stage = staging_dir("tensegrity/test-kill-v0")
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list(stage.glob("episode_*.npz"))) < 2:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    finished = {p.name: np.load(p)["actions"] for p in stage.glob("episode_*.npz")}
+    assert 2 <= len(finished) < 12, "the run was not killed midway"
+    assert not Path(os.environ["MINARI_DATASETS_PATH"], "tensegrity", "test-kill-v0").exists()  # nothing half-built
+    again = subprocess.run(args, env=env, capture_output=True, text=True)
+    assert again.returncode == 2 and "--resume" in again.stderr
+    resumed = subprocess.run([*args, "--resume"], env=env, capture_output=True, text=True)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert '"resumed_with": %d' % len(finished) in resumed.stdout
+    ds = minari.load_dataset("tensegrity/test-kill-v0")
+    assert ds.total_episodes == 12
+    for name, actions in finished.items():
+        index = int(name[8:13])
+        np.testing.assert_array_equal(next(ds.iterate_episodes([index])).actions, actions)
+
+
+class _ConstantActor:
+    obs_mode = "sensors"
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        assert obs.shape == (44,)
+        return np.full(24, 0.5, dtype=np.float32), None
+
+
+def test_record_episode_labels_learner_states_with_the_expert():
+    from experts import make
+
+    config = GenerationConfig("tensegrity/unused-v0", seconds=0.1, **GAIT)
+    env = datasets.make_env(config)
+    expert = make("gait", env)
+    ep = datasets.record_episode(env, expert, seed=0, actor=_ConstantActor(), beta=0.0)
+    assert np.all(ep["executed"] == 0.5) and not np.allclose(ep["actions"], 0.5)
+    assert ep["obs/sensors"].shape == (11, 44) and ep["info/heading_corrected"].shape == (11,)
+    ep = datasets.record_episode(env, expert, seed=0, actor=_ConstantActor(), beta=1.0)
+    np.testing.assert_array_equal(ep["executed"], ep["actions"])
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--dataset-id", "no-version"], "version"),
+        (["--dataset-id", "t/x-v0", "--episodes", "0"], "episodes"),
+        (["--dataset-id", "t/x-v0", "--seconds", "-1"], "seconds"),
+        (["--dataset-id", "t/x-v0", "--rod-mass", "1.5"], "rod_mass"),
+        (["--dataset-id", "t/x-v0", "--env-kwargs", '{"obs_mode": "state"}'], "obs_mode"),
+        (["--dataset-id", "t/x-v0", "--env-kwargs", "[1]"], "JSON object"),
+        (["--dataset-id", "t/x-v0", "--workers", "0"], "workers"),
+    ],
+)
+def test_cli_rejects_bad_arguments(argv, message, capsys):
+    with pytest.raises(SystemExit) as exc:
+        datasets.main(argv)
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_both_observation_mode_matches_the_single_modes():
+    env = gym.make("Tensegrity/SixBar-v0", obs_mode="both")
+    state = gym.make("Tensegrity/SixBar-v0", obs_mode="state")
+    sensors = gym.make("Tensegrity/SixBar-v0", obs_mode="sensors")
+    obs = [e.reset(seed=3)[0] for e in (env, state, sensors)]
+    np.testing.assert_array_equal(obs[0]["state"], obs[1])
+    np.testing.assert_array_equal(obs[0]["sensors"], obs[2])
+    assert env.observation_space.contains(obs[0])

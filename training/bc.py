@@ -1,0 +1,460 @@
+"""Behaviour cloning of expert demonstrations into a contextual MLP policy (thesis sec. 6.3).
+
+    python -m training.bc --data tensegrity/sixbar-ilqr-v0 --out outputs/bc/sixbar
+    tensegrity-gym train-bc --data tensegrity/sixbar-ilqr-v0 --preset thesis --action-mode discrete
+
+Written in plain torch because ``imitation`` (the SB3-family BC/DAgger library) pins gymnasium 0.29
+and SB3 2.2 and cannot be installed with our stack; the whole method is a supervised regression.
+
+Policy input: the env observation (``obs_mode`` ``"sensors"`` by default: rod unit vectors, rest-
+length deviations, command) expressed in the command's frame (every world vector turned about z so
+that the command points along +x), so one network serves every heading exactly; then standardised
+with the training set's statistics. Output: ``continuous`` (tanh, MSE on the expert's actions) or
+``discrete`` (the thesis's {-1, 0, +1} per motor; three logits per motor, cross-entropy on the
+expert's actions rounded at +-1/3).
+
+Augmentation: each training sample is relabelled by a random rotational symmetry of the robot
+(``tensegrity_gym.symmetry``: same physical state, permuted node/rod/cable/motor names, permuted
+expert action) and gets Gaussian noise of ``noise`` standard deviations on every standardised input.
+
+Run folder: ``policy.pt`` (best validation loss), ``last.pt``, ``env.json`` (env id and kwargs the
+policy expects), ``config.json``, ``train_log.csv``, TensorBoard events in ``tb/``.
+Inference (``BCPolicy.predict``) runs the network in numpy: ~20 us per step, no torch call overhead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "thesis": {"hidden": (100, 100), "activation": "tanh"},  # thesis Fig. 6.1: 2 x 100, tanh
+    "default": {"hidden": (256, 256, 256), "activation": "relu"},
+}
+ACTION_MODES = ("continuous", "discrete")
+DISCRETE_THRESHOLD = 1.0 / 3.0  # expert actions with |a| below this count as "hold" (0)
+
+
+# --- features: the observation in the command frame ------------------------------------------------
+
+
+def vector_slices(layout: dict[str, slice]) -> list[slice]:
+    """Parts of an observation made of world-frame 3-vectors (rotated into the command frame)."""
+    names = ("rod_vectors", "node_positions", "node_velocities", "payload_position", "payload_velocity")
+    return [layout[n] for n in names if n in layout]
+
+
+def command_frame(obs: np.ndarray, layout: dict[str, slice]) -> np.ndarray:
+    """Features (B, d - 2): ``obs`` (B, d) with its 3-vectors turned so the command is +x, command dropped."""
+    obs = np.asarray(obs, dtype=np.float64)
+    c, s = obs[:, layout["command"].start, None], obs[:, layout["command"].start + 1, None]
+    out = obs.copy()
+    for sl in vector_slices(layout):
+        x, y = obs[:, sl.start : sl.stop : 3], obs[:, sl.start + 1 : sl.stop : 3]
+        out[:, sl.start : sl.stop : 3] = c * x + s * y
+        out[:, sl.start + 1 : sl.stop : 3] = -s * x + c * y
+    return np.delete(out, np.arange(layout["command"].start, layout["command"].stop), axis=1)
+
+
+# --- the policy -------------------------------------------------------------------------------------
+
+
+@dataclass
+class BCConfig:
+    """Training settings (saved with the policy)."""
+
+    preset: str = "default"
+    hidden: tuple[int, ...] | None = None  # overrides the preset's
+    activation: str | None = None  # "tanh" | "relu"; overrides the preset's
+    action_mode: str = "continuous"
+    obs_mode: str = "sensors"
+    symmetry: bool = True
+    noise: float = 0.05  # std of the Gaussian input noise, in standard deviations of each input
+    epochs: int = 100
+    patience: int = 10
+    batch_size: int = 1024
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    val_fraction: float = 0.1
+    seed: int = 0
+    max_minutes: float | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.preset not in PRESETS:
+            raise ValueError(f"preset must be one of {list(PRESETS)}, got {self.preset!r}")
+        if self.action_mode not in ACTION_MODES:
+            raise ValueError(f"action_mode must be one of {list(ACTION_MODES)}, got {self.action_mode!r}")
+        if self.obs_mode not in ("sensors", "state"):
+            raise ValueError(f"obs_mode must be 'sensors' or 'state', got {self.obs_mode!r}")
+        if self.activation is not None and self.activation not in ("tanh", "relu"):
+            raise ValueError(f"activation must be 'tanh' or 'relu', got {self.activation!r}")
+        for name in ("epochs", "patience", "batch_size"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
+                raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)!r}")
+        if not 0 < self.val_fraction < 1:
+            raise ValueError(f"val_fraction must be in (0, 1), got {self.val_fraction!r}")
+        if not (self.noise >= 0 and self.lr > 0):
+            raise ValueError(f"noise must be >= 0 and lr > 0, got {self.noise!r} and {self.lr!r}")
+
+    @property
+    def layers(self) -> tuple[int, ...]:
+        return tuple(self.hidden) if self.hidden is not None else tuple(PRESETS[self.preset]["hidden"])
+
+    @property
+    def act_fn(self) -> str:
+        return self.activation or PRESETS[self.preset]["activation"]
+
+
+class BCPolicy:
+    """A trained BC network with SB3-style ``predict``; the network runs in numpy.
+
+    Attributes: ``env_id``, ``env_kwargs`` (``gym.make(p.env_id, **p.env_kwargs)`` builds the env it
+    expects), ``obs_mode``, ``action_mode``, ``algo`` ("bc" or "dagger").
+    """
+
+    def __init__(self, weights: list[tuple[np.ndarray, np.ndarray]], mean: np.ndarray, std: np.ndarray,
+                 layout: dict[str, slice], activation: str, action_mode: str, n_motors: int,
+                 env_id: str, env_kwargs: dict[str, Any], algo: str = "bc") -> None:  # fmt: skip
+        self.weights = [(np.asarray(w, np.float64), np.asarray(b, np.float64)) for w, b in weights]
+        self.mean, self.std = np.asarray(mean, np.float64), np.asarray(std, np.float64)
+        self.layout, self.activation, self.action_mode = layout, activation, action_mode
+        self.n_motors, self.env_id, self.env_kwargs, self.algo = n_motors, env_id, dict(env_kwargs), algo
+        self.obs_mode = self.env_kwargs.get("obs_mode", "state")
+        self._act = np.tanh if activation == "tanh" else (lambda x: np.maximum(x, 0.0, out=x))
+        # Fast path: command-frame rotation by index arrays, standardisation folded into layer 1.
+        self._xi = np.concatenate([np.arange(sl.start, sl.stop, 3) for sl in vector_slices(layout)]).astype(int)
+        self._yi = self._xi + 1
+        cmd = layout["command"].start
+        self._cmd = cmd
+        self._keep = np.delete(np.arange(layout["command"].stop), [cmd, cmd + 1])
+        w1, b1 = self.weights[0]
+        self._w1, self._b1 = w1 / self.std[:, None], b1 - (self.mean / self.std) @ w1
+
+    def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, None]:  # fmt: skip
+        """``(action, None)`` for one observation (d,) or a batch (B, d); actions in [-1, 1], float32."""
+        obs = np.asarray(obs, dtype=np.float64)
+        c, s = obs[..., self._cmd, None], obs[..., self._cmd + 1, None]
+        f = obs.copy()
+        x, y = obs[..., self._xi], obs[..., self._yi]
+        f[..., self._xi] = c * x + s * y
+        f[..., self._yi] = c * y - s * x
+        h = self._act(f[..., self._keep] @ self._w1 + self._b1)
+        for w, b in self.weights[1:-1]:
+            h = self._act(h @ w + b)
+        w, b = self.weights[-1]
+        out = h @ w + b
+        if self.action_mode == "continuous":
+            a = np.tanh(out)
+        else:
+            a = out.reshape(*out.shape[:-1], self.n_motors, 3).argmax(axis=-1) - 1.0
+        return a.astype(np.float32), None
+
+    def __repr__(self) -> str:
+        sizes = "x".join(str(w.shape[1]) for w, _ in self.weights[:-1])
+        return f"BCPolicy({self.algo}, {sizes} {self.activation}, {self.action_mode}, {self.env_id}, {self.env_kwargs})"
+
+
+def save_policy(folder: Path, net: Any, mean: np.ndarray, std: np.ndarray, layout: dict[str, slice],
+                config: BCConfig, n_motors: int, env_id: str, env_kwargs: dict[str, Any],
+                algo: str = "bc", name: str = "policy.pt", extra: dict[str, Any] | None = None) -> None:  # fmt: skip
+    import torch
+
+    linear = [m for m in net if isinstance(m, torch.nn.Linear)]
+    blob = {
+        "format": 1, "algo": algo, "env_id": env_id, "env_kwargs": env_kwargs, "n_motors": n_motors,
+        "activation": config.act_fn, "action_mode": config.action_mode,
+        "layout": {k: [s.start, s.stop] for k, s in layout.items()},
+        "mean": mean.tolist(), "std": std.tolist(),
+        "weights": [(m.weight.detach().cpu().numpy().T.copy(), m.bias.detach().cpu().numpy().copy()) for m in linear],
+        "config": asdict(config), **(extra or {}),
+    }  # fmt: skip
+    tmp = folder / f".{name}.tmp"
+    torch.save(blob, tmp)
+    tmp.replace(folder / name)
+    (folder / "env.json").write_text(json.dumps({"env_id": env_id, "env_kwargs": env_kwargs, "algo": algo}, indent=2))
+
+
+def load_bc_policy(path: str | Path) -> BCPolicy:
+    """Load ``policy.pt`` from a BC/DAgger run folder (or the file itself)."""
+    import torch
+
+    path = Path(path)
+    file = path / "policy.pt" if path.is_dir() else path
+    if not file.is_file():
+        raise FileNotFoundError(f"no BC policy at {file}")
+    blob = torch.load(file, map_location="cpu", weights_only=False)
+    layout = {k: slice(a, b) for k, (a, b) in blob["layout"].items()}
+    return BCPolicy(blob["weights"], np.array(blob["mean"]), np.array(blob["std"]), layout, blob["activation"],
+                    blob["action_mode"], blob["n_motors"], blob["env_id"], blob["env_kwargs"], blob["algo"])  # fmt: skip
+
+
+# --- training ---------------------------------------------------------------------------------------
+
+
+def discrete_labels(actions: Any) -> Any:
+    """The thesis's {-1, 0, +1} per motor: sign of the action where |a| > 1/3, else 0 (numpy or torch)."""
+    return (actions > DISCRETE_THRESHOLD) * 1.0 - (actions < -DISCRETE_THRESHOLD) * 1.0
+
+
+def build_net(n_in: int, n_out: int, config: BCConfig):
+    import torch.nn as nn
+
+    act = nn.Tanh if config.act_fn == "tanh" else nn.ReLU
+    layers, width = [], n_in
+    for h in config.layers:
+        layers += [nn.Linear(width, h), act()]
+        width = h
+    layers.append(nn.Linear(width, n_out))
+    return nn.Sequential(*layers)
+
+
+def _split(n_episodes: int, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    order = np.random.default_rng(seed).permutation(n_episodes)
+    n_val = max(1, int(round(fraction * n_episodes))) if n_episodes > 1 else 0
+    return np.sort(order[n_val:]), np.sort(order[:n_val])
+
+
+def train_bc(
+    episodes_obs: Sequence[np.ndarray],
+    episodes_act: Sequence[np.ndarray],
+    env_id: str,
+    out: str | Path,
+    config: BCConfig | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    algo: str = "bc",
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Train on per-episode (obs (T, d), expert actions (T, M)); write the run folder; return a report.
+
+    Validation is a held-out set of whole episodes (no augmentation); early stopping on its loss.
+    """
+    import gymnasium as gym
+    import torch
+    from tqdm import tqdm
+
+    import tensegrity_gym  # noqa: F401
+
+    config = config or BCConfig()
+    if len(episodes_obs) != len(episodes_act) or not episodes_obs:
+        raise ValueError("need the same non-zero number of observation and action episodes")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(config.seed)
+    env_kwargs = {**(env_kwargs or {}), "obs_mode": config.obs_mode}
+    with gym.make(env_id, **env_kwargs) as env:
+        u = env.unwrapped
+        layout = u.obs_layout()
+        n_obs, n_motors = layout["command"].stop, u.topology.n_motors
+        if config.symmetry:
+            from tensegrity_gym.symmetry import stacked_permutations
+
+            perm = stacked_permutations(env)
+        else:
+            perm = None
+    for o, a in zip(episodes_obs, episodes_act):
+        if o.ndim != 2 or o.shape[1] != n_obs or a.shape != (len(o), n_motors):
+            raise ValueError(f"episode shapes {o.shape}, {a.shape} do not match {env_id} "
+                             f"({config.obs_mode}: obs ({n_obs},), action ({n_motors},))")  # fmt: skip
+    train_idx, val_idx = _split(len(episodes_obs), config.val_fraction, config.seed)
+    obs_tr = np.concatenate([episodes_obs[i] for i in train_idx])
+    act_tr = np.concatenate([episodes_act[i] for i in train_idx]).astype(np.float32)
+    stats = obs_tr[np.random.default_rng(config.seed).permutation(len(obs_tr))[:20_000]]
+    if perm is not None:  # the symmetry-relabelled copies are training inputs too
+        stats = np.concatenate([stats[:, i] * sg for i, sg in zip(perm[0], perm[1])])
+    feats = command_frame(stats, layout)
+    mean, std = feats.mean(axis=0), feats.std(axis=0) + 1e-6
+
+    def tensors(obs: np.ndarray, act: np.ndarray) -> tuple[Any, Any]:
+        return torch.as_tensor(obs, dtype=torch.float64), torch.as_tensor(act, dtype=torch.float32)
+
+    obs_t, act_t = tensors(obs_tr, act_tr)
+    has_val = len(val_idx) > 0
+    if has_val:
+        obs_v = np.concatenate([episodes_obs[i] for i in val_idx])
+        act_v = np.concatenate([episodes_act[i] for i in val_idx]).astype(np.float32)
+        xv = torch.as_tensor((command_frame(obs_v, layout) - mean) / std, dtype=torch.float32)
+        yv = torch.as_tensor(act_v)
+    n_out = n_motors * (3 if config.action_mode == "discrete" else 1)
+    net = build_net(n_obs - 2, n_out, config)
+    opt = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    mean_t, std_t = torch.as_tensor(mean), torch.as_tensor(std)
+    cmd = layout["command"].start
+    vec = vector_slices(layout)
+    keep = torch.as_tensor(np.delete(np.arange(n_obs), [cmd, cmd + 1]))
+    if perm is not None:
+        p_oi, p_os, p_ai, p_as = (torch.as_tensor(np.asarray(x)) for x in perm)
+        p_os, p_as = p_os.to(torch.float64), p_as.to(torch.float32)
+
+    def features(obs: Any) -> Any:  # torch version of command_frame, then standardise
+        c, s = obs[:, cmd : cmd + 1], obs[:, cmd + 1 : cmd + 2]
+        out_ = obs.clone()
+        for sl in vec:
+            x, y = obs[:, sl.start : sl.stop : 3], obs[:, sl.start + 1 : sl.stop : 3]
+            out_[:, sl.start : sl.stop : 3] = c * x + s * y
+            out_[:, sl.start + 1 : sl.stop : 3] = -s * x + c * y
+        return ((out_[:, keep] - mean_t) / std_t).to(torch.float32)
+
+    def loss_fn(logits: Any, target: Any) -> Any:
+        if config.action_mode == "continuous":
+            return torch.mean((torch.tanh(logits) - target) ** 2)
+        labels = (discrete_labels(target) + 1).long()  # -1, 0, +1 -> classes 0, 1, 2
+        return torch.nn.functional.cross_entropy(logits.reshape(-1, n_motors, 3).permute(0, 2, 1), labels)
+
+    def metric(logits: Any, target: Any) -> float:  # continuous: mean |error|; discrete: accuracy
+        if config.action_mode == "continuous":
+            return float(torch.mean(torch.abs(torch.tanh(logits) - target)))
+        labels = discrete_labels(target)
+        return float((logits.reshape(-1, n_motors, 3).argmax(2) - 1 == labels).float().mean())
+
+    writer = _tensorboard(out / "tb")
+    log_path = out / "train_log.csv"
+    rows: list[dict[str, float]] = []
+    best, best_epoch, stale = math.inf, -1, 0
+    gen = torch.Generator().manual_seed(config.seed)
+    start = time.perf_counter()
+    save_args = (mean, std, layout, config, n_motors, env_id, env_kwargs, algo)
+    bar = tqdm(range(config.epochs), desc="BC epochs", unit="epoch", disable=not progress)
+    for epoch in bar:
+        net.train()
+        order = torch.randperm(len(obs_t), generator=gen)
+        total, count = 0.0, 0
+        for b in range(0, len(order), config.batch_size):
+            idx = order[b : b + config.batch_size]
+            o, a = obs_t[idx], act_t[idx]
+            if perm is not None:
+                g = torch.randint(len(p_oi), (len(idx),), generator=gen)
+                o = torch.gather(o, 1, p_oi[g]) * p_os[g]
+                a = torch.gather(a, 1, p_ai[g]) * p_as[g]
+            x = features(o)
+            if config.noise > 0:
+                x = x + config.noise * torch.randn(x.shape, generator=gen)
+            loss = loss_fn(net(x), a)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total, count = total + float(loss.detach()) * len(idx), count + len(idx)
+        net.eval()
+        with torch.no_grad():
+            val_loss = float(loss_fn(net(xv), yv)) if has_val else total / count
+            val_metric = metric(net(xv), yv) if has_val else float("nan")
+        row = {"epoch": epoch + 1, "train_loss": total / count, "val_loss": val_loss,
+               "val_" + ("mae" if config.action_mode == "continuous" else "accuracy"): val_metric,
+               "seconds": time.perf_counter() - start}  # fmt: skip
+        rows.append(row)
+        _write_csv(log_path, rows)
+        if writer is not None:
+            for k, v in row.items():
+                if k != "epoch":
+                    writer.add_scalar(f"bc/{k}", v, epoch + 1)
+        bar.set_postfix(train=f"{row['train_loss']:.4f}", val=f"{val_loss:.4f}")
+        save_policy(out, net, *save_args, name="last.pt")
+        if val_loss < best - 1e-6:
+            best, best_epoch, stale = val_loss, epoch + 1, 0
+            save_policy(out, net, *save_args)
+        else:
+            stale += 1
+        if stale >= config.patience:
+            break
+        if config.max_minutes is not None and time.perf_counter() - start > 60 * config.max_minutes:
+            break
+    bar.close()
+    if writer is not None:
+        writer.close()
+    report = {"epochs": len(rows), "best_epoch": best_epoch, "best_val_loss": best, "train_samples": len(obs_t),
+              "val_samples": int(len(xv)) if has_val else 0, "train_episodes": len(train_idx),
+              "wall_time_s": time.perf_counter() - start, **{k: v for k, v in rows[best_epoch - 1].items() if k.startswith("val_")}}  # fmt: skip
+    (out / "config.json").write_text(json.dumps({"config": asdict(config), "report": report}, indent=2, default=str))
+    return report
+
+
+def _tensorboard(folder: Path) -> Any:
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:  # tensorboard is optional: the CSV log is always written
+        return None
+    return SummaryWriter(str(folder))
+
+
+def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+# --- CLI --------------------------------------------------------------------------------------------
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    p = parser or argparse.ArgumentParser(prog="python -m training.bc", description=__doc__.split("\n")[0])
+    p.add_argument("--data", nargs="+", required=True,
+                   help="Minari dataset ids and/or folders of episode_*.npz files (DAgger rounds)")  # fmt: skip
+    p.add_argument("--out", required=True, help="run folder to write (policy.pt, env.json, train_log.csv)")
+    p.add_argument("--env", default=None, help="env id (default: the dataset's)")
+    p.add_argument("--episodes", type=int, default=None, help="use only the first N episodes of --data")
+    p.add_argument("--preset", default="default", choices=list(PRESETS), help="network preset (thesis: 2 x 100 tanh)")
+    p.add_argument("--hidden", type=int, nargs="+", default=None, help="hidden layer widths (overrides the preset)")
+    p.add_argument("--action-mode", default="continuous", choices=ACTION_MODES)
+    p.add_argument("--obs-mode", default="sensors", choices=["sensors", "state"])
+    p.add_argument("--no-symmetry", action="store_true", help="no symmetry relabelling augmentation")
+    p.add_argument("--noise", type=float, default=0.05, help="input noise in standard deviations (default 0.05)")
+    p.add_argument("--epochs", type=int, default=100)
+    p.add_argument("--patience", type=int, default=10)
+    p.add_argument("--batch-size", type=int, default=1024)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-minutes", type=float, default=None, help="stop training after this wall time")
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> BCConfig:
+    return BCConfig(preset=args.preset, hidden=tuple(args.hidden) if args.hidden else None,
+                    action_mode=args.action_mode, obs_mode=args.obs_mode, symmetry=not args.no_symmetry,
+                    noise=args.noise, epochs=args.epochs, patience=args.patience, batch_size=args.batch_size,
+                    lr=args.lr, seed=args.seed, max_minutes=args.max_minutes)  # fmt: skip
+
+
+def dataset_env(sources: Sequence[str]) -> tuple[str, dict[str, Any]]:
+    """(env id, env kwargs other than the generator's) of the first Minari dataset or staged run in ``sources``."""
+    from experts.datasets import dataset_source_config
+
+    cfg = dataset_source_config(sources[0])
+    return cfg["env_id"], dict(cfg.get("env_kwargs", {}))
+
+
+def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from experts.datasets import load_transitions
+
+    try:
+        config = config_from_args(args)
+        env_id, env_kwargs = dataset_env(args.data)
+        if args.env is not None and args.env != env_id:
+            parser.error(f"--env {args.env} differs from the dataset's env {env_id}")
+        obs, act = load_transitions(args.data, obs_key=config.obs_mode, limit=args.episodes)
+    except (ValueError, FileNotFoundError) as exc:
+        parser.error(str(exc))
+    report = train_bc(obs, act, env_id, args.out, config, env_kwargs=env_kwargs)
+    print(json.dumps(report, indent=2))
+    print(f"wrote {args.out}/policy.pt (load with training.load_policy({str(args.out)!r}))")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    return run(parser.parse_args(argv), parser)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,147 @@
+"""DAgger (Ross et al. 2011): roll the learner, let the expert label the states it visits, retrain.
+
+    python -m training.dagger --data tensegrity/sixbar-ilqr-v0 --out outputs/dagger/sixbar --rounds 3
+    tensegrity-gym dagger --data tensegrity/sixbar-ilqr-v0 --init-episodes 75 --episodes-per-round 25
+
+Round 0 is behaviour cloning on the dataset (or ``--init`` names a trained policy folder). Round k
+rolls policy k-1 in the dataset's generation env (same expert, randomisation and corrective
+headings, new seeds), executing the expert's action with probability ``beta * decay**(k-1)`` and the
+learner's otherwise; the expert labels every visited state; policy k is trained from scratch on the
+dataset plus all rounds so far. Each round's episodes are kept in ``round_k/episodes`` (the same
+``.npz`` format as the generator's staging, so a killed round resumes); the final policy is also
+written to the top of ``--out``, loadable with ``training.load_policy``. ``dagger_log.csv`` holds,
+per round, the expert labels used so far and the learner's speed along the command in that
+round's rollouts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import shutil
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .bc import BCConfig, build_parser as bc_parser, config_from_args, train_bc
+
+ROUND_SEED_STRIDE = 100_000  # round k's episodes use seeds dataset_seed + k * stride + i
+
+
+def rollout_speed(folder: Path) -> tuple[float, int, int]:
+    """Mean speed along the command (m/s) of the episodes in ``folder``, their count and total steps."""
+    from experts.datasets import load_episode
+
+    speeds, steps = [], 0
+    for path in sorted(folder.glob("episode_*.npz")):
+        ep = load_episode(path)
+        com, cmd = ep["info/com_position"][:, :2], ep["info/command"][:-1]
+        speeds.append(float((np.diff(com, axis=0) * cmd).sum()) / (0.01 * len(cmd)))
+        steps += len(ep["actions"])
+    return (float(np.mean(speeds)) if speeds else float("nan")), len(speeds), steps
+
+
+def dagger(
+    data: list[str],
+    out: str | Path,
+    rounds: int = 3,
+    episodes_per_round: int = 25,
+    beta: float = 0.5,
+    decay: float = 0.5,
+    workers: int = 1,
+    init_episodes: int | None = None,
+    init: str | None = None,
+    config: BCConfig | None = None,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """Run DAgger (see the module docstring); returns one log row per round."""
+    from experts.datasets import GenerationConfig, collect_episodes, dataset_source_config, load_transitions
+
+    if rounds < 1 or episodes_per_round < 1 or workers < 1:
+        raise ValueError(f"rounds, episodes_per_round and workers must be >= 1, got {rounds}, {episodes_per_round}, {workers}")
+    if not 0 <= beta <= 1 or not 0 <= decay <= 1:
+        raise ValueError(f"beta and decay must be in [0, 1], got {beta} and {decay}")
+    config = config or BCConfig()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    gen = dataset_source_config(data[0])
+    fields = {f.name for f in dataclasses.fields(GenerationConfig)}
+    base = {k: v for k, v in gen.items() if k in fields}
+    env_id, env_kwargs = base["env_id"], dict(base.get("env_kwargs", {}))
+    obs, act = load_transitions(data, obs_key=config.obs_mode, limit=init_episodes)
+    labels = sum(len(a) for a in act)
+    rows: list[dict[str, Any]] = []
+    previous = Path(init) if init else out / "round_0"
+    if init is None and not (previous / "policy.pt").is_file():
+        report = train_bc(obs, act, env_id, previous, config, env_kwargs=env_kwargs, progress=progress)
+        rows.append({"round": 0, "expert_labels": labels, "episodes": len(act), "beta": 1.0,
+                     "rollout_speed_m_s": float("nan"), "best_val_loss": report["best_val_loss"]})  # fmt: skip
+    for k in range(1, rounds + 1):
+        b = beta * decay ** (k - 1)
+        folder = out / f"round_{k}"
+        episodes = folder / "episodes"
+        cfg = GenerationConfig(**{**base, "episodes": episodes_per_round, "seed": base["seed"] + k * ROUND_SEED_STRIDE})
+        episodes.mkdir(parents=True, exist_ok=True)
+        (episodes / "config.json").write_text(json.dumps(cfg.to_json(), indent=2))
+        collect_episodes(cfg, episodes, range(episodes_per_round), workers=workers, actor_path=str(previous),
+                         beta=b, progress=progress)  # fmt: skip
+        speed, n_ep, steps = rollout_speed(episodes)
+        new_obs, new_act = load_transitions([episodes], obs_key=config.obs_mode)
+        obs, act = obs + new_obs, act + new_act
+        labels += steps
+        if not (folder / "policy.pt").is_file():
+            report = train_bc(obs, act, env_id, folder, config, env_kwargs=env_kwargs, algo="dagger", progress=progress)
+        else:
+            report = json.loads((folder / "config.json").read_text())["report"]
+        rows.append({"round": k, "expert_labels": labels, "episodes": len(act), "beta": b,
+                     "rollout_speed_m_s": speed, "best_val_loss": report["best_val_loss"]})  # fmt: skip
+        _write_rows(out / "dagger_log.csv", rows)
+        previous = folder
+    for name in ("policy.pt", "env.json", "config.json", "train_log.csv"):
+        shutil.copy2(previous / name, out / name)
+    _write_rows(out / "dagger_log.csv", rows)
+    return rows
+
+
+def _write_rows(path: Path, rows: list[dict[str, Any]]) -> None:
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[-1]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    p = bc_parser(parser or argparse.ArgumentParser(prog="python -m training.dagger", description=__doc__.split("\n")[0]))
+    p.add_argument("--rounds", type=int, default=3, help="DAgger rounds after the initial BC (default 3)")
+    p.add_argument("--episodes-per-round", type=int, default=25, help="expert-labelled learner episodes per round")
+    p.add_argument("--beta", type=float, default=0.5, help="probability of executing the expert's action in round 1")
+    p.add_argument("--decay", type=float, default=0.5, help="beta is multiplied by this every round")
+    p.add_argument("--workers", type=int, default=1, help="parallel rollout processes")
+    p.add_argument("--init", default=None, help="start from this trained policy folder instead of BC on --data")
+    return p
+
+
+def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    try:
+        rows = dagger(args.data, args.out, rounds=args.rounds, episodes_per_round=args.episodes_per_round,
+                      beta=args.beta, decay=args.decay, workers=args.workers, init_episodes=args.episodes,
+                      init=args.init, config=config_from_args(args))  # fmt: skip
+    except (ValueError, FileNotFoundError) as exc:
+        parser.error(str(exc))
+    for row in rows:
+        print(json.dumps(row))
+    print(f"wrote {args.out}/policy.pt (load with training.load_policy({str(args.out)!r}))")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    return run(parser.parse_args(argv), parser)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,552 @@
+"""Evaluate a policy or an expert on held-out headings and on the square waypoint route.
+
+    tensegrity-gym evaluate outputs/rl/ppo_SixBar-v0_seed0
+    tensegrity-gym evaluate expert:gait --seconds 10
+    tensegrity-gym evaluate expert:ilqr --model mujoco --headings 0 90 --no-square
+    python -m training.evaluate expert:mpc --json mpc.json
+
+Heading episodes (thesis Figs. 6.2/6.3): one episode per commanded heading (default the 8 held-out
+headings 22.5 + 45 k degrees), episode ``i`` seeded ``seed + i`` (the env seeds the start face
+and yaw). Each is checked against the acceptance rules: ground penetration <= 5 mm, centre of
+mass never below 0.75 x its settled rest height, not terminated (unhealthy) or diverged.
+
+Square route (thesis Fig. 6.4): the env's ``task="waypoints"`` over :data:`SQUARE_ROUTE` (1 m
+square, waypoint radius 0.2 m unless overridden) within a time limit; reports the waypoints
+reached, whether the route was completed and how long it took.
+
+Every ``policy.predict`` call is timed (``time.perf_counter``): median and p95 in microseconds
+(for an expert that is its control update). Writes, into ``--out``: ``runs.csv`` (one row per
+episode), ``summary.json``, ``tracks.png``, ``square.png`` and ``rest_lengths.png``.
+
+From Python: :func:`evaluate` (returns the same dictionary as ``summary.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+DEFAULT_ENV = "Tensegrity/SixBar-v0"
+# Held-out evaluation headings (deg): between the cardinal and diagonal directions.
+DEFAULT_HEADINGS_DEG = tuple(22.5 + 45.0 * k for k in range(8))
+# Acceptance rules (thesis ch. 6 / README).
+MAX_PENETRATION_M = 0.005
+MIN_COM_HEIGHT_RATIO = 0.75
+EXPERT_PREFIX = "expert:"
+
+
+class TimedPolicy:
+    """Forwards ``predict`` (and ``reset``) to ``policy`` and records each call's wall time (s)."""
+
+    def __init__(self, policy: Any) -> None:
+        self.policy, self.times = policy, []
+
+    def reset(self) -> None:
+        if hasattr(self.policy, "reset"):
+            self.policy.reset()
+
+    def predict(self, obs: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True):
+        t0 = time.perf_counter()
+        out = self.policy.predict(obs, state, episode_start, deterministic)
+        self.times.append(time.perf_counter() - t0)
+        return out
+
+
+def _timing_us(times: Sequence[float]) -> dict[str, float]:
+    if not len(times):
+        return {"inference_us_median": float("nan"), "inference_us_p95": float("nan")}
+    t = np.asarray(times) * 1e6
+    return {"inference_us_median": float(np.median(t)), "inference_us_p95": float(np.percentile(t, 95))}
+
+
+def _policy_factory(policy: Any, expert_kwargs: dict[str, Any] | None) -> tuple[Callable[[Any], Any], str]:
+    """``(env -> policy object, label)`` for an ``"expert:NAME"`` string, a policy or a factory."""
+    if isinstance(policy, str):
+        if not policy.startswith(EXPERT_PREFIX):
+            raise ValueError(f"a policy given as a string must be 'expert:NAME', got {policy!r} "
+                             "(load saved policies with training.load_policy)")  # fmt: skip
+        import experts
+
+        name = policy[len(EXPERT_PREFIX):]
+        if name not in experts.EXPERTS:
+            raise ValueError(f"unknown expert {name!r} (known: {', '.join(experts.EXPERTS)})")
+        kw = dict(expert_kwargs or {})
+        label = name if "model" not in kw else f"{name}_{kw['model']}"
+        return (lambda env: experts.make(name, env, **kw)), label
+    if hasattr(policy, "predict"):
+        return (lambda env: policy), type(policy).__name__
+    if callable(policy):
+        return policy, getattr(policy, "__name__", "policy")
+    raise TypeError(f"policy must be 'expert:NAME', an object with predict() or a factory env -> policy, "
+                    f"got {policy!r}")
+
+
+def _passes(s: dict[str, float], route_done: bool = False) -> bool:
+    """The acceptance rules; a waypoint episode that terminated because it finished the route is fine."""
+    ended_badly = s["diverged"] > 0 or (s["terminated"] > 0 and not route_done)
+    return bool(s["peak_penetration_m"] <= MAX_PENETRATION_M and s["min_com_height_ratio"] >= MIN_COM_HEIGHT_RATIO
+                and not ended_badly)  # fmt: skip
+
+
+def _replay_waypoints(com: np.ndarray, waypoints: np.ndarray, radius: float) -> list[int]:
+    """Step at which each waypoint was reached (the env's WaypointTask rule on the recorded CoM)."""
+    reached, index = [], 0
+    for step, xy in enumerate(com[1:, :2], start=1):
+        while index < len(waypoints) and np.linalg.norm(waypoints[index] - xy) < radius:
+            reached.append(step)
+            index += 1
+    return reached
+
+
+def _make_env(env_id: str, env_kwargs: dict[str, Any]):
+    import gymnasium as gym
+
+    import tensegrity_gym  # noqa: F401  (registers the envs)
+
+    kwargs = {k: v for k, v in env_kwargs.items() if k != "max_episode_steps"}
+    # The episode length is set through run_episode(max_steps=...): no TimeLimit cut before it.
+    return gym.make(env_id, max_episode_steps=10**9, **kwargs)
+
+
+def evaluate(
+    policy: Any,
+    env_id: str = DEFAULT_ENV,
+    env_kwargs: dict[str, Any] | None = None,
+    headings_deg: Sequence[float] = DEFAULT_HEADINGS_DEG,
+    seconds: float = 10.0,
+    square: bool = True,
+    square_seconds: float = 60.0,
+    seed: int = 0,
+    waypoints: Sequence[Sequence[float]] | None = None,
+    waypoint_radius: float | None = None,
+    expert_kwargs: dict[str, Any] | None = None,
+    out: str | Path | None = None,
+    name: str | None = None,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Roll ``policy`` on each heading of ``headings_deg`` and (if ``square``) on the square route.
+
+    Args:
+        policy: ``"expert:ilqr" | "expert:mpc" | "expert:gait"`` (built for each env, with
+            ``expert_kwargs``, e.g. ``{"model": "mujoco"}``), an object with an SB3-style
+            ``predict`` (e.g. ``training.load_policy(path)``), or a factory ``env -> policy``.
+        env_id, env_kwargs: the env; ``task``/``heading``/``waypoints`` are overridden per episode.
+        headings_deg: commanded headings (degrees from +x), one ``seconds``-long episode each;
+            episode ``i`` is reset with seed ``seed + i`` (the square route: ``seed + len(headings)``).
+        square, square_seconds, waypoints, waypoint_radius: the waypoint route (default
+            :data:`tensegrity_gym.tasks.SQUARE_ROUTE`, the env's default radius) and its time limit.
+        out: if given, write ``runs.csv``, ``summary.json`` and the plots there.
+
+    Returns:
+        ``{"config", "summary", "runs"}``: ``runs`` has one dict per episode (the row of
+        ``runs.csv``); ``summary`` the mean speed along the command (cm/s), mean |heading error|
+        (deg), fraction of heading episodes passing the acceptance rules, inference median/p95
+        (us) and, with the square route, its result.
+    """
+    from tqdm import tqdm
+
+    from tensegrity_gym.episode import run_episode
+    from tensegrity_gym.tasks import SQUARE_ROUTE
+
+    if not (math.isfinite(seconds) and seconds > 0) or not (math.isfinite(square_seconds) and square_seconds > 0):
+        raise ValueError(f"seconds and square_seconds must be positive, got {seconds}, {square_seconds}")
+    if not len(headings_deg) and not square:
+        raise ValueError("nothing to evaluate: no headings and no square route")
+    make_policy, label = _policy_factory(policy, expert_kwargs)
+    name = name or label
+    base = dict(env_kwargs or {})
+    waypoints = [list(map(float, p)) for p in (SQUARE_ROUTE if waypoints is None else waypoints)]
+    headings_deg = [float(h) for h in headings_deg]
+
+    runs: list[dict[str, Any]] = []
+    all_times: list[float] = []
+    heading_records: list[Any] = []
+    square_record, square_info, env_info = None, None, {}
+    bar = tqdm(total=len(headings_deg) + int(square), desc=f"evaluate {name}", unit="episode", disable=not progress)
+
+    if headings_deg:
+        env = _make_env(env_id, {**base, "task": "heading", "heading": None})
+        u = env.unwrapped
+        env_info = {"dt": u.dt, "rest_com_height": u.rest_com_height, "actuated": u.topology.actuated_cables}
+        timed = TimedPolicy(make_policy(env))
+        steps = max(1, int(round(seconds / u.dt)))
+        for i, heading in enumerate(headings_deg):
+            start = len(timed.times)
+            rec = run_episode(env, timed, seed=seed + i, options={"heading": math.radians(heading)}, max_steps=steps)
+            s = rec.summary(env)
+            heading_records.append((heading, rec))
+            runs.append(_row("heading", heading, seed + i, s, timed.times[start:], _passes(s)))
+            bar.update()
+        all_times += timed.times
+        env.close()
+
+    if square:
+        kw = {**base, "task": "waypoints", "waypoints": waypoints}
+        if waypoint_radius is not None:
+            kw["waypoint_radius"] = float(waypoint_radius)
+        env = _make_env(env_id, kw)
+        u = env.unwrapped
+        env_info = env_info or {"dt": u.dt, "rest_com_height": u.rest_com_height,
+                                "actuated": u.topology.actuated_cables}  # fmt: skip
+        timed = TimedPolicy(make_policy(env))
+        steps = max(1, int(round(square_seconds / u.dt)))
+        sq_seed = seed + len(headings_deg)
+        rec = run_episode(env, timed, seed=sq_seed, max_steps=steps)
+        s = rec.summary(env)
+        points, radius = np.asarray(u.task.waypoints), float(u.task.radius)
+        reached = _replay_waypoints(np.asarray(rec.com), points, radius)
+        completed = bool(u.task.done)
+        ended = ("completed" if completed else "diverged" if rec.diverged else
+                 "unhealthy" if rec.terminated else "time limit")  # fmt: skip
+        path = float(np.linalg.norm(np.diff(np.asarray(rec.com)[:, :2], axis=0), axis=1).sum())
+        square_info = {
+            "waypoints": points.tolist(),
+            "radius_m": radius,
+            "waypoints_reached": int(u.task.goal_index),
+            "n_waypoints": len(points),
+            "completed": completed,
+            "end": ended,
+            "duration_s": s["duration_s"],
+            "time_to_complete_s": reached[-1] * u.dt if completed else float("nan"),
+            "waypoint_times_s": [r * u.dt for r in reached],
+            "mean_speed_cm_s": 100 * path / s["duration_s"] if s["duration_s"] else float("nan"),
+            "path_length_m": path,
+        }
+        square_record = rec
+        row = _row("square", float("nan"), sq_seed, s, timed.times, _passes(s, route_done=completed))
+        row.update({k: square_info[k] for k in ("waypoints_reached", "completed", "time_to_complete_s",
+                                                  "mean_speed_cm_s")})  # fmt: skip
+        runs.append(row)
+        all_times += timed.times
+        env.close()
+    bar.close()
+
+    heads = [r for r in runs if r["kind"] == "heading"]
+    summary: dict[str, Any] = {
+        "name": name,
+        "env_id": env_id,
+        "n_headings": len(heads),
+        "mean_speed_along_command_cm_s": _mean([r["speed_along_command_cm_s"] for r in heads]),
+        "mean_abs_heading_error_deg": _mean([abs(r["heading_error_deg"]) for r in heads]),
+        "pass_fraction": _mean([float(r["passed"]) for r in heads]),
+        **_timing_us(all_times),
+        "inference_calls": len(all_times),
+    }
+    if square_info is not None:
+        summary["square"] = square_info
+    result = {
+        "config": {
+            "policy": policy if isinstance(policy, str) else name, "env_id": env_id, "env_kwargs": base,
+            "expert_kwargs": dict(expert_kwargs or {}), "headings_deg": headings_deg, "seconds": seconds,
+            "square": square, "square_seconds": square_seconds, "seed": seed, "waypoints": waypoints,
+            "waypoint_radius": waypoint_radius,
+            "rules": {"max_penetration_m": MAX_PENETRATION_M, "min_com_height_ratio": MIN_COM_HEIGHT_RATIO},
+        },  # fmt: skip
+        "summary": summary,
+        "runs": runs,
+    }
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        files = [_write_csv(runs, out / "runs.csv")]
+        (out / "summary.json").write_text(json.dumps(_jsonable(result), indent=2) + "\n")
+        files.append(out / "summary.json")
+        if heading_records:
+            files.append(_plot_tracks(heading_records, out / "tracks.png", name))
+        if square_record is not None:
+            files.append(_plot_square(square_record, square_info, out / "square.png", name))
+        files.append(_plot_rest_lengths(heading_records[:1], square_record, env_info, out / "rest_lengths.png", name))
+        result["files"] = [str(f) for f in files]
+    return result
+
+
+def _mean(values: Sequence[float]) -> float:
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if len(v) else float("nan")
+
+
+def _row(kind: str, heading: float, seed: int, s: dict[str, float], times: Sequence[float], passed: bool) -> dict:
+    return {
+        "kind": kind,
+        "heading_deg": heading,
+        "seed": seed,
+        "duration_s": s["duration_s"],
+        "distance_m": s["distance_m"],
+        "speed_along_command_cm_s": 100 * s["speed_along_command_m_s"],
+        "heading_error_deg": s["heading_error_deg"],
+        "min_com_height_ratio": s["min_com_height_ratio"],
+        "peak_penetration_mm": 1000 * s["peak_penetration_m"],
+        "terminated": bool(s["terminated"]),
+        "diverged": bool(s["diverged"]),
+        "passed": passed,
+        "waypoints_reached": "",
+        "completed": "",
+        "time_to_complete_s": "",
+        "mean_speed_cm_s": "",
+        **_timing_us(times),
+    }
+
+
+def _jsonable(x: Any) -> Any:
+    """NaN -> None (strict JSON), numpy scalars -> Python."""
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def _write_csv(runs: list[dict], path: Path) -> Path:
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(runs[0]))
+        w.writeheader()
+        for r in runs:
+            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    return path
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _plot_tracks(records: list[tuple[float, Any]], path: Path, name: str) -> Path:
+    """Fig. 6.2/6.3 style: every heading episode's CoM track from a common origin, commands dashed."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 6))
+    colors = plt.cm.hsv(np.linspace(0, 1, len(records), endpoint=False))
+    reach = max([0.3] + [float(np.abs(np.asarray(r.com)[:, :2] - np.asarray(r.com)[0, :2]).max()) for _, r in records])
+    for (heading, rec), c in zip(records, colors):
+        xy = np.asarray(rec.com)[:, :2] - np.asarray(rec.com)[0, :2]
+        d = np.array([math.cos(math.radians(heading)), math.sin(math.radians(heading))])
+        ax.plot([0, 1.1 * reach * d[0]], [0, 1.1 * reach * d[1]], "--", color=c, lw=0.9, alpha=0.7)
+        ax.plot(xy[:, 0], xy[:, 1], "-", color=c, lw=1.6, label=f"{heading:g} deg")
+        ax.plot(*xy[-1], "o", color=c, ms=4)
+    ax.plot(0, 0, "k+", ms=10)
+    ax.set(xlabel="x - x0 (m)", ylabel="y - y0 (m)", title=f"{name}: CoM tracks (dashed: command)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _plot_square(rec: Any, info: dict[str, Any], path: Path, name: str) -> Path:
+    """Fig. 6.4 style: the CoM track over the waypoint route with each waypoint's radius."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 6))
+    com = np.asarray(rec.com)
+    points, radius = np.asarray(info["waypoints"]), info["radius_m"]
+    for i, p in enumerate(points):
+        reached = i < info["waypoints_reached"]
+        ax.add_patch(plt.Circle(p, radius, fill=False, ls="--", color="tab:green" if reached else "tab:gray"))
+        ax.plot(*p, "s", color="tab:green" if reached else "tab:gray")
+        ax.annotate(str(i + 1), p, textcoords="offset points", xytext=(6, 6))
+    ax.plot(com[:, 0], com[:, 1], "r-", lw=1.5, label="centre of mass")
+    ax.plot(*com[0, :2], "ko", label="start")
+    status = (f"completed in {info['time_to_complete_s']:.1f} s" if info["completed"]
+              else f"{info['waypoints_reached']}/{info['n_waypoints']} waypoints, "
+                   f"ended ({info['end']}) at {info['duration_s']:.1f} s")  # fmt: skip
+    ax.set(xlabel="x (m)", ylabel="y (m)")
+    ax.set_title(f"{name}: square route, {status}", fontsize=10)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _plot_rest_lengths(heading_records: list, square_record: Any, env_info: dict, path: Path, name: str) -> Path:
+    """Rest lengths of the actuated cables vs time: one heading episode and the square route."""
+    plt = _pyplot()
+    panels = [(f"heading {h:g} deg", r) for h, r in heading_records] + (
+        [("square route", square_record)] if square_record is not None else [])  # fmt: skip
+    fig, axes = plt.subplots(len(panels), 1, figsize=(9, 3.2 * len(panels)), squeeze=False)
+    dt, act = env_info["dt"], env_info["actuated"]
+    for ax, (title, rec) in zip(axes[:, 0], panels):
+        rest = np.asarray(rec.rest)[:, act]
+        t = np.arange(len(rest)) * dt
+        ax.plot(t, rest * 100, lw=0.8)
+        ax.set(xlabel="time (s)", ylabel="rest length (cm)", title=f"{name}: actuated cables, {title}")
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+# --- command line ------------------------------------------------------------------------------
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text}")
+    return value
+
+
+def _positive_metres(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive distance in metres, got {text!r}")
+    return value
+
+
+def _finite(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of degrees, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number of degrees, got {text}")
+    return value
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    """The ``evaluate`` arguments (pass a subparser to add them to another CLI)."""
+    p = parser or argparse.ArgumentParser(prog="python -m training.evaluate", description=__doc__.split("\n")[0])
+    p.add_argument("policy", metavar="POLICY",
+                   help="a saved policy folder (anything training.load_policy loads), or expert:ilqr|mpc|gait")
+    p.add_argument("--env", default=None,
+                   help=f"env id for an expert (default {DEFAULT_ENV}); a saved policy uses its own env")
+    p.add_argument("--model", default=None, choices=["point_mass", "mujoco"],
+                   help="dynamics model of expert:ilqr / expert:mpc (default point_mass)")
+    p.add_argument("--headings", type=_finite, nargs="+", default=list(DEFAULT_HEADINGS_DEG), metavar="DEG",
+                   help="commanded headings in degrees (default the 8 held-out headings 22.5 + 45 k)")
+    p.add_argument("--seconds", type=_positive, default=10.0, help="length of each heading episode (default 10 s)")
+    p.add_argument("--seed", type=int, default=0, help="episode i is reset with seed SEED + i (default 0)")
+    p.add_argument("--square", action=argparse.BooleanOptionalAction, default=True,
+                   help="also roll the 1 m square waypoint route, thesis Fig. 6.4 (default on)")
+    p.add_argument("--square-seconds", type=_positive, default=60.0, help="square route time limit (default 60 s)")
+    p.add_argument("--waypoint-radius", type=_positive_metres, default=None,
+                   help="waypoint radius in m (default the env's, 0.2)")
+    p.add_argument("--out", default=None,
+                   help="folder for runs.csv, summary.json and the plots (default outputs/evaluate/NAME)")
+    p.add_argument("--json", default=None, help="also write the summary dictionary to this JSON file")
+    p.add_argument("--no-progress-bar", action="store_true", help="no tqdm progress bar over episodes")
+    return p  # fmt: skip
+
+
+def _resolve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> tuple[Any, str, dict, dict, str]:
+    """(policy, env_id, env_kwargs, expert_kwargs, name) from the arguments; errors exit 2."""
+    import gymnasium as gym
+
+    import tensegrity_gym
+
+    if args.env is not None and args.env not in gym.registry:
+        parser.error(f"unknown env id {args.env!r} (tensegrity-gym registers: {', '.join(tensegrity_gym.ENV_IDS)})")
+    if args.policy.startswith(EXPERT_PREFIX):
+        import experts
+
+        expert = args.policy[len(EXPERT_PREFIX):]
+        if expert not in experts.EXPERTS:
+            parser.error(f"unknown expert {expert!r} in {args.policy!r} (known: "
+                         f"{', '.join(EXPERT_PREFIX + e for e in experts.EXPERTS)})")  # fmt: skip
+        if expert == "gait" and args.model is not None:
+            parser.error("--model applies to expert:ilqr and expert:mpc only (the gait has no model)")
+        kw = {} if expert == "gait" else {"model": args.model or "point_mass"}
+        name = expert if expert == "gait" else f"{expert}_{kw['model']}"
+        return args.policy, args.env or DEFAULT_ENV, {}, kw, name
+    if args.model is not None:
+        parser.error("--model applies to expert:ilqr and expert:mpc only, not to a saved policy")
+    path = Path(args.policy)
+    if not path.exists():
+        parser.error(f"no policy at {args.policy} (give a saved policy folder or expert:ilqr|expert:mpc|expert:gait)")
+    import training
+
+    try:
+        policy = training.load_policy(str(path))
+    except (FileNotFoundError, ValueError, OSError, ModuleNotFoundError, KeyError) as exc:
+        parser.error(f"cannot load the policy at {args.policy}: {exc}")
+    env_id = getattr(policy, "env_id", None)
+    if env_id is None:
+        parser.error(f"the policy at {args.policy} does not say which env it was trained on (no env_id)")
+    if args.env is not None and args.env != env_id:
+        parser.error(f"--env {args.env} does not match the env the policy at {args.policy} was trained on "
+                     f"({env_id}); leave --env out for a saved policy")  # fmt: skip
+    name = (path.parent if path.suffix == ".zip" else path).resolve().name
+    return policy, env_id, dict(getattr(policy, "env_kwargs", {}) or {}), {}, name
+
+
+def _print_report(result: dict[str, Any]) -> None:
+    runs, s = result["runs"], result["summary"]
+    heads = [r for r in runs if r["kind"] == "heading"]
+    if heads:
+        print(f"{'heading':>8} {'speed cm/s':>10} {'err deg':>8} {'min h/h0':>8} {'pen mm':>7} "
+              f"{'inf us':>8}  rules")  # fmt: skip
+        for r in heads:
+            status = "pass" if r["passed"] else "FAIL" + (" (terminated)" if r["terminated"] else "") + (
+                " (diverged)" if r["diverged"] else "")  # fmt: skip
+            print(f"{r['heading_deg']:>8.1f} {r['speed_along_command_cm_s']:>10.2f} {r['heading_error_deg']:>8.1f} "
+                  f"{r['min_com_height_ratio']:>8.3f} {r['peak_penetration_mm']:>7.2f} "
+                  f"{r['inference_us_median']:>8.0f}  {status}")  # fmt: skip
+    if "square" in s:
+        q = s["square"]
+        done = f"yes, in {q['time_to_complete_s']:.1f} s" if q["completed"] else f"no ({q['end']})"
+        print(f"square route: {q['waypoints_reached']}/{q['n_waypoints']} waypoints, completed {done}, "
+              f"mean speed {q['mean_speed_cm_s']:.2f} cm/s over {q['duration_s']:.1f} s")  # fmt: skip
+    print(f"summary ({s['name']} on {s['env_id']}): speed along command {s['mean_speed_along_command_cm_s']:.2f} cm/s"
+          f" | |heading error| {s['mean_abs_heading_error_deg']:.1f} deg | rules passed "
+          f"{s['pass_fraction'] * 100:.0f} % of {s['n_headings']} | inference median "
+          f"{s['inference_us_median']:.0f} us (p95 {s['inference_us_p95']:.0f} us)")  # fmt: skip
+
+
+def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    """Validate ``args`` (errors exit 2 through ``parser.error``), evaluate, print, write files."""
+    policy, env_id, env_kwargs, expert_kwargs, name = _resolve(args, parser)
+    out = Path(args.out) if args.out else Path("outputs") / "evaluate" / name
+    try:
+        result = evaluate(policy, env_id, env_kwargs, headings_deg=args.headings, seconds=args.seconds,
+                          square=args.square, square_seconds=args.square_seconds, seed=args.seed,
+                          waypoint_radius=args.waypoint_radius, expert_kwargs=expert_kwargs, out=out, name=name,
+                          progress=not args.no_progress_bar)  # fmt: skip
+    except (ValueError, TypeError) as exc:  # e.g. env kwargs the env rejects
+        parser.error(str(exc))
+    _print_report(result)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(_jsonable(result), indent=2) + "\n")
+        result["files"].append(args.json)
+    for f in result["files"]:
+        print(f"wrote {f}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``python -m training.evaluate`` and ``tensegrity-gym evaluate``."""
+    parser = build_parser()
+    return run(parser.parse_args(argv), parser)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
