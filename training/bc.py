@@ -289,22 +289,13 @@ def train_bc(
     n_out = n_motors * (3 if config.action_mode == "discrete" else 1)
     net = build_net(n_obs - 2, n_out, config)
     opt = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    mean_t, std_t = torch.as_tensor(mean), torch.as_tensor(std)
-    cmd = layout["command"].start
-    vec = vector_slices(layout)
-    keep = torch.as_tensor(np.delete(np.arange(n_obs), [cmd, cmd + 1]))
+    from .features import CommandFrame
+
+    features = CommandFrame(layout, mean, std)
+    obs_t = obs_t.to(torch.float32)
     if perm is not None:
         p_oi, p_os, p_ai, p_as = (torch.as_tensor(np.asarray(x)) for x in perm)
-        p_os, p_as = p_os.to(torch.float64), p_as.to(torch.float32)
-
-    def features(obs: Any) -> Any:  # torch version of command_frame, then standardise
-        c, s = obs[:, cmd : cmd + 1], obs[:, cmd + 1 : cmd + 2]
-        out_ = obs.clone()
-        for sl in vec:
-            x, y = obs[:, sl.start : sl.stop : 3], obs[:, sl.start + 1 : sl.stop : 3]
-            out_[:, sl.start : sl.stop : 3] = c * x + s * y
-            out_[:, sl.start + 1 : sl.stop : 3] = -s * x + c * y
-        return ((out_[:, keep] - mean_t) / std_t).to(torch.float32)
+        p_os, p_as = p_os.to(torch.float32), p_as.to(torch.float32)
 
     def loss_fn(logits: Any, target: Any) -> Any:
         if config.action_mode == "continuous":

@@ -302,6 +302,8 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
     algo_cls = {"ppo": PPO, "sac": SAC}[args.algo]
     model = algo_cls(hp["policy"], env, seed=args.seed, tensorboard_log=str(out / "tb"), verbose=args.verbose,
                      device=args.device, **algo_kwargs(hp, args.algo))  # fmt: skip
+    if args.init_from_bc is not None:
+        copy_bc_weights(model, args.init_from_bc)
 
     # Frequencies are in timesteps; SB3 callbacks count vectorised steps (n_envs timesteps each).
     callbacks: list[BaseCallback] = []
@@ -324,6 +326,60 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
     return out
 
 
+# --- starting PPO from a behaviour-cloned policy (thesis ch. 7.2.2) -------------------------------
+
+
+def init_from_bc_hyperparams(hp: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
+    """``hp`` changed so that the PPO actor has the BC network's shape and inputs (raises ValueError).
+
+    The actor becomes: BC input layer (command frame + the BC data's standardisation, frozen, as a
+    features extractor; so no VecNormalize on observations), the BC hidden layers, and the BC output
+    layer as the action mean, squashed by tanh (``squash_output`` with gSDE), exactly the BC policy's
+    deterministic action. The critic keeps the YAML's ``vf`` layers (fresh).
+    """
+    from .bc import load_bc_policy
+
+    if args.algo != "ppo":
+        raise ValueError(f"--init-from-bc starts PPO only, got --algo {args.algo}")
+    bc = load_bc_policy(args.init_from_bc)
+    if bc.action_mode != "continuous":
+        raise ValueError(f"--init-from-bc needs a continuous-action BC policy, {args.init_from_bc} is {bc.action_mode}")
+    if bc.env_id != args.env:
+        raise ValueError(f"--init-from-bc policy was trained on {bc.env_id}, not {args.env}")
+    env_kwargs = dict(hp.get("env_kwargs", {}))
+    if env_kwargs.get("obs_mode", bc.obs_mode) != bc.obs_mode:
+        raise ValueError(f"--init-from-bc policy expects obs_mode {bc.obs_mode!r}, env_kwargs say {env_kwargs['obs_mode']!r}")
+    import torch.nn as nn
+
+    from .features import CommandFrameExtractor
+
+    pk = algo_kwargs(hp, "ppo").get("policy_kwargs", {})
+    vf = pk.get("net_arch", {}).get("vf", [256, 256]) if isinstance(pk.get("net_arch"), dict) else [256, 256]
+    layout = {k: (v.start, v.stop) for k, v in bc.layout.items()}
+    pk.update(net_arch={"pi": [w.shape[1] for w, _ in bc.weights[:-1]], "vf": list(vf)},
+              activation_fn=nn.Tanh if bc.activation == "tanh" else nn.ReLU, squash_output=True,
+              features_extractor_class=CommandFrameExtractor, ortho_init=False,
+              features_extractor_kwargs={"layout": layout, "mean": bc.mean.tolist(), "std": bc.std.tolist()})  # fmt: skip
+    norm = normalize_kwargs(hp)
+    return {**hp, "env_kwargs": {**env_kwargs, "obs_mode": bc.obs_mode}, "use_sde": True, "policy_kwargs": pk,
+            "normalize": False if norm is None else {**norm, "norm_obs": False}}  # fmt: skip
+
+
+def copy_bc_weights(model: Any, path: str) -> None:
+    """Load the BC network's hidden and output layers into ``model``'s actor (see above)."""
+    import torch
+
+    from .bc import load_bc_policy
+
+    bc = load_bc_policy(path)
+    policy = model.policy
+    hidden = [m for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)]
+    with torch.no_grad():
+        for layer, (w, b) in zip([*hidden, policy.action_net], bc.weights):
+            layer.weight.copy_(torch.as_tensor(w.T))
+            layer.bias.copy_(torch.as_tensor(b))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m training.rl`` and ``tensegrity-gym train-rl``."""
     parser = build_parser()
@@ -333,11 +389,10 @@ def main(argv: list[str] | None = None) -> int:
 
 def run(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: list[str] | None = None) -> int:
     """Validate the parsed ``args`` (errors exit 2 through ``parser.error``), then train."""
-    if args.init_from_bc is not None:
-        parser.error(f"behaviour cloning checkpoints arrive with the imitation-learning issue; "
-                     f"no BC policy at {args.init_from_bc}")  # fmt: skip
     try:
         hp = resolve_config(args)
+        if args.init_from_bc is not None:
+            hp = init_from_bc_hyperparams(hp, args)
         make_env(args.env, **hp.get("env_kwargs", {})).close()  # bad env kwargs fail here, not mid-run
     except (ValueError, TypeError, FileNotFoundError) as exc:
         parser.error(str(exc))

@@ -131,12 +131,49 @@ def test_unknown_hyperparameter_errors(tmp_path: Path, capsys) -> None:
     assert exc.value.code == 2 and "n_epochs" in capsys.readouterr().err
 
 
-def test_init_from_bc_fails_clearly(tmp_path: Path, capsys) -> None:
+def _tiny_bc(folder: Path, action_mode: str = "continuous") -> Path:
+    from training.bc import BCConfig, train_bc
+
+    rng = np.random.default_rng(0)
+    env = gym.make(ENV, obs_mode="sensors")
+    obs = np.stack([env.reset(seed=i)[0] for i in range(40)])
+    act = rng.uniform(-1, 1, (40, 24))
+    train_bc([obs[:20], obs[20:]], [act[:20], act[20:]], ENV, folder,
+             BCConfig(hidden=(16, 16), epochs=3, action_mode=action_mode), progress=False)  # fmt: skip
+    return folder
+
+
+def test_init_from_bc_starts_ppo_from_the_bc_actor(tmp_path: Path) -> None:
+    bc_dir = _tiny_bc(tmp_path / "bc")
+    out = tmp_path / "ppo"
+    argv = ["--algo", "ppo", "--env", ENV, "--out", str(out), "-n", "8", "--n-envs", "1", "--eval-freq", "0",
+            "--checkpoint-freq", "0", "--init-from-bc", str(bc_dir),
+            "-params", "n_steps:8", "batch_size:8", "n_epochs:1", "learning_rate:0.0"]  # lr 0: weights stay BC's
+    assert _run(argv) == 0
+    ppo, bc = load_policy(out), load_policy(bc_dir)
+    assert ppo.env_kwargs["obs_mode"] == "sensors"
+    assert ppo.vec_normalize is None or not ppo.vec_normalize.norm_obs
+    env = gym.make(ENV, obs_mode="sensors")
+    obs = np.stack([env.reset(seed=100 + i)[0] for i in range(5)])
+    np.testing.assert_allclose(ppo.predict(obs)[0], bc.predict(obs)[0], atol=1e-5)
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--algo", "sac"], "PPO only"),
+        (["--env", "Tensegrity/SixBarPaired-v0"], "trained on Tensegrity/SixBar-v0"),
+        (["--env-kwargs", '{"obs_mode": "state"}'], "obs_mode"),
+    ],
+)
+def test_init_from_bc_errors(tmp_path: Path, capsys, extra: list[str], message: str) -> None:
+    bc_dir = _tiny_bc(tmp_path / "bc")
     with pytest.raises(SystemExit) as exc:
-        _run(["--init-from-bc", str(tmp_path / "bc.pt")])
-    err = capsys.readouterr().err
-    assert exc.value.code == 2
-    assert f"behaviour cloning checkpoints arrive with the imitation-learning issue; no BC policy at {tmp_path}" in err
+        _run(["--init-from-bc", str(bc_dir), "-n", "1", *extra])
+    assert exc.value.code == 2 and message in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        _run(["--init-from-bc", str(tmp_path / "nothing"), "-n", "1"])
+    assert "no BC policy" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(
