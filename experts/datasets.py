@@ -492,6 +492,8 @@ def build_parser(parser: Any = None) -> Any:
     p.add_argument("--env-kwargs", default="{}", help="JSON dict of extra env kwargs, e.g. '{\"preset\": \"table_4_2\"}'")
     p.add_argument("--expert", default="ilqr", choices=["ilqr", "mpc", "gait"], help="expert (default ilqr)")
     p.add_argument("--model", default="point_mass", choices=["point_mass", "mujoco"], help="expert's dynamics model")
+    p.add_argument("--expert-kwargs", default="{}",
+                   help="JSON dict of extra expert settings, e.g. '{\"min_height_ratio\": 0.95}'")  # fmt: skip
     p.add_argument("--episodes", type=int, default=150, help="episodes to record (default 150)")
     p.add_argument("--seconds", type=float, default=10.0, help="episode length in seconds (default 10)")
     p.add_argument("--seed", type=int, default=0, help="episode i is reset with seed + i (default 0)")
@@ -506,12 +508,15 @@ def build_parser(parser: Any = None) -> Any:
 
 def run(args: Any, parser: Any) -> int:
     try:
-        env_kwargs = json.loads(args.env_kwargs)
-        if not isinstance(env_kwargs, dict):
-            raise ValueError(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
+        env_kwargs, expert_kwargs = json.loads(args.env_kwargs), json.loads(args.expert_kwargs)
+        for name, value in (("--env-kwargs", env_kwargs), ("--expert-kwargs", expert_kwargs)):
+            if not isinstance(value, dict):
+                raise ValueError(f"{name} must be a JSON object, got {value!r}")
+        if args.expert != "gait":
+            expert_kwargs = {"model": args.model, **expert_kwargs}
         config = GenerationConfig(
             dataset_id=args.dataset_id, env_id=args.env, env_kwargs=env_kwargs, expert=args.expert,
-            expert_kwargs={} if args.expert == "gait" else {"model": args.model}, episodes=args.episodes,
+            expert_kwargs=expert_kwargs, episodes=args.episodes,
             seconds=args.seconds, seed=args.seed, rod_mass=args.rod_mass,
             heading_correction=args.heading_correction or None, obs_noise=args.obs_noise,
         )  # fmt: skip

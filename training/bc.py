@@ -132,25 +132,30 @@ class BCPolicy:
         self.n_motors, self.env_id, self.env_kwargs, self.algo = n_motors, env_id, dict(env_kwargs), algo
         self.obs_mode = self.env_kwargs.get("obs_mode", "state")
         self._act = np.tanh if activation == "tanh" else (lambda x: np.maximum(x, 0.0, out=x))
-        # Fast path: command-frame rotation by index arrays, standardisation folded into layer 1.
-        self._xi = np.concatenate([np.arange(sl.start, sl.stop, 3) for sl in vector_slices(layout)]).astype(int)
-        self._yi = self._xi + 1
+        # Fast path: the command-frame rotation and the standardisation folded into layer 1. With
+        # command (c, s), features f = F0 obs + c Fc obs + s Fs obs (linear in obs), so
+        # h1 = obs @ [W0 | Wc | Ws] combined as W0-part + c Wc-part + s Ws-part, one matmul.
+        d = layout["command"].stop
         cmd = layout["command"].start
-        self._cmd = cmd
-        self._keep = np.delete(np.arange(layout["command"].stop), [cmd, cmd + 1])
+        xi = np.concatenate([np.arange(sl.start, sl.stop, 3) for sl in vector_slices(layout)]).astype(int)
+        keep = np.delete(np.arange(d), [cmd, cmd + 1])
+        f0, fc, fs = np.zeros((d, d)), np.zeros((d, d)), np.zeros((d, d))  # f = obs @ (f0 + c fc + s fs)
+        rest = np.setdiff1d(np.arange(d), np.concatenate([xi, xi + 1]))
+        f0[rest, rest] = 1.0
+        fc[xi, xi], fs[xi + 1, xi] = 1.0, 1.0  # x' = c x + s y
+        fc[xi + 1, xi + 1], fs[xi, xi + 1] = 1.0, -1.0  # y' = c y - s x
         w1, b1 = self.weights[0]
-        self._w1, self._b1 = w1 / self.std[:, None], b1 - (self.mean / self.std) @ w1
+        w1 = w1 / self.std[:, None]
+        self._w1 = np.concatenate([m[:, keep] @ w1 for m in (f0, fc, fs)], axis=1)  # (d, 3H)
+        self._b1 = b1 - (self.mean / self.std) @ self.weights[0][0]
+        self._h, self._cmd = w1.shape[1], cmd
 
     def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, None]:  # fmt: skip
         """``(action, None)`` for one observation (d,) or a batch (B, d); actions in [-1, 1], float32."""
         obs = np.asarray(obs, dtype=np.float64)
-        c, s = obs[..., self._cmd, None], obs[..., self._cmd + 1, None]
-        f = obs.copy()
-        x, y = obs[..., self._xi], obs[..., self._yi]
-        f[..., self._xi] = c * x + s * y
-        f[..., self._yi] = c * y - s * x
-        h = self._act(f[..., self._keep] @ self._w1 + self._b1)
+        z, H, k = obs @ self._w1, self._h, self._cmd
+        h = self._act(z[..., :H] + obs[..., k, None] * z[..., H : 2 * H] + obs[..., k + 1, None] * z[..., 2 * H :] + self._b1)
         for w, b in self.weights[1:-1]:
             h = self._act(h @ w + b)
         w, b = self.weights[-1]

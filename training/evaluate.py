@@ -238,6 +238,7 @@ def evaluate(
         "mean_speed_along_command_cm_s": _mean([r["speed_along_command_cm_s"] for r in heads]),
         "mean_abs_heading_error_deg": _mean([abs(r["heading_error_deg"]) for r in heads]),
         "pass_fraction": _mean([float(r["passed"]) for r in heads]),
+        "mean_return": _mean([r["return"] for r in heads]),
         **_timing_us(all_times),
         "inference_calls": len(all_times),
     }
@@ -289,6 +290,7 @@ def _row(kind: str, heading: float, seed: int, s: dict[str, float], times: Seque
         "terminated": bool(s["terminated"]),
         "diverged": bool(s["diverged"]),
         "passed": passed,
+        "return": s["return"],
         "waypoints_reached": "",
         "completed": "",
         "time_to_complete_s": "",

@@ -23,6 +23,7 @@ import functools
 import json
 import math
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -319,7 +320,9 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
     progress_bar = not args.no_progress_bar and _progress_bar_available()
     if not args.no_progress_bar and not progress_bar:
         print("progress bar off: it needs tqdm and rich (pip install rich)", file=sys.stderr)
+    start = time.perf_counter()
     model.learn(hp["n_timesteps"], callback=callbacks, progress_bar=progress_bar, tb_log_name=args.algo)
+    info.update(wall_time_s=time.perf_counter() - start, timesteps=int(model.num_timesteps))
     save_run(out, model)
     env.close()
     eval_env.close()

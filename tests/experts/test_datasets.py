@@ -129,6 +129,7 @@ def test_record_episode_labels_learner_states_with_the_expert():
         (["--dataset-id", "t/x-v0", "--env-kwargs", '{"obs_mode": "state"}'], "obs_mode"),
         (["--dataset-id", "t/x-v0", "--env-kwargs", "[1]"], "JSON object"),
         (["--dataset-id", "t/x-v0", "--workers", "0"], "workers"),
+        (["--dataset-id", "t/x-v0", "--expert-kwargs", "[1]"], "--expert-kwargs must be a JSON object"),
     ],
 )
 def test_cli_rejects_bad_arguments(argv, message, capsys):
