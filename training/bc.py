@@ -19,7 +19,8 @@ expert action) and gets Gaussian noise of ``noise`` standard deviations on every
 
 Run folder: ``policy.pt`` (best validation loss), ``last.pt``, ``env.json`` (env id and kwargs the
 policy expects), ``config.json``, ``train_log.csv``, TensorBoard events in ``tb/``.
-Inference (``BCPolicy.predict``) runs the network in numpy: ~20 us per step, no torch call overhead.
+Inference (``BCPolicy.predict``) runs the network in numpy, float32, standardisation and command-frame
+rotation folded into the first layer: tens of microseconds per step, no torch call overhead.
 """
 
 from __future__ import annotations
@@ -48,10 +49,53 @@ DISCRETE_THRESHOLD = 1.0 / 3.0  # expert actions with |a| below this count as "h
 # --- features: the observation in the command frame ------------------------------------------------
 
 
+VECTOR_PARTS = ("rod_vectors", "node_positions", "node_velocities", "payload_position", "payload_velocity")
+
+
 def vector_slices(layout: dict[str, slice]) -> list[slice]:
     """Parts of an observation made of world-frame 3-vectors (rotated into the command frame)."""
-    names = ("rod_vectors", "node_positions", "node_velocities", "payload_position", "payload_velocity")
-    return [layout[n] for n in names if n in layout]
+    return [sl for name, sl in layout.items() if name.split("@")[0] in VECTOR_PARTS]
+
+
+# --- history: the current observation plus the k-1 previous ones (without their commands) ----------
+
+
+def stacked_layout(layout: dict[str, slice], history: int) -> dict[str, slice]:
+    """Layout of a stacked observation: the current one, then ``name@j`` parts of the j-th previous one."""
+    out, start = dict(layout), layout["command"].stop
+    parts = [(n, sl.stop - sl.start) for n, sl in layout.items() if n != "command"]
+    for j in range(1, history):
+        for name, size in parts:
+            out[f"{name}@{j}"] = slice(start, start + size)
+            start += size
+    return out
+
+
+def _without_command(layout: dict[str, slice]) -> np.ndarray:
+    cmd = layout["command"]
+    return np.delete(np.arange(cmd.stop), np.arange(cmd.start, cmd.stop))
+
+
+def stack_history(obs: np.ndarray, layout: dict[str, slice], history: int) -> np.ndarray:
+    """(T, d) observations of one episode -> (T, d + (history-1)(d-2)); before the start, the first frame."""
+    if history == 1:
+        return obs
+    keep = _without_command(layout)
+    frames = [obs] + [obs[np.maximum(np.arange(len(obs)) - j, 0)][:, keep] for j in range(1, history)]
+    return np.concatenate(frames, axis=1)
+
+
+def stack_permutation(index: np.ndarray, sign: np.ndarray, layout: dict[str, slice], history: int) -> tuple[np.ndarray, np.ndarray]:
+    """A (G, d) gather permutation of single observations extended to stacked ones (G, d_stacked)."""
+    if history == 1:
+        return index, sign
+    keep = _without_command(layout)
+    rank = np.full(layout["command"].stop, -1)
+    rank[keep] = np.arange(len(keep))
+    d, k = layout["command"].stop, len(keep)
+    idx = [index] + [d + (j - 1) * k + rank[index[:, keep]] for j in range(1, history)]
+    sgn = [sign] + [sign[:, keep]] * (history - 1)
+    return np.concatenate(idx, axis=1), np.concatenate(sgn, axis=1)
 
 
 def command_frame(obs: np.ndarray, layout: dict[str, slice]) -> np.ndarray:
@@ -79,6 +123,7 @@ class BCConfig:
     action_mode: str = "continuous"
     obs_mode: str = "sensors"
     symmetry: bool = True
+    history: int = 1  # observations per input: the current one and history-1 previous ones (velocity cues)
     noise: float = 0.05  # std of the Gaussian input noise, in standard deviations of each input
     epochs: int = 100
     patience: int = 10
@@ -99,7 +144,7 @@ class BCConfig:
             raise ValueError(f"obs_mode must be 'sensors' or 'state', got {self.obs_mode!r}")
         if self.activation is not None and self.activation not in ("tanh", "relu"):
             raise ValueError(f"activation must be 'tanh' or 'relu', got {self.activation!r}")
-        for name in ("epochs", "patience", "batch_size"):
+        for name in ("epochs", "patience", "batch_size", "history"):
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
                 raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)!r}")
         if not 0 < self.val_fraction < 1:
@@ -125,17 +170,22 @@ class BCPolicy:
 
     def __init__(self, weights: list[tuple[np.ndarray, np.ndarray]], mean: np.ndarray, std: np.ndarray,
                  layout: dict[str, slice], activation: str, action_mode: str, n_motors: int,
-                 env_id: str, env_kwargs: dict[str, Any], algo: str = "bc") -> None:  # fmt: skip
+                 env_id: str, env_kwargs: dict[str, Any], algo: str = "bc", history: int = 1,
+                 frame_size: int | None = None) -> None:  # fmt: skip
         self.weights = [(np.asarray(w, np.float64), np.asarray(b, np.float64)) for w, b in weights]
         self.mean, self.std = np.asarray(mean, np.float64), np.asarray(std, np.float64)
         self.layout, self.activation, self.action_mode = layout, activation, action_mode
         self.n_motors, self.env_id, self.env_kwargs, self.algo = n_motors, env_id, dict(env_kwargs), algo
         self.obs_mode = self.env_kwargs.get("obs_mode", "state")
+        self.history, self.frame_size = history, frame_size or layout["command"].stop
+        self._size = max(sl.stop for sl in layout.values())
+        self._frame_keep = _without_command({"command": layout["command"]})
+        self._buf, self._fresh = np.zeros(self._size, dtype=np.float32), True
         self._act = np.tanh if activation == "tanh" else (lambda x: np.maximum(x, 0.0, out=x))
         # Fast path: the command-frame rotation and the standardisation folded into layer 1. With
         # command (c, s), features f = F0 obs + c Fc obs + s Fs obs (linear in obs), so
         # h1 = obs @ [W0 | Wc | Ws] combined as W0-part + c Wc-part + s Ws-part, one matmul.
-        d = layout["command"].stop
+        d = max(sl.stop for sl in layout.values())
         cmd = layout["command"].start
         xi = np.concatenate([np.arange(sl.start, sl.stop, 3) for sl in vector_slices(layout)]).astype(int)
         keep = np.delete(np.arange(d), [cmd, cmd + 1])
@@ -146,25 +196,55 @@ class BCPolicy:
         fc[xi + 1, xi + 1], fs[xi, xi + 1] = 1.0, -1.0  # y' = c y - s x
         w1, b1 = self.weights[0]
         w1 = w1 / self.std[:, None]
-        self._w1 = np.concatenate([m[:, keep] @ w1 for m in (f0, fc, fs)], axis=1)  # (d, 3H)
-        self._b1 = b1 - (self.mean / self.std) @ self.weights[0][0]
+        self._w1 = np.concatenate([m[:, keep] @ w1 for m in (f0, fc, fs)], axis=1).astype(np.float32)  # (d, 3H)
+        self._b1 = (b1 - (self.mean / self.std) @ self.weights[0][0]).astype(np.float32)
+        self._layers = [(w.astype(np.float32), b.astype(np.float32)) for w, b in self.weights[1:]]  # float32: 2x faster
         self._h, self._cmd = w1.shape[1], cmd
 
     def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, None]:  # fmt: skip
-        """``(action, None)`` for one observation (d,) or a batch (B, d); actions in [-1, 1], float32."""
-        obs = np.asarray(obs, dtype=np.float64)
+        """``(action, None)`` for one observation (d,) or a batch (B, d); actions in [-1, 1], float32.
+
+        With ``history > 1`` a single observation is stacked with the previous ones this policy saw
+        since :meth:`reset` (or ``episode_start``); a batch must already be stacked.
+        """
+        obs = np.asarray(obs, dtype=np.float32)
+        if self.history > 1:
+            obs = self._stack(obs, episode_start)
         z, H, k = obs @ self._w1, self._h, self._cmd
         h = self._act(z[..., :H] + obs[..., k, None] * z[..., H : 2 * H] + obs[..., k + 1, None] * z[..., 2 * H :] + self._b1)
-        for w, b in self.weights[1:-1]:
+        for w, b in self._layers[:-1]:
             h = self._act(h @ w + b)
-        w, b = self.weights[-1]
+        w, b = self._layers[-1]
         out = h @ w + b
         if self.action_mode == "continuous":
             a = np.tanh(out)
         else:
             a = out.reshape(*out.shape[:-1], self.n_motors, 3).argmax(axis=-1) - 1.0
         return a.astype(np.float32), None
+
+    def reset(self) -> None:
+        """Forget the observation history (call at every episode start)."""
+        self._fresh = True
+
+    def _stack(self, obs: np.ndarray, episode_start: Any) -> np.ndarray:
+        if obs.shape[-1] != self.frame_size:
+            if obs.shape[-1] == self._size:
+                return obs  # already stacked
+            raise ValueError(f"observation must have {self.frame_size} values, got shape {obs.shape}")
+        if obs.ndim != 1:
+            raise ValueError(f"a history-{self.history} policy takes one observation at a time, or stacked batches")
+        if episode_start is not None and np.any(episode_start):
+            self.reset()
+        buf, d, k = self._buf, self.frame_size, len(self._frame_keep)
+        if self._fresh:  # before the start: the first frame repeated
+            buf[d:] = np.tile(obs[self._frame_keep], self.history - 1)
+            self._fresh = False
+        else:  # [obs_t, frame_(t-1), ...] from [obs_(t-1), frame_(t-2), ...]
+            buf[d + k :] = buf[d:-k].copy()
+            buf[d : d + k] = buf[self._frame_keep]
+        buf[:d] = obs
+        return buf
 
     def __repr__(self) -> str:
         sizes = "x".join(str(w.shape[1]) for w, _ in self.weights[:-1])
@@ -181,7 +261,7 @@ def save_policy(folder: Path, net: Any, mean: np.ndarray, std: np.ndarray, layou
         "format": 1, "algo": algo, "env_id": env_id, "env_kwargs": env_kwargs, "n_motors": n_motors,
         "activation": config.act_fn, "action_mode": config.action_mode,
         "layout": {k: [s.start, s.stop] for k, s in layout.items()},
-        "mean": mean.tolist(), "std": std.tolist(),
+        "mean": mean.tolist(), "std": std.tolist(), "history": config.history,
         "weights": [(m.weight.detach().cpu().numpy().T.copy(), m.bias.detach().cpu().numpy().copy()) for m in linear],
         "config": asdict(config), **(extra or {}),
     }  # fmt: skip
@@ -201,8 +281,11 @@ def load_bc_policy(path: str | Path) -> BCPolicy:
         raise FileNotFoundError(f"no BC policy at {file}")
     blob = torch.load(file, map_location="cpu", weights_only=False)
     layout = {k: slice(a, b) for k, (a, b) in blob["layout"].items()}
+    history = int(blob.get("history", 1))
+    frame = layout["command"].stop
     return BCPolicy(blob["weights"], np.array(blob["mean"]), np.array(blob["std"]), layout, blob["activation"],
-                    blob["action_mode"], blob["n_motors"], blob["env_id"], blob["env_kwargs"], blob["algo"])  # fmt: skip
+                    blob["action_mode"], blob["n_motors"], blob["env_id"], blob["env_kwargs"], blob["algo"],
+                    history=history, frame_size=frame)  # fmt: skip
 
 
 # --- training ---------------------------------------------------------------------------------------
@@ -272,6 +355,12 @@ def train_bc(
         if o.ndim != 2 or o.shape[1] != n_obs or a.shape != (len(o), n_motors):
             raise ValueError(f"episode shapes {o.shape}, {a.shape} do not match {env_id} "
                              f"({config.obs_mode}: obs ({n_obs},), action ({n_motors},))")  # fmt: skip
+    if config.history > 1:
+        episodes_obs = [stack_history(o, layout, config.history) for o in episodes_obs]
+        if perm is not None:
+            perm = (*stack_permutation(perm[0], perm[1], layout, config.history), perm[2], perm[3])
+        layout = stacked_layout(layout, config.history)
+        n_obs = episodes_obs[0].shape[1]
     train_idx, val_idx = _split(len(episodes_obs), config.val_fraction, config.seed)
     obs_tr = np.concatenate([episodes_obs[i] for i in train_idx])
     act_tr = np.concatenate([episodes_act[i] for i in train_idx]).astype(np.float32)
@@ -405,6 +494,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--action-mode", default="continuous", choices=ACTION_MODES)
     p.add_argument("--obs-mode", default="sensors", choices=["sensors", "state"])
     p.add_argument("--no-symmetry", action="store_true", help="no symmetry relabelling augmentation")
+    p.add_argument("--history", type=int, default=1,
+                   help="observations per input: the current and history-1 previous ones (default 1)")  # fmt: skip
     p.add_argument("--noise", type=float, default=0.05, help="input noise in standard deviations (default 0.05)")
     p.add_argument("--epochs", type=int, default=100)
     p.add_argument("--patience", type=int, default=10)
@@ -417,7 +508,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
 def config_from_args(args: argparse.Namespace) -> BCConfig:
     return BCConfig(preset=args.preset, hidden=tuple(args.hidden) if args.hidden else None,
-                    action_mode=args.action_mode, obs_mode=args.obs_mode, symmetry=not args.no_symmetry,
+                    action_mode=args.action_mode, obs_mode=args.obs_mode, symmetry=not args.no_symmetry, history=args.history,
                     noise=args.noise, epochs=args.epochs, patience=args.patience, batch_size=args.batch_size,
                     lr=args.lr, seed=args.seed, max_minutes=args.max_minutes)  # fmt: skip
 

@@ -29,7 +29,8 @@ class CommandFrame(torch.nn.Module):
         self.cmd = cmd
         self.register_buffer("xi", torch.as_tensor(xi, dtype=torch.long))
         self.register_buffer("yi", torch.as_tensor(xi + 1, dtype=torch.long))
-        self.register_buffer("keep", torch.as_tensor(np.delete(np.arange(slices["command"].stop), [cmd, cmd + 1])))
+        size = max(sl.stop for sl in slices.values())
+        self.register_buffer("keep", torch.as_tensor(np.delete(np.arange(size), [cmd, cmd + 1])))
         self.register_buffer("mean", torch.as_tensor(np.asarray(mean), dtype=torch.float32))
         self.register_buffer("std", torch.as_tensor(np.asarray(std), dtype=torch.float32))
 

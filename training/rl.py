@@ -347,6 +347,9 @@ def init_from_bc_hyperparams(hp: dict[str, Any], args: argparse.Namespace) -> di
     bc = load_bc_policy(args.init_from_bc)
     if bc.action_mode != "continuous":
         raise ValueError(f"--init-from-bc needs a continuous-action BC policy, {args.init_from_bc} is {bc.action_mode}")
+    if bc.history > 1:
+        raise ValueError(f"--init-from-bc needs a history-1 BC policy (SB3 sees one observation), {args.init_from_bc} "
+                         f"stacks {bc.history}")  # fmt: skip
     if bc.env_id != args.env:
         raise ValueError(f"--init-from-bc policy was trained on {bc.env_id}, not {args.env}")
     env_kwargs = dict(hp.get("env_kwargs", {}))

@@ -152,3 +152,29 @@ def test_dagger_round_adds_expert_labels_of_learner_states(tmp_path, monkeypatch
     assert len(list((out / "round_1" / "episodes").glob("episode_*.npz"))) == 2
     policy = load_policy(out)
     assert policy.algo == "dagger" and json.loads((out / "env.json").read_text())["algo"] == "dagger"
+
+
+def test_history_stacks_previous_frames_consistently(tmp_path):
+    from tensegrity_gym.symmetry import stacked_permutations
+
+    layout = _layout()
+    obs = _random_obs(30, np.random.default_rng(5))
+    stacked = bc.stack_history(obs, layout, 3)
+    assert stacked.shape == (30, 44 + 2 * 42)
+    np.testing.assert_array_equal(stacked[5, 44:86], obs[4, :42])  # previous frame, command dropped
+    np.testing.assert_array_equal(stacked[0, 86:], obs[0, :42])  # before the start: the first frame
+    with gym.make(ENV, obs_mode="sensors") as env:
+        oi, os_, _, _ = stacked_permutations(env)
+    si, ss = bc.stack_permutation(oi, os_, layout, 3)
+    g = 5
+    relabelled_then_stacked = bc.stack_history(obs[:, oi[g]] * os_[g], layout, 3)
+    np.testing.assert_allclose(stacked[:, si[g]] * ss[g], relabelled_then_stacked)
+    config = BCConfig(hidden=(16,), history=3, epochs=2)
+    train_bc([obs[:15], obs[15:]], [np.zeros((15, 24)), np.ones((15, 24)) * 0.5], ENV, tmp_path, config,
+             progress=False)  # fmt: skip
+    policy = load_policy(tmp_path)
+    policy.reset()
+    one_by_one = np.stack([policy.predict(o)[0] for o in obs])
+    np.testing.assert_allclose(one_by_one, policy.predict(stacked)[0], atol=1e-6)
+    with pytest.raises(ValueError, match="one observation at a time"):
+        policy.predict(obs[:3])

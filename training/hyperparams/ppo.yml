@@ -10,6 +10,8 @@
 # on the order of a second at 0.2 m/s cable speed). gSDE resampled every 4 steps (40 ms) gives temporally
 # correlated exploration: white noise on rest-length velocities at 100 Hz integrates to almost nothing.
 # normalize: positions (m), velocities (m/s) and rest lengths (m) have very different scales.
+# learning_rate 1e-4 and target_kl 0.03: with 3e-4 and no target_kl, a first run showed approx_kl 0.4-0.7 and
+# clip fractions near 0.8 (updates far outside the trust region).
 Tensegrity/SixBar-v0:
   n_timesteps: !!float 5e6
   policy: 'MlpPolicy'
@@ -20,8 +22,9 @@ Tensegrity/SixBar-v0:
   n_epochs: 10
   gamma: 0.995
   gae_lambda: 0.95
-  learning_rate: !!float 3e-4
+  learning_rate: !!float 1e-4
   clip_range: 0.2
+  target_kl: 0.03
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
@@ -39,8 +42,9 @@ Tensegrity/SixBarPaired-v0:
   n_epochs: 10
   gamma: 0.995
   gae_lambda: 0.95
-  learning_rate: !!float 3e-4
+  learning_rate: !!float 1e-4
   clip_range: 0.2
+  target_kl: 0.03
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
