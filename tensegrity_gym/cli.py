@@ -1,8 +1,11 @@
-"""Command line: ``tensegrity-gym demo | rollout | envs | train-rl | evaluate`` (``--help`` on each)."""
+"""Command line: ``tensegrity-gym demo | rollout | envs | train-rl | generate | train-bc | dagger | evaluate``
+(``--help`` on each)."""
 
 from __future__ import annotations
 
 import argparse
+import functools
+import importlib
 import json
 import math
 import os
@@ -136,6 +139,19 @@ def envs(args: argparse.Namespace) -> int:
     return 0
 
 
+SUBCOMMANDS = (  # (name, module, help) of the commands that live in their own modules
+    ("train-rl", "training.rl", "train a PPO or SAC baseline with Stable-Baselines3 (training/rl.py)"),
+    ("generate", "experts.datasets", "record expert demonstrations into a Minari dataset (experts/datasets.py)"),
+    ("train-bc", "training.bc", "behaviour-clone a dataset into a policy (training/bc.py)"),
+    ("dagger", "training.dagger", "DAgger: roll the learner, label with the expert, retrain (training/dagger.py)"),
+    ("evaluate", "training.evaluate", "evaluate a policy or an expert on held-out headings and the square route"),
+)
+
+
+def _run_module(module, parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    return module.run(args, parser)
+
+
 def build_parser() -> argparse.ArgumentParser:
     import tensegrity_gym
 
@@ -165,33 +181,11 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("envs", help="list the registered environments and their spaces")
     e.set_defaults(func=envs)
 
-    from training import rl
-
-    t = sub.add_parser("train-rl", help="train a PPO or SAC baseline with Stable-Baselines3 (training/rl.py)")
-    rl.build_parser(t)
-    t.set_defaults(func=lambda args: rl.run(args, t))
-
-    from experts import datasets
-
-    g = sub.add_parser("generate", help="record expert demonstrations into a Minari dataset (experts/datasets.py)")
-    datasets.build_parser(g)
-    g.set_defaults(func=lambda args: datasets.run(args, g))
-
-    from training import bc, dagger
-
-    b = sub.add_parser("train-bc", help="behaviour-clone a dataset into a policy (training/bc.py)")
-    bc.build_parser(b)
-    b.set_defaults(func=lambda args: bc.run(args, b))
-
-    dg = sub.add_parser("dagger", help="DAgger: roll the learner, label with the expert, retrain (training/dagger.py)")
-    dagger.build_parser(dg)
-    dg.set_defaults(func=lambda args: dagger.run(args, dg))
-
-    from training import evaluate as ev
-
-    v = sub.add_parser("evaluate", help="evaluate a policy or an expert on held-out headings and the square route")
-    ev.build_parser(v)
-    v.set_defaults(func=lambda args: ev.run(args, v))
+    for name, module, help_ in SUBCOMMANDS:  # each module has build_parser(parser) and run(args, parser)
+        mod = importlib.import_module(module)
+        p = sub.add_parser(name, help=help_)
+        mod.build_parser(p)
+        p.set_defaults(func=functools.partial(_run_module, mod, p))
     return parser
 
 
