@@ -321,7 +321,11 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
     if not args.no_progress_bar and not progress_bar:
         print("progress bar off: it needs tqdm and rich (pip install rich)", file=sys.stderr)
     start = time.perf_counter()
-    model.learn(hp["n_timesteps"], callback=callbacks, progress_bar=progress_bar, tb_log_name=args.algo)
+    try:
+        model.learn(hp["n_timesteps"], callback=callbacks, progress_bar=progress_bar, tb_log_name=args.algo)
+    except KeyboardInterrupt:  # Ctrl-C: keep what was learned (the run folder says it was interrupted)
+        info["interrupted"] = True
+        print(f"interrupted at {model.num_timesteps} timesteps; saving the run folder", file=sys.stderr)
     info.update(wall_time_s=time.perf_counter() - start, timesteps=int(model.num_timesteps))
     save_run(out, model)
     env.close()

@@ -5,9 +5,11 @@
 # --init-from-bc replaces the actor with the BC network (sensor observation in the command frame, the BC
 # hidden layers, tanh-squashed gSDE) and switches off VecNormalize's observation normalisation (the BC
 # network carries its own); rewards are still normalised. The critic starts fresh, so the updates are
-# kept small (low learning rate, target_kl) to avoid undoing the BC actor while the critic learns.
+# kept small (low learning rate, target_kl) to avoid undoing the BC actor while the critic learns: with
+# learning_rate 3e-5 / target_kl 0.02 the held-out evaluation return rose 633 -> 700 over the first 100k steps,
+# then fell to 200-430 by 500k (clip fraction 0.35-0.41), so 1e-5 / 0.01 and a shorter run.
 Tensegrity/SixBar-v0:
-  n_timesteps: !!float 1e6
+  n_timesteps: !!float 3e5
   policy: 'MlpPolicy'
   n_envs: 2
   normalize: true
@@ -18,9 +20,9 @@ Tensegrity/SixBar-v0:
   n_epochs: 5
   gamma: 0.995
   gae_lambda: 0.95
-  learning_rate: !!float 3e-5
+  learning_rate: !!float 1e-5
   clip_range: 0.1
-  target_kl: 0.02
+  target_kl: 0.01
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
