@@ -31,10 +31,14 @@ deviations of the actuated cables from neutral (A, m), command (2): 44 values fo
 demonstration datasets store, so a policy can be trained on either).
 
 ## Rewards
-``reward = healthy_reward + forward_reward - shape_cost - ctrl_cost`` with
+``reward = healthy_reward + forward_reward - shape_cost - ctrl_cost - low_com_cost`` with
 ``forward_reward = forward_reward_weight * (CoM displacement along the command) / dt`` (m/s),
 ``shape_cost = shape_cost_weight * mean |rest - neutral rest|`` over actuated cables (m; the
-thesis's L1 "stay spherical" term, eq. 4.4a) and ``ctrl_cost = ctrl_cost_weight * mean(action^2)``.
+thesis's L1 "stay spherical" term, eq. 4.4a), ``ctrl_cost = ctrl_cost_weight * mean(action^2)`` and
+``low_com_cost = low_com_cost_weight * clip((top - h) / band, 0, 1)``: a ramp from 0 at 0.85 x rest height
+to the full weight at the 0.75 x rest health limit (band = ``LOW_COM_BAND`` x rest height above the
+limit). Without it PPO fine-tuned from BC traded the health limit for speed: 60-62 cm/s, but 0-1 of
+8 held-out episodes without a dip below 0.75 x rest (the cliff gives no gradient before it).
 
 The default ``healthy_reward`` (0.5) outweighs the shape and control costs of a wandering policy:
 with 0.05, PPO learned to fall early (mean episode length 343 -> 202 steps over 360k steps),
@@ -50,7 +54,7 @@ the waypoint route is complete. Truncated by ``TimeLimit`` (1000 steps = 10 s by
 Identical keys at reset and step: ``com_position`` (3,), ``com_velocity`` (3,), ``com_height``,
 ``command`` (2,), ``goal_index`` (-1 for the heading task), ``cable_tensions`` (C,) N,
 ``rest_lengths`` (C,) m, ``ground_penetration`` m, ``is_healthy``, ``diverged``, ``reward_forward``,
-``reward_shape``, ``reward_ctrl``, ``reward_survive``.
+``reward_shape``, ``reward_ctrl``, ``reward_survive``, ``reward_low_com``.
 """
 
 from __future__ import annotations
@@ -75,6 +79,9 @@ from ..topology import make_topology
 OBS_MODES = ("state", "sensors", "both")
 DEFAULT_CAMERA_CONFIG = {"type": 1, "trackbodyid": 0, "distance": 2.2, "elevation": -25.0, "azimuth": 135.0}
 MAX_SPEED = 50.0  # m/s: a body moving faster than this is treated as a numerical blow-up
+# Width of the band above the lower health limit in which low_com_cost_weight ramps from 0 to full,
+# as a fraction of the settled rest height (0.75 -> 0.85 x rest by default).
+LOW_COM_BAND = 0.10
 
 
 class TensegrityEnv(MujocoEnv, utils.EzPickle):
@@ -104,6 +111,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         shape_cost_weight: float = 1.0,
         ctrl_cost_weight: float = 0.01,
         healthy_reward: float = 0.5,
+        low_com_cost_weight: float = 1.0,
         terminate_when_unhealthy: bool = True,
         healthy_com_height_range: tuple[float, float] = (0.75, 2.0),
         reset_noise_scale: float = 0.0,
@@ -126,7 +134,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         lo, hi = healthy_com_height_range
         if not 0 <= lo < hi:
             raise ValueError(f"healthy_com_height_range must satisfy 0 <= low < high, got {healthy_com_height_range}")
-        for name in ("forward_reward_weight", "shape_cost_weight", "ctrl_cost_weight", "reset_noise_scale"):
+        for name in ("forward_reward_weight", "shape_cost_weight", "ctrl_cost_weight", "low_com_cost_weight",
+                     "reset_noise_scale"):  # fmt: skip
             if not (math.isfinite(kwargs[name]) and kwargs[name] >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {kwargs[name]!r}")
         if not math.isfinite(healthy_reward):
@@ -160,6 +169,9 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self._healthy_reward = healthy_reward
         self._terminate_when_unhealthy = terminate_when_unhealthy
         self._healthy_height = (lo * self.rest.com_height.mean(), hi * self.rest.com_height.mean())
+        self._low_com_cost_weight = low_com_cost_weight
+        band = LOW_COM_BAND * self.rest.com_height.mean()
+        self._low_com = (self._healthy_height[0] + band, band)  # (top of the band, its width), m
         self._reset_noise_scale = reset_noise_scale
 
         self._reset_options: dict | None = None  # set by reset(), read by reset_model()
@@ -355,7 +367,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         diverged = bad > self._bad_count or not float(speed) <= MAX_SPEED
         self._bad_count = bad
         if diverged:  # the last finite observation and read-outs, flagged
-            zero = {"reward_forward": 0.0, "reward_shape": 0.0, "reward_ctrl": 0.0, "reward_survive": 0.0}
+            zero = {"reward_forward": 0.0, "reward_shape": 0.0, "reward_ctrl": 0.0, "reward_survive": 0.0,
+                    "reward_low_com": 0.0}  # fmt: skip
             last = {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in self._last_info.items()}
             info = {**last, **zero, "is_healthy": False, "diverged": True}
             obs = self._last_obs
@@ -371,7 +384,9 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         height = self.com_height
         healthy = lo <= height <= hi
         survive = self._healthy_reward if healthy else 0.0
-        reward = forward + survive - shape - ctrl
+        top, band = self._low_com
+        low = self._low_com_cost_weight * min(max(top - height, 0.0) / band, 1.0)
+        reward = forward + survive - shape - ctrl - low
 
         com_xy = com[:2]
         self.task.update(com_xy)
@@ -379,7 +394,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         obs = self._get_obs()
         self._last_obs = obs
         terminated = (self._terminate_when_unhealthy and not healthy) or self.task.done
-        info = self._info(forward, -shape, -ctrl, survive, height=height, healthy=healthy)
+        info = self._info(forward, -shape, -ctrl, survive, -low, height=height, healthy=healthy)
         self._last_info = info
         if self.render_mode == "human":
             self.render()
@@ -417,7 +432,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         return np.concatenate(parts)
 
     def _info(
-        self, forward: float, shape: float, ctrl: float, survive: float,
+        self, forward: float, shape: float, ctrl: float, survive: float, low: float = 0.0,
         height: float | None = None, healthy: bool | None = None,
     ) -> dict[str, Any]:  # fmt: skip
         ph = self.physics
@@ -437,6 +452,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
             "reward_shape": shape,
             "reward_ctrl": ctrl,
             "reward_survive": survive,
+            "reward_low_com": low,
         }
 
 

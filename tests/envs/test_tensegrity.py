@@ -12,7 +12,7 @@ SIXBAR = "Tensegrity/SixBar-v0"
 INFO_KEYS = {
     "com_position", "com_velocity", "com_height", "command", "goal_index", "cable_tensions",
     "rest_lengths", "ground_penetration", "is_healthy", "diverged", "reward_forward",
-    "reward_shape", "reward_ctrl", "reward_survive",
+    "reward_shape", "reward_ctrl", "reward_survive", "reward_low_com",
 }  # fmt: skip
 SHAPES = {  # (state obs, sensor obs, motors)
     "Tensegrity/SixBar-v0": (98, 44, 24),
@@ -226,7 +226,8 @@ def test_unhealthy_collapse_terminates():
 
 
 def test_reward_is_velocity_along_command():
-    env = gym.make(SIXBAR, heading=0.0, healthy_reward=0.0, ctrl_cost_weight=0.0, shape_cost_weight=0.0)
+    env = gym.make(SIXBAR, heading=0.0, healthy_reward=0.0, ctrl_cost_weight=0.0, shape_cost_weight=0.0,
+                   low_com_cost_weight=0.0)  # fmt: skip
     env.reset(seed=0)
     u = env.unwrapped
     rng = np.random.default_rng(1)
@@ -295,3 +296,19 @@ def test_rgb_rendering_headless():
 
 def test_registered_ids():
     assert set(SHAPES) == set(tensegrity_gym.ENV_IDS)
+
+
+def test_low_com_cost_ramps_over_the_band_above_the_health_limit():
+    zero = dict(healthy_reward=0.0, forward_reward_weight=0.0, shape_cost_weight=0.0, ctrl_cost_weight=0.0,
+                low_com_cost_weight=2.0, terminate_when_unhealthy=False)  # fmt: skip
+    # The settled robot sits at 1.0 x rest height; move the health limit instead of the robot.
+    for low, expected in [(0.75, 0.0), (0.95, -1.0), (1.2, -2.0)]:  # above the band, mid-band, below the limit
+        env = gym.make(SIXBAR, healthy_com_height_range=(low, 2.0), **zero)
+        env.reset(seed=0)
+        ratio = env.unwrapped.com_height / env.unwrapped.rest_com_height
+        _, reward, *_, info = env.step(np.zeros(24))
+        want = -2.0 * min(max(low + 0.1 - ratio, 0.0) / 0.1, 1.0)
+        assert info["reward_low_com"] == pytest.approx(reward) == pytest.approx(want, abs=0.05)
+        assert want == pytest.approx(expected, abs=0.1)
+    with pytest.raises(ValueError, match="low_com_cost_weight"):
+        gym.make(SIXBAR, low_com_cost_weight=-1.0)
