@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from pathlib import Path
 
@@ -53,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     ref = results[label]
     lines = [
         f"{env_id}, {len(DEFAULT_HEADINGS_DEG)} held-out headings x {args.seconds:g} s + the 1 m square route "
-        "(`python benchmarks/imitation.py " + " ".join(argv or sys.argv[1:]) + "`)",
+        "(`python benchmarks/imitation.py " + shlex.join(argv or sys.argv[1:]) + "`)",
         "",
         "| policy | speed along command (cm/s) | vs expert | mean abs heading error (deg) | rules passed | "
         "square route | inference median (us) | speed-up |",

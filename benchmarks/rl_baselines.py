@@ -27,10 +27,16 @@ THESIS_CM_S = {"Tensegrity/SixBar-v0": 38.2, "Tensegrity/SixBarPaired-v0": 37.9}
 def learning_curve(run: Path) -> tuple[np.ndarray, np.ndarray] | None:
     """(timesteps, mean evaluation return) from ``run/eval/evaluations.npz``, or None."""
     f = run / "eval" / "evaluations.npz"
+    if not f.is_file() and run.name == "best":  # OUT/best: the curve of the run it came from
+        f = run.parent / "eval" / "evaluations.npz"
     if not f.is_file():
         return None
     data = np.load(f)
     return data["timesteps"], data["results"].mean(axis=1)
+
+
+def _minutes(value: float) -> str:
+    return "-" if not np.isfinite(value) else f"{value:.0f}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -67,7 +73,10 @@ def main(argv: list[str] | None = None) -> int:
                      "speed_cm_s": s["mean_speed_along_command_cm_s"], "return": s["mean_return"],
                      "pass": f"{round(s['pass_fraction'] * s['n_headings'])}/{s['n_headings']}",
                      "heading_error_deg": s["mean_abs_heading_error_deg"]})  # fmt: skip
-        curves.setdefault(info["env_id"], []).append((label, learning_curve(run)))
+        curve = learning_curve(run)
+        if rows[-1]["timesteps"] is None and run.name == "best" and curve is not None:  # saved at its best evaluation
+            rows[-1]["timesteps"] = int(curve[0][np.argmax(curve[1])])
+        curves.setdefault(info["env_id"], []).append((label, curve))
         if not args.no_expert and info["env_id"] not in experts:
             e = evaluate("expert:ilqr", info["env_id"], expert_kwargs={"model": "point_mass"}, seconds=args.seconds,
                          square=False, progress=True)["summary"]  # fmt: skip
@@ -78,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         ref = experts.get(r["env_id"], float("nan"))
         lines.append(f"| {r['env_id'].split('/')[-1]} | {r['label']} | {r['algo'].upper()} | {r['init']} | "
-                     f"{r['timesteps'] or 0:,} | {r['wall_time_min']:.0f} | {r['speed_cm_s']:.1f} | {r['return']:.0f} | "
+                     f"{r['timesteps'] or 0:,} | {_minutes(r['wall_time_min'])} | {r['speed_cm_s']:.1f} | {r['return']:.0f} | "
                      f"{r['pass']} | {ref:.1f} | {THESIS_CM_S.get(r['env_id'], float('nan'))} |")  # fmt: skip
     table = "\n".join(lines)
     print(table)

@@ -217,7 +217,7 @@ def test_progress_bar_needs_rich(monkeypatch) -> None:
 
 
 def test_load_policy_errors(tmp_path: Path, ppo_run: Path) -> None:
-    with pytest.raises(FileNotFoundError, match="no run folder"):
+    with pytest.raises(FileNotFoundError, match="no policy folder"):
         load_policy(tmp_path / "missing")
     with pytest.raises(FileNotFoundError, match="model.zip is missing"):
         load_policy(tmp_path)

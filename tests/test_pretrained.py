@@ -1,0 +1,59 @@
+"""The shipped checkpoints in pretrained/: they load with training.load_policy and roll forward.
+
+The full acceptance runs (8 held-out headings x 10 s) are marked slow; the fast checks roll 2 s.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+
+from tensegrity_gym.episode import run_episode  # noqa: E402
+from training import load_policy  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1] / "pretrained" / "SixBar-v0"
+SHIPPED = ["bc", "ppo"]
+
+
+@pytest.fixture(params=SHIPPED)
+def policy(request):
+    if request.param == "ppo":
+        pytest.importorskip("stable_baselines3")
+    return load_policy(ROOT / request.param)
+
+
+def test_shipped_folders_are_small_and_documented():
+    for name in SHIPPED:
+        folder = ROOT / name
+        assert (folder / "README.md").is_file() and (folder / "env.json").is_file()
+        assert sum(f.stat().st_size for f in folder.rglob("*") if f.is_file()) < 5e6
+
+
+def test_shipped_policy_rolls_along_a_commanded_heading(policy):
+    assert policy.env_id == "Tensegrity/SixBar-v0"
+    env = gym.make(policy.env_id, **{**policy.env_kwargs, "heading": math.radians(30.0)})
+    rec = run_episode(env, policy, seed=1, max_steps=200)
+    s = rec.summary(env)
+    assert s["speed_along_command_m_s"] > 0.15, s  # up to 2 s from rest, the first tips included
+    assert s["peak_penetration_m"] <= 0.005 and not rec.diverged
+
+
+# Measured on the 8 held-out headings (README, benchmarks/rl_baselines.md): BC 6/8 episodes within
+# the rules, PPO fine-tuned from it 1/8; the bars sit at or under those numbers.
+MIN_PASS = {"BCPolicy": 0.5, "Policy": 0.125}
+
+
+@pytest.mark.slow
+def test_shipped_policy_meets_the_acceptance_rules_on_held_out_headings(policy):
+    from training.evaluate import evaluate
+
+    s = evaluate(policy, policy.env_id, policy.env_kwargs, square=False)["summary"]
+    assert s["mean_speed_along_command_cm_s"] >= 10.0
+    assert s["pass_fraction"] >= MIN_PASS[type(policy).__name__]
+    assert np.isfinite(s["inference_us_median"])
