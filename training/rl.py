@@ -226,6 +226,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--device", default="auto", help="torch device (default auto)")
     p.add_argument("--no-progress-bar", action="store_true", help="no tqdm/rich progress bar")
     p.add_argument("--init-from-bc", metavar="PATH", default=None, help="start from a behaviour-cloning policy")
+    p.add_argument("--critic-warmup", type=int, default=0, metavar="STEPS",
+                   help="PPO: train only the critic for the first STEPS timesteps (the actor is frozen; "
+                        "useful with --init-from-bc, whose critic starts untrained)")  # fmt: skip
     p.add_argument("--verbose", type=int, default=1, help="SB3 verbosity (default 1)")
     return p  # fmt: skip
 
@@ -313,6 +316,10 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
         evaluate = EvalCallback(eval_env, n_eval_episodes=args.eval_episodes, eval_freq=eval_freq,
                                 log_path=str(out / "eval"), callback_on_new_best=SaveBest(), verbose=args.verbose)
         callbacks.append(evaluate)
+    if args.critic_warmup > 0:
+        from .callbacks import CriticWarmup
+
+        callbacks.append(CriticWarmup(args.critic_warmup))
     if args.checkpoint_freq > 0:
         save_freq = max(args.checkpoint_freq // n_envs, 1)
         callbacks.append(CheckpointCallback(save_freq, str(out / "checkpoints"), "model", save_vecnormalize=True))
@@ -334,6 +341,7 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
 
 
 # --- starting PPO from a behaviour-cloned policy (thesis ch. 7.2.2) -------------------------------
+
 
 
 def init_from_bc_hyperparams(hp: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:

@@ -230,3 +230,22 @@ def test_load_policy_errors(tmp_path: Path, ppo_run: Path) -> None:
     (tmp_path / "env.json").write_text("{not json")
     with pytest.raises(ValueError, match="not valid JSON"):
         load_policy(tmp_path)
+
+
+@pytest.mark.parametrize("warmup, actor_moves", [(1000, False), (16, True)])
+def test_critic_warmup_freezes_only_the_actor(warmup: int, actor_moves: bool) -> None:
+    import torch
+    from stable_baselines3 import PPO
+
+    from training.callbacks import CriticWarmup
+
+    model = PPO("MlpPolicy", gym.make(ENV, obs_mode="sensors"), n_steps=16, batch_size=16, n_epochs=2,
+                learning_rate=0.01, policy_kwargs={"net_arch": [16]}, seed=0, device="cpu")  # fmt: skip
+    p = model.policy
+    actor = [t.detach().clone() for t in [*p.mlp_extractor.policy_net.parameters(), *p.action_net.parameters(), p.log_std]]
+    critic = [t.detach().clone() for t in p.value_net.parameters()]
+    model.learn(48, callback=CriticWarmup(warmup))
+    after_actor = [*p.mlp_extractor.policy_net.parameters(), *p.action_net.parameters(), p.log_std]
+    moved = [not torch.equal(a, b) for a, b in zip(actor, after_actor)]
+    assert any(moved) == actor_moves
+    assert any(not torch.equal(a, b) for a, b in zip(critic, p.value_net.parameters()))
