@@ -531,8 +531,9 @@ def run(args: Any, parser: Any) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    return run(parser.parse_args(argv), parser)
+    from tensegrity_gym.cli import module_main
+
+    return module_main('experts.datasets', argv)
 
 
 if __name__ == "__main__":

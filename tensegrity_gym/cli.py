@@ -152,6 +152,13 @@ def _run_module(module, parser: argparse.ArgumentParser, args: argparse.Namespac
     return module.run(args, parser)
 
 
+def module_main(module_name: str, argv: list[str] | None = None) -> int:
+    """``python -m <module>`` for the modules of :data:`SUBCOMMANDS`: parse, then ``run(args, parser)``."""
+    module = importlib.import_module(module_name)
+    parser = module.build_parser()
+    return module.run(parser.parse_args(argv), parser)
+
+
 def build_parser() -> argparse.ArgumentParser:
     import tensegrity_gym
 

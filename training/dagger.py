@@ -139,8 +139,9 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    return run(parser.parse_args(argv), parser)
+    from tensegrity_gym.cli import module_main
+
+    return module_main('training.dagger', argv)
 
 
 if __name__ == "__main__":

@@ -404,34 +404,22 @@ def _plot_rest_lengths(heading_records: list, square_record: Any, env_info: dict
 # --- command line ------------------------------------------------------------------------------
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text}")
-    return value
+def _number(what: str, positive: bool = True) -> Callable[[str], float]:
+    """An argparse type: a finite float (and > 0 if ``positive``); ``what`` names it in the error."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = float("nan")
+        if not (math.isfinite(value) and (value > 0 or not positive)):
+            raise argparse.ArgumentTypeError(f"must be {'a positive' if positive else 'a finite'} {what}, got {text!r}")
+        return value
+
+    return parse
 
 
-def _positive_metres(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive distance in metres, got {text!r}")
-    return value
-
-
-def _finite(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number of degrees, got {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be a finite number of degrees, got {text}")
-    return value
+_positive, _positive_metres, _finite = _number("number of seconds"), _number("distance in metres"), _number("number of degrees", positive=False)
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -545,9 +533,9 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``python -m training.evaluate`` and ``tensegrity-gym evaluate``."""
-    parser = build_parser()
-    return run(parser.parse_args(argv), parser)
+    from tensegrity_gym.cli import module_main
+
+    return module_main('training.evaluate', argv)
 
 
 if __name__ == "__main__":

@@ -71,7 +71,7 @@ def test_evaluate_function_with_a_policy_object_and_the_module_entry_point(tmp_p
         (["evaluate", "no/such/run_folder"], "no/such/run_folder"),
         (["evaluate", "expert:gait", "--seconds", "-1"], "must be a positive number of seconds"),
         (["evaluate", "expert:gait", "--square-seconds", "0"], "must be a positive number of seconds"),
-        (["evaluate", "expert:gait", "--headings", "north"], "must be a number of degrees"),
+        (["evaluate", "expert:gait", "--headings", "north"], "number of degrees"),
         (["evaluate", "expert:pid"], "unknown expert 'pid'"),
         (["evaluate", "expert:gait", "--waypoint-radius", "-0.1"], "must be a positive distance in metres"),
         (["evaluate", "expert:gait", "--model", "mujoco"], "--model applies to"),
