@@ -249,3 +249,8 @@ def test_critic_warmup_freezes_only_the_actor(warmup: int, actor_moves: bool) ->
     moved = [not torch.equal(a, b) for a, b in zip(actor, after_actor)]
     assert any(moved) == actor_moves
     assert any(not torch.equal(a, b) for a, b in zip(critic, p.value_net.parameters()))
+
+
+def test_overrides_parse_scientific_notation_and_keep_strings() -> None:
+    hp = rl.parse_overrides(["learning_rate:3e-6", "n_steps:64", "clip_range:lin_0.2", "normalize:true"])
+    assert hp == {"learning_rate": 3e-6, "n_steps": 64, "clip_range": "lin_0.2", "normalize": True}
