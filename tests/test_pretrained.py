@@ -45,8 +45,8 @@ def test_shipped_policy_rolls_along_a_commanded_heading(policy):
 
 
 # Measured on the 8 held-out headings (README, benchmarks/rl_baselines.md): BC 6/8 episodes within
-# the rules, PPO fine-tuned from it 1/8; the bars sit at or under those numbers.
-MIN_PASS = {"BCPolicy": 0.5, "Policy": 0.125}
+# the rules, PPO fine-tuned from it 4/8; the bars sit at or under those numbers.
+MIN_PASS = {"BCPolicy": 0.5, "Policy": 0.25}
 
 
 @pytest.mark.slow
