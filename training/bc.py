@@ -32,7 +32,7 @@ import math
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -133,7 +133,6 @@ class BCConfig:
     val_fraction: float = 0.1
     seed: int = 0
     max_minutes: float | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -253,7 +252,7 @@ class BCPolicy:
 
 def save_policy(folder: Path, net: Any, mean: np.ndarray, std: np.ndarray, layout: dict[str, slice],
                 config: BCConfig, n_motors: int, env_id: str, env_kwargs: dict[str, Any],
-                algo: str = "bc", name: str = "policy.pt", extra: dict[str, Any] | None = None) -> None:  # fmt: skip
+                algo: str = "bc", name: str = "policy.pt") -> None:  # fmt: skip
     import torch
 
     linear = [m for m in net if isinstance(m, torch.nn.Linear)]
@@ -263,7 +262,7 @@ def save_policy(folder: Path, net: Any, mean: np.ndarray, std: np.ndarray, layou
         "layout": {k: [s.start, s.stop] for k, s in layout.items()},
         "mean": mean.tolist(), "std": std.tolist(), "history": config.history,
         "weights": [(m.weight.detach().cpu().numpy().T.copy(), m.bias.detach().cpu().numpy().copy()) for m in linear],
-        "config": asdict(config), **(extra or {}),
+        "config": asdict(config),
     }  # fmt: skip
     tmp = folder / f".{name}.tmp"
     torch.save(blob, tmp)

@@ -34,13 +34,13 @@ ROUND_SEED_STRIDE = 100_000  # round k's episodes use seeds dataset_seed + k * s
 
 def rollout_speed(folder: Path) -> tuple[float, int, int]:
     """Mean speed along the command (m/s) of the episodes in ``folder``, their count and total steps."""
-    from experts.datasets import load_episode
+    from experts.datasets import STEPS_PER_SECOND, load_episode
 
     speeds, steps = [], 0
     for path in sorted(folder.glob("episode_*.npz")):
         ep = load_episode(path)
         com, cmd = ep["info/com_position"][:, :2], ep["info/command"][:-1]
-        speeds.append(float((np.diff(com, axis=0) * cmd).sum()) / (0.01 * len(cmd)))
+        speeds.append(float((np.diff(com, axis=0) * cmd).sum()) * STEPS_PER_SECOND / len(cmd))
         steps += len(ep["actions"])
     return (float(np.mean(speeds)) if speeds else float("nan")), len(speeds), steps
 
