@@ -336,7 +336,7 @@ def build_dataset(config: GenerationConfig, folder: Path) -> Any:
                 author="tensegrity-gym", code_permalink="https://github.com/tensegrity-gym/tensegrity-gym",
                 description=_description(config), requirements=_requirements(),
             )  # fmt: skip
-        dataset.storage.update_metadata({"tensegrity_gym": _metadata(config)})
+            dataset.storage.update_metadata({"tensegrity_gym": _metadata(config, env)})
         built = Path(get_dataset_path(config.dataset_id))
     finally:
         _restore_env("MINARI_DATASETS_PATH", old)
@@ -379,13 +379,12 @@ def _description(config: GenerationConfig) -> str:
             "'sensors' vectors (tensegrity-gym obs_mode='both').")  # fmt: skip
 
 
-def _metadata(config: GenerationConfig) -> dict[str, Any]:
+def _metadata(config: GenerationConfig, env: gym.Env) -> dict[str, Any]:
     import tensegrity_gym
 
-    with make_env(config) as env:
-        u = env.unwrapped
-        layouts = {m: {k: [s.start, s.stop] for k, s in u.obs_layout(m).items()} for m in ("state", "sensors")}
-        preset = dataclasses.asdict(u.params)
+    u = env.unwrapped
+    layouts = {m: {k: [s.start, s.stop] for k, s in u.obs_layout(m).items()} for m in ("state", "sensors")}
+    preset = dataclasses.asdict(u.params)
     return {"format_version": FORMAT_VERSION, "code_version": tensegrity_gym.__version__,
             "config": config.to_json(), "params": preset, "obs_layouts": layouts}  # fmt: skip
 

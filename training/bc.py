@@ -369,10 +369,7 @@ def train_bc(
     feats = command_frame(stats, layout)
     mean, std = feats.mean(axis=0), feats.std(axis=0) + 1e-6
 
-    def tensors(obs: np.ndarray, act: np.ndarray) -> tuple[Any, Any]:
-        return torch.as_tensor(obs, dtype=torch.float64), torch.as_tensor(act, dtype=torch.float32)
-
-    obs_t, act_t = tensors(obs_tr, act_tr)
+    obs_t, act_t = torch.as_tensor(obs_tr, dtype=torch.float32), torch.as_tensor(act_tr)
     has_val = len(val_idx) > 0
     if has_val:
         obs_v = np.concatenate([episodes_obs[i] for i in val_idx])
@@ -385,7 +382,6 @@ def train_bc(
     from .features import CommandFrame
 
     features = CommandFrame(layout, mean, std)
-    obs_t = obs_t.to(torch.float32)
     if perm is not None:
         p_oi, p_os, p_ai, p_as = (torch.as_tensor(np.asarray(x)) for x in perm)
         p_os, p_as = p_os.to(torch.float32), p_as.to(torch.float32)
@@ -431,8 +427,9 @@ def train_bc(
             total, count = total + float(loss.detach()) * len(idx), count + len(idx)
         net.eval()
         with torch.no_grad():
-            val_loss = float(loss_fn(net(xv), yv)) if has_val else total / count
-            val_metric = metric(net(xv), yv) if has_val else float("nan")
+            logits_v = net(xv) if has_val else None
+            val_loss = float(loss_fn(logits_v, yv)) if has_val else total / count
+            val_metric = metric(logits_v, yv) if has_val else float("nan")
         row = {"epoch": epoch + 1, "train_loss": total / count, "val_loss": val_loss,
                "val_" + ("mae" if config.action_mode == "continuous" else "accuracy"): val_metric,
                "seconds": time.perf_counter() - start}  # fmt: skip
