@@ -8,7 +8,9 @@
 Heading episodes (thesis Figs. 6.2/6.3): one episode per commanded heading (default the 8 held-out
 headings 22.5 + 45 k degrees), episode ``i`` seeded ``seed + i`` (the env seeds the start face
 and yaw). Each is checked against the acceptance rules: ground penetration <= 5 mm, centre of
-mass never below 0.75 x its settled rest height, not terminated (unhealthy) or diverged.
+mass never below 0.75 x its settled rest height, not terminated (unhealthy) or diverged. The env
+terminates at exactly that limit here: a stricter ``healthy_com_height_range`` a policy was trained
+with (a safety margin) is replaced by the rule's, so every policy is judged by the same bar.
 
 Square route (thesis Fig. 6.4): the env's ``task="waypoints"`` over :data:`SQUARE_ROUTE` (1 m
 square, waypoint radius 0.2 m unless overridden) within a time limit; reports the waypoints
@@ -163,7 +165,8 @@ def evaluate(
         raise ValueError("nothing to evaluate: no headings and no square route")
     make_policy, label = _policy_factory(policy, expert_kwargs)
     name = name or label
-    base = dict(env_kwargs or {})
+    # The rule's health limit, not a training margin (the upper limit stays the env's default).
+    base = {k: v for k, v in (env_kwargs or {}).items() if k != "healthy_com_height_range"}
     waypoints = [list(map(float, p)) for p in (SQUARE_ROUTE if waypoints is None else waypoints)]
     headings_deg = [float(h) for h in headings_deg]
 

@@ -3,6 +3,12 @@
 :class:`CommandFrame` is what :mod:`training.bc` trains through; :class:`CommandFrameExtractor` is
 the same layer as an SB3 features extractor, so PPO can start from a BC network
 (``tensegrity-gym train-rl --init-from-bc PATH``) and see exactly the inputs the BC network saw.
+
+:class:`PrivilegedCriticPolicy` (``--privileged-critic``) is the asymmetric actor-critic variant:
+on ``obs_mode="both"`` the actor reads only the sensor observation (as above) and the critic the
+full simulator state (node positions about the centre of mass, node heights, velocities, rest
+lengths, in the command frame). The sensors do not show velocities or the height, so a critic on
+them cannot tell a fast tip that will end below the health limit from a safe one.
 """
 
 from __future__ import annotations
@@ -12,7 +18,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, MlpExtractor
 
 
 class CommandFrame(torch.nn.Module):
@@ -53,3 +60,61 @@ class CommandFrameExtractor(BaseFeaturesExtractor):
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
         return self.frame(observations)
+
+
+def centre_nodes(state: torch.Tensor, positions: tuple[int, int]) -> torch.Tensor:
+    """(B, d) state observations with the node x, y taken about their mean (heights kept):
+    ``positions`` is the (start, stop) of the node positions, 3 per node."""
+    start, stop = positions
+    nodes = state[:, start:stop].reshape(len(state), -1, 3)
+    centred = torch.cat([nodes[..., :2] - nodes[..., :2].mean(dim=1, keepdim=True), nodes[..., 2:]], dim=-1)
+    return torch.cat([state[:, :start], centred.reshape(len(state), -1), state[:, stop:]], dim=1)
+
+
+class PrivilegedCriticExtractor(BaseFeaturesExtractor):
+    """Dict observation {"sensors", "state"} -> (B, a + b): the actor's features (the sensors through
+    :class:`CommandFrame`, ``a`` of them) then the critic's (the state, nodes about their centre,
+    through :class:`CommandFrame`). ``actor``/``critic``: {"layout", "mean", "std"} of each part."""
+
+    def __init__(self, observation_space: gym.spaces.Dict, actor: dict[str, Any], critic: dict[str, Any]) -> None:
+        super().__init__(observation_space, features_dim=len(actor["mean"]) + len(critic["mean"]))
+        self.split = len(actor["mean"])
+        self.actor = CommandFrame(actor["layout"], actor["mean"], actor["std"])
+        self.critic = CommandFrame(critic["layout"], critic["mean"], critic["std"])
+        self.positions = tuple(critic["layout"]["node_positions"])
+
+    def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
+        state = centre_nodes(observations["state"], self.positions)
+        return torch.cat([self.actor(observations["sensors"]), self.critic(state)], dim=1)
+
+
+class SplitMlpExtractor(torch.nn.Module):
+    """SB3's MlpExtractor with the policy net on ``features[:, :split]`` and the value net on the rest."""
+
+    def __init__(self, split: int, features_dim: int, net_arch: dict[str, list[int]],
+                 activation_fn: type[torch.nn.Module], device: torch.device | str = "auto") -> None:  # fmt: skip
+        super().__init__()
+        self.split = split
+        actor = MlpExtractor(split, {"pi": list(net_arch["pi"]), "vf": []}, activation_fn, device)
+        critic = MlpExtractor(features_dim - split, {"pi": [], "vf": list(net_arch["vf"])}, activation_fn, device)
+        self.policy_net, self.value_net = actor.policy_net, critic.value_net
+        self.latent_dim_pi, self.latent_dim_vf = actor.latent_dim_pi, critic.latent_dim_vf
+
+    def forward(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.forward_actor(features), self.forward_critic(features)
+
+    def forward_actor(self, features: torch.Tensor) -> torch.Tensor:
+        return self.policy_net(features[:, : self.split])
+
+    def forward_critic(self, features: torch.Tensor) -> torch.Tensor:
+        return self.value_net(features[:, self.split :])
+
+
+class PrivilegedCriticPolicy(ActorCriticPolicy):
+    """Actor on the sensors, critic on the state (needs :class:`PrivilegedCriticExtractor` and a
+    ``net_arch`` dict with ``pi`` and ``vf``). Acting needs only ``obs["sensors"]`` numerically, but
+    ``predict`` takes the whole Dict observation of ``obs_mode="both"``."""
+
+    def _build_mlp_extractor(self) -> None:
+        self.mlp_extractor = SplitMlpExtractor(self.features_extractor.split, self.features_dim, self.net_arch,
+                                               self.activation_fn, self.device)  # fmt: skip

@@ -30,9 +30,13 @@ class Policy:
         self.vec_normalize = vec_normalize  # a VecNormalize without its venv (statistics only), or None
         self.observation_space, self.action_space = model.observation_space, model.action_space
 
-    def normalize_obs(self, obs: np.ndarray) -> np.ndarray:
-        """The observation as the network saw it in training (identity without VecNormalize)."""
-        obs = np.asarray(obs, dtype=np.float32)
+    def normalize_obs(self, obs: np.ndarray | dict[str, np.ndarray]) -> np.ndarray | dict[str, np.ndarray]:
+        """The observation (an array, or a dict of them for Dict spaces) as the network saw it in
+        training (identity without VecNormalize)."""
+        if isinstance(obs, dict):
+            obs = {k: np.asarray(v, dtype=np.float32) for k, v in obs.items()}
+        else:
+            obs = np.asarray(obs, dtype=np.float32)
         return obs if self.vec_normalize is None else self.vec_normalize.normalize_obs(obs)
 
     def predict(self, obs: np.ndarray, state: tuple[np.ndarray, ...] | None = None,

@@ -235,6 +235,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--critic-warmup", type=int, default=0, metavar="STEPS",
                    help="PPO: train only the critic for the first STEPS timesteps (the actor is frozen; "
                         "useful with --init-from-bc, whose critic starts untrained)")  # fmt: skip
+    p.add_argument("--privileged-critic", action="store_true",
+                   help="with --init-from-bc: the critic sees the full simulator state (obs_mode 'both'), the "
+                        "actor only the BC policy's sensors (asymmetric actor-critic)")  # fmt: skip
     p.add_argument("--verbose", type=int, default=1, help="SB3 verbosity (default 1)")
     return p  # fmt: skip
 
@@ -371,22 +374,59 @@ def init_from_bc_hyperparams(hp: dict[str, Any], args: argparse.Namespace) -> di
     if bc.env_id != args.env:
         raise ValueError(f"--init-from-bc policy was trained on {bc.env_id}, not {args.env}")
     env_kwargs = dict(hp.get("env_kwargs", {}))
-    if env_kwargs.get("obs_mode", bc.obs_mode) != bc.obs_mode:
-        raise ValueError(f"--init-from-bc policy expects obs_mode {bc.obs_mode!r}, env_kwargs say {env_kwargs['obs_mode']!r}")
+    if args.privileged_critic and bc.obs_mode != "sensors":
+        raise ValueError(f"--privileged-critic needs a BC policy on obs_mode 'sensors', {args.init_from_bc} "
+                         f"reads {bc.obs_mode!r}")
+    obs_mode = "both" if args.privileged_critic else bc.obs_mode
+    if env_kwargs.get("obs_mode", obs_mode) != obs_mode:
+        raise ValueError(f"--init-from-bc{' --privileged-critic' if args.privileged_critic else ''} needs obs_mode "
+                         f"{obs_mode!r}, env_kwargs say {env_kwargs['obs_mode']!r}")  # fmt: skip
     import torch.nn as nn
 
-    from .features import CommandFrameExtractor
+    from .features import CommandFrameExtractor, PrivilegedCriticExtractor, PrivilegedCriticPolicy
 
     pk = algo_kwargs(hp, "ppo").get("policy_kwargs", {})
     vf = pk.get("net_arch", {}).get("vf", [256, 256]) if isinstance(pk.get("net_arch"), dict) else [256, 256]
-    layout = {k: (v.start, v.stop) for k, v in bc.layout.items()}
+    actor = {"layout": {k: (v.start, v.stop) for k, v in bc.layout.items()}, "mean": bc.mean.tolist(),
+             "std": bc.std.tolist()}  # fmt: skip
     pk.update(net_arch={"pi": [w.shape[1] for w, _ in bc.weights[:-1]], "vf": list(vf)},
-              activation_fn=nn.Tanh if bc.activation == "tanh" else nn.ReLU, squash_output=True,
-              features_extractor_class=CommandFrameExtractor, ortho_init=False,
-              features_extractor_kwargs={"layout": layout, "mean": bc.mean.tolist(), "std": bc.std.tolist()})  # fmt: skip
+              activation_fn=nn.Tanh if bc.activation == "tanh" else nn.ReLU, squash_output=True, ortho_init=False,
+              features_extractor_class=CommandFrameExtractor, features_extractor_kwargs=actor)  # fmt: skip
+    policy = hp["policy"]
+    if args.privileged_critic:
+        critic = critic_state_statistics(args.env, {**env_kwargs, "obs_mode": obs_mode}, bc, seed=args.seed)
+        pk.update(features_extractor_class=PrivilegedCriticExtractor,
+                  features_extractor_kwargs={"actor": actor, "critic": critic})  # fmt: skip
+        policy = PrivilegedCriticPolicy
     norm = normalize_kwargs(hp)
-    return {**hp, "env_kwargs": {**env_kwargs, "obs_mode": bc.obs_mode}, "use_sde": True, "policy_kwargs": pk,
-            "normalize": False if norm is None else {**norm, "norm_obs": False}}  # fmt: skip
+    return {**hp, "policy": policy, "env_kwargs": {**env_kwargs, "obs_mode": obs_mode}, "use_sde": True,
+            "policy_kwargs": pk, "normalize": False if norm is None else {**norm, "norm_obs": False}}  # fmt: skip
+
+
+def critic_state_statistics(env_id: str, env_kwargs: dict[str, Any], bc: Any, steps: int = 3000,
+                            seed: int = 0) -> dict[str, Any]:  # fmt: skip
+    """{"layout", "mean", "std"} of the privileged critic's input (the state observation, nodes about
+    their centre, in the command frame), measured over ``steps`` steps of the BC policy ``bc``."""
+    import numpy as np
+    import torch
+
+    from .features import CommandFrame, centre_nodes
+
+    env = make_env(env_id, **env_kwargs)
+    layout = {k: (v.start, v.stop) for k, v in env.unwrapped.obs_layout("state").items()}
+    states, (obs, _) = [], env.reset(seed=seed)
+    bc.reset()
+    for _ in range(steps):
+        states.append(obs["state"])
+        obs, _, terminated, truncated, _ = env.step(bc.predict(obs["sensors"])[0])
+        if terminated or truncated:
+            (obs, _), _ = env.reset(), bc.reset()
+    env.close()
+    n = max(stop for _, stop in layout.values()) - 2  # features: the state without its command
+    centred = centre_nodes(torch.as_tensor(np.array(states)), layout["node_positions"])
+    raw = CommandFrame(layout, np.zeros(n), np.ones(n))(centred)
+    std = np.maximum(raw.std(dim=0).numpy(), 1e-3)  # rest lengths the policy never moves: no blow-up
+    return {"layout": layout, "mean": raw.mean(dim=0).tolist(), "std": std.tolist()}
 
 
 def copy_bc_weights(model: Any, path: str) -> None:
@@ -415,6 +455,8 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: list[st
     """Validate the parsed ``args`` (errors exit 2 through ``parser.error``), then train."""
     try:
         hp = resolve_config(args)
+        if args.privileged_critic and args.init_from_bc is None:
+            raise ValueError("--privileged-critic works with --init-from-bc PATH only")
         if args.init_from_bc is not None:
             hp = init_from_bc_hyperparams(hp, args)
         make_env(args.env, **hp.get("env_kwargs", {})).close()  # bad env kwargs fail here, not mid-run

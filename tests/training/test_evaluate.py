@@ -65,6 +65,18 @@ def test_evaluate_function_with_a_policy_object_and_the_module_entry_point(tmp_p
     assert (tmp_path / "tracks.png").is_file() and not (tmp_path / "square.png").exists()
 
 
+def test_a_training_health_margin_is_replaced_by_the_rule():
+    class Zero:
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return np.zeros(24, dtype=np.float32), None
+
+    # At rest the CoM sits at 1.0 x rest height: a (1.01, 2) training range would end the episode at once.
+    r = ev.evaluate(Zero(), "Tensegrity/SixBar-v0", {"healthy_com_height_range": [1.01, 2.0]}, headings_deg=[0],
+                    seconds=0.2, square=False)  # fmt: skip
+    (row,) = r["runs"]
+    assert row["duration_s"] == pytest.approx(0.2) and row["passed"] and not row["terminated"]
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [

@@ -158,12 +158,50 @@ def test_init_from_bc_starts_ppo_from_the_bc_actor(tmp_path: Path) -> None:
     np.testing.assert_allclose(ppo.predict(obs)[0], bc.predict(obs)[0], atol=1e-5)
 
 
+def test_privileged_critic_reads_the_state_and_the_actor_only_the_sensors(tmp_path: Path) -> None:
+    import torch
+
+    bc_dir = _tiny_bc(tmp_path / "bc")
+    out = tmp_path / "ppo"
+    argv = ["--algo", "ppo", "--env", ENV, "--out", str(out), "-n", "8", "--n-envs", "1", "--eval-freq", "0",
+            "--checkpoint-freq", "0", "--init-from-bc", str(bc_dir), "--privileged-critic",
+            "-params", "n_steps:8", "batch_size:8", "n_epochs:1", "learning_rate:0.0"]  # fmt: skip
+    assert _run(argv) == 0
+    ppo, bc = load_policy(out), load_policy(bc_dir)
+    assert ppo.env_kwargs["obs_mode"] == "both"
+    env = gym.make(ENV, obs_mode="both")
+    obs = [env.reset(seed=100 + i)[0] for i in range(4)]
+    for _ in range(30):  # a moving state: velocities and heights away from rest
+        obs.append(env.step(env.action_space.sample())[0])
+    batch = {k: np.stack([o[k] for o in obs]) for k in ("sensors", "state")}
+    np.testing.assert_allclose(ppo.predict(batch)[0], bc.predict(batch["sensors"])[0], atol=1e-4)  # float32 paths
+
+    policy = ppo.model.policy
+    def heads(b):
+        t = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in b.items()}
+        with torch.no_grad():
+            f = policy.extract_features(t)
+            return policy.mlp_extractor.forward_actor(f), policy.predict_values(t).squeeze(1)
+    pi, v = heads(batch)
+    assert torch.isfinite(v).all() and v.std() > 0
+    other = {"sensors": batch["sensors"], "state": batch["state"][::-1].copy()}  # swap the critic's input
+    pi2, v2 = heads(other)
+    torch.testing.assert_close(pi2, pi)
+    assert not torch.allclose(v2, v)
+    # Moving the whole robot sideways changes nothing the critic sees (nodes about their centre).
+    shifted = {"sensors": batch["sensors"], "state": batch["state"].copy()}
+    layout = env.unwrapped.obs_layout("state")["node_positions"]
+    shifted["state"][:, layout] += np.tile([3.0, -2.0, 0.0], 12)
+    torch.testing.assert_close(heads(shifted)[1], v, atol=1e-4, rtol=1e-4)
+
+
 @pytest.mark.parametrize(
     "extra, message",
     [
         (["--algo", "sac"], "PPO only"),
         (["--env", "Tensegrity/SixBarPaired-v0"], "trained on Tensegrity/SixBar-v0"),
         (["--env-kwargs", '{"obs_mode": "state"}'], "obs_mode"),
+        (["--privileged-critic", "--env-kwargs", '{"obs_mode": "sensors"}'], "needs obs_mode 'both'"),
     ],
 )
 def test_init_from_bc_errors(tmp_path: Path, capsys, extra: list[str], message: str) -> None:
@@ -187,6 +225,7 @@ def test_init_from_bc_errors(tmp_path: Path, capsys, extra: list[str], message: 
         (["-params", "n_steps=64"], "key:value"),
         (["--timesteps", "-5"], "positive integer"),
         (["--env", "Tensegrity/CenterPayload-v0"], "pass --timesteps"),  # no YAML entry for it
+        (["--privileged-critic"], "--init-from-bc PATH only"),
     ],
 )
 def test_bad_arguments_exit_2(argv: list[str], message: str, capsys) -> None:
