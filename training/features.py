@@ -6,9 +6,9 @@ the same layer as an SB3 features extractor, so PPO can start from a BC network
 
 :class:`PrivilegedCriticPolicy` (``--privileged-critic``) is the asymmetric actor-critic variant:
 on ``obs_mode="both"`` the actor reads only the sensor observation (as above) and the critic the
-full simulator state (node positions about the centre of mass, node heights, velocities, rest
-lengths, in the command frame). The sensors do not show velocities or the height, so a critic on
-them cannot tell a fast tip that will end below the health limit from a safe one.
+full simulator state (node positions about the centre of mass, node velocities, rest lengths, in
+the command frame). The sensors show no velocities, so a critic on them cannot tell a fast tip that
+will end below the health limit from a slow one.
 """
 
 from __future__ import annotations
@@ -62,30 +62,19 @@ class CommandFrameExtractor(BaseFeaturesExtractor):
         return self.frame(observations)
 
 
-def centre_nodes(state: torch.Tensor, positions: tuple[int, int]) -> torch.Tensor:
-    """(B, d) state observations with the node x, y taken about their mean (heights kept):
-    ``positions`` is the (start, stop) of the node positions, 3 per node."""
-    start, stop = positions
-    nodes = state[:, start:stop].reshape(len(state), -1, 3)
-    centred = torch.cat([nodes[..., :2] - nodes[..., :2].mean(dim=1, keepdim=True), nodes[..., 2:]], dim=-1)
-    return torch.cat([state[:, :start], centred.reshape(len(state), -1), state[:, stop:]], dim=1)
-
-
 class PrivilegedCriticExtractor(BaseFeaturesExtractor):
     """Dict observation {"sensors", "state"} -> (B, a + b): the actor's features (the sensors through
-    :class:`CommandFrame`, ``a`` of them) then the critic's (the state, nodes about their centre,
-    through :class:`CommandFrame`). ``actor``/``critic``: {"layout", "mean", "std"} of each part."""
+    :class:`CommandFrame`, ``a`` of them) then the critic's (the state through :class:`CommandFrame`).
+    ``actor``/``critic``: {"layout", "mean", "std"} of each part."""
 
     def __init__(self, observation_space: gym.spaces.Dict, actor: dict[str, Any], critic: dict[str, Any]) -> None:
         super().__init__(observation_space, features_dim=len(actor["mean"]) + len(critic["mean"]))
         self.split = len(actor["mean"])
         self.actor = CommandFrame(actor["layout"], actor["mean"], actor["std"])
         self.critic = CommandFrame(critic["layout"], critic["mean"], critic["std"])
-        self.positions = tuple(critic["layout"]["node_positions"])
 
     def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
-        state = centre_nodes(observations["state"], self.positions)
-        return torch.cat([self.actor(observations["sensors"]), self.critic(state)], dim=1)
+        return torch.cat([self.actor(observations["sensors"]), self.critic(observations["state"])], dim=1)
 
 
 class SplitMlpExtractor(torch.nn.Module):

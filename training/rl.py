@@ -405,12 +405,12 @@ def init_from_bc_hyperparams(hp: dict[str, Any], args: argparse.Namespace) -> di
 
 def critic_state_statistics(env_id: str, env_kwargs: dict[str, Any], bc: Any, steps: int = 3000,
                             seed: int = 0) -> dict[str, Any]:  # fmt: skip
-    """{"layout", "mean", "std"} of the privileged critic's input (the state observation, nodes about
-    their centre, in the command frame), measured over ``steps`` steps of the BC policy ``bc``."""
+    """{"layout", "mean", "std"} of the privileged critic's input (the state observation in the
+    command frame), measured over ``steps`` steps of the BC policy ``bc``."""
     import numpy as np
     import torch
 
-    from .features import CommandFrame, centre_nodes
+    from .features import CommandFrame
 
     env = make_env(env_id, **env_kwargs)
     layout = {k: (v.start, v.stop) for k, v in env.unwrapped.obs_layout("state").items()}
@@ -423,8 +423,7 @@ def critic_state_statistics(env_id: str, env_kwargs: dict[str, Any], bc: Any, st
             (obs, _), _ = env.reset(), bc.reset()
     env.close()
     n = max(stop for _, stop in layout.values()) - 2  # features: the state without its command
-    centred = centre_nodes(torch.as_tensor(np.array(states)), layout["node_positions"])
-    raw = CommandFrame(layout, np.zeros(n), np.ones(n))(centred)
+    raw = CommandFrame(layout, np.zeros(n), np.ones(n))(torch.as_tensor(np.array(states)))
     std = np.maximum(raw.std(dim=0).numpy(), 1e-3)  # rest lengths the policy never moves: no blow-up
     return {"layout": layout, "mean": raw.mean(dim=0).tolist(), "std": std.tolist()}
 

@@ -32,13 +32,17 @@ demonstration datasets store, so a policy can be trained on either).
 
 ## Rewards
 ``reward = healthy_reward + forward_reward - shape_cost - ctrl_cost - low_com_cost`` with
-``forward_reward = forward_reward_weight * (CoM displacement along the command) / dt`` (m/s),
+``forward_reward = forward_reward_weight * min(v, forward_speed_cap)`` with ``v`` the CoM displacement
+along the command / dt (m/s; ``forward_speed_cap=None``, the default, caps nothing),
 ``shape_cost = shape_cost_weight * mean |rest - neutral rest|`` over actuated cables (m; the
 thesis's L1 "stay spherical" term, eq. 4.4a), ``ctrl_cost = ctrl_cost_weight * mean(action^2)`` and
 ``low_com_cost = low_com_cost_weight * clip((top - h) / band, 0, 1)``: a ramp from 0 at 0.85 x rest height
 to the full weight at the 0.75 x rest health limit (band = ``LOW_COM_BAND`` x rest height above the
 limit). Without it PPO fine-tuned from BC traded the health limit for speed: 60-62 cm/s, but 0-1 of
 8 held-out episodes without a dip below 0.75 x rest (the cliff gives no gradient before it).
+The dips come with speed (hard landings on the next face), and a linear speed reward keeps paying
+for more of it: ``forward_speed_cap`` makes speed beyond the cap worth nothing, so only the costs
+and the health limit speak there.
 
 The default ``healthy_reward`` (0.5) outweighs the shape and control costs of a wandering policy:
 with 0.05, PPO learned to fall early (mean episode length 343 -> 202 steps over 360k steps),
@@ -108,6 +112,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         frame_skip: int = 5,
         timestep: float = 0.002,
         forward_reward_weight: float = 1.0,
+        forward_speed_cap: float | None = None,
         shape_cost_weight: float = 1.0,
         ctrl_cost_weight: float = 0.01,
         healthy_reward: float = 0.5,
@@ -138,6 +143,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
                      "reset_noise_scale"):  # fmt: skip
             if not (math.isfinite(kwargs[name]) and kwargs[name] >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {kwargs[name]!r}")
+        if forward_speed_cap is not None and not (math.isfinite(forward_speed_cap) and forward_speed_cap > 0):
+            raise ValueError(f"forward_speed_cap must be None or a speed > 0 in m/s, got {forward_speed_cap!r}")
         if not math.isfinite(healthy_reward):
             raise ValueError(f"healthy_reward must be a finite number, got {healthy_reward!r}")
 
@@ -164,6 +171,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self._obs_mode = obs_mode
         self._flat = terrain == "flat"
         self._forward_reward_weight = forward_reward_weight
+        self._forward_speed_cap = math.inf if forward_speed_cap is None else float(forward_speed_cap)
         self._shape_cost_weight = shape_cost_weight
         self._ctrl_cost_weight = ctrl_cost_weight
         self._healthy_reward = healthy_reward
@@ -376,7 +384,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
             return obs, 0.0, True, False, info
 
         x1, y1 = float(com[0]), float(com[1])
-        forward = self._forward_reward_weight * (command[0] * (x1 - x0) + command[1] * (y1 - y0)) / self._dt
+        speed = (command[0] * (x1 - x0) + command[1] * (y1 - y0)) / self._dt
+        forward = self._forward_reward_weight * min(speed, self._forward_speed_cap)
         dev = np.subtract(self._act, self._neutral_rest, out=self._dev)
         shape = self._shape_cost_weight * float(np.abs(dev, out=dev).sum()) / dev.size
         ctrl = self._ctrl_cost_weight * float(a @ a) / a.size

@@ -189,6 +189,7 @@ def test_bad_actions_raise():
         ({"frame_skip": 0}, "frame_skip must be an integer >= 1"),
         ({"healthy_com_height_range": (1.0, 0.5)}, "healthy_com_height_range"),
         ({"ctrl_cost_weight": -1}, "ctrl_cost_weight must be a finite number >= 0"),
+        ({"forward_speed_cap": 0.0}, "forward_speed_cap must be None or a speed > 0"),
         ({"heading": float("nan")}, "heading must be a finite angle"),
         ({"task": "waypoints", "waypoints": [(1, 2, 3)]}, "waypoints must be"),
         ({"rod_bend_deg": 130}, "rod_bend_deg applies only"),
@@ -312,3 +313,16 @@ def test_low_com_cost_ramps_over_the_band_above_the_health_limit():
         assert want == pytest.approx(expected, abs=0.1)
     with pytest.raises(ValueError, match="low_com_cost_weight"):
         gym.make(SIXBAR, low_com_cost_weight=-1.0)
+
+
+def test_forward_speed_cap_pays_no_speed_beyond_the_cap():
+    only_forward = dict(healthy_reward=0.0, shape_cost_weight=0.0, ctrl_cost_weight=0.0, low_com_cost_weight=0.0,
+                        heading=0.0)  # fmt: skip
+    rewards = {}
+    for cap in (None, 0.05):
+        env = gym.make(SIXBAR, forward_speed_cap=cap, **only_forward)
+        env.reset(seed=0)
+        env.unwrapped.data.qvel[0::6] = 1.0  # every rod slides along +x at 1 m/s (the command)
+        rewards[cap] = [env.step(np.zeros(24))[1] for _ in range(3)]
+    assert rewards[None][0] > 0.5  # uncapped: the speed itself, m/s
+    assert rewards[0.05] == pytest.approx([min(r, 0.05) for r in rewards[None]])

@@ -171,6 +171,7 @@ def test_privileged_critic_reads_the_state_and_the_actor_only_the_sensors(tmp_pa
     assert ppo.env_kwargs["obs_mode"] == "both"
     env = gym.make(ENV, obs_mode="both")
     obs = [env.reset(seed=100 + i)[0] for i in range(4)]
+    env.action_space.seed(0)
     for _ in range(30):  # a moving state: velocities and heights away from rest
         obs.append(env.step(env.action_space.sample())[0])
     batch = {k: np.stack([o[k] for o in obs]) for k in ("sensors", "state")}
@@ -188,11 +189,6 @@ def test_privileged_critic_reads_the_state_and_the_actor_only_the_sensors(tmp_pa
     pi2, v2 = heads(other)
     torch.testing.assert_close(pi2, pi)
     assert not torch.allclose(v2, v)
-    # Moving the whole robot sideways changes nothing the critic sees (nodes about their centre).
-    shifted = {"sensors": batch["sensors"], "state": batch["state"].copy()}
-    layout = env.unwrapped.obs_layout("state")["node_positions"]
-    shifted["state"][:, layout] += np.tile([3.0, -2.0, 0.0], 12)
-    torch.testing.assert_close(heads(shifted)[1], v, atol=1e-4, rtol=1e-4)
 
 
 @pytest.mark.parametrize(
