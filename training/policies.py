@@ -94,4 +94,9 @@ def load_policy(path: str | Path, device: str = "cpu") -> Any:
         with norm_file.open("rb") as fh:
             vec_normalize = pickle.load(fh)  # statistics only: VecNormalize.__setstate__ leaves venv None
         vec_normalize.training = False
-    return Policy(model, info["env_id"], info["env_kwargs"], info["algo"], vec_normalize)
+    policy = Policy(model, info["env_id"], info["env_kwargs"], info["algo"], vec_normalize)
+    if "residual" in info:  # a correction on top of the base policy kept in the run folder (training.residual)
+        from .residual import ResidualPolicy
+
+        return ResidualPolicy(policy, load_policy(folder / info["residual"]["base"], device), info["residual"]["scale"])
+    return policy

@@ -155,11 +155,17 @@ def normalize_kwargs(hp: dict[str, Any]) -> dict[str, Any] | None:
 # --- environments ------------------------------------------------------------------------------
 
 
-def make_env(env_id: str, **kwargs: Any) -> gym.Env:
-    """``gym.make`` after registering the envs (a module-level function: picklable for subprocesses)."""
+def make_env(env_id: str, residual: tuple[str, float] | None = None, **kwargs: Any) -> gym.Env:
+    """``gym.make`` after registering the envs (a module-level function: picklable for subprocesses);
+    ``residual=(base policy path, scale)`` wraps it in :class:`training.residual.ResidualAction`."""
     import tensegrity_gym  # noqa: F401
 
-    return gym.make(env_id, **kwargs)
+    env = gym.make(env_id, **kwargs)
+    if residual is not None:
+        from .residual import ResidualAction
+
+        env = ResidualAction(env, *residual)
+    return env
 
 
 class HeadingCycle(gym.Wrapper):
@@ -238,6 +244,11 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--privileged-critic", action="store_true",
                    help="with --init-from-bc: the critic sees the full simulator state (obs_mode 'both'), the "
                         "actor only the BC policy's sensors (asymmetric actor-critic)")  # fmt: skip
+    p.add_argument("--residual-on", metavar="PATH", default=None,
+                   help="residual RL: the agent learns a correction added to this fixed policy's actions "
+                        "(a BC/DAgger or training.rl folder; see training.residual)")  # fmt: skip
+    p.add_argument("--residual-scale", type=float, default=0.3,
+                   help="with --residual-on: the correction is at most this (action units, default 0.3)")
     p.add_argument("--verbose", type=int, default=1, help="SB3 verbosity (default 1)")
     return p  # fmt: skip
 
@@ -283,12 +294,14 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
     out.mkdir(parents=True, exist_ok=True)
     env_kwargs = dict(hp.get("env_kwargs", {}))
     n_envs = int(hp["n_envs"])
+    residual = None if args.residual_on is None else (str(args.residual_on), args.residual_scale)
+    build = functools.partial(make_env, args.env, residual)
 
     # Training envs draw a random heading every episode; the eval env cycles through held-out ones.
-    env = make_vec_env(functools.partial(make_env, args.env), n_envs=n_envs, seed=args.seed, env_kwargs=env_kwargs,
+    env = make_vec_env(build, n_envs=n_envs, seed=args.seed, env_kwargs=env_kwargs,
                        vec_env_cls=SubprocVecEnv if n_envs > 1 else DummyVecEnv)  # fmt: skip
     eval_kwargs = {**env_kwargs, **({"max_episode_steps": args.eval_max_steps} if args.eval_max_steps else {})}
-    eval_env = make_vec_env(functools.partial(make_env, args.env), n_envs=1, seed=args.seed + 10_000,
+    eval_env = make_vec_env(build, n_envs=1, seed=args.seed + 10_000,
                             env_kwargs=eval_kwargs, wrapper_class=HeadingCycle)  # fmt: skip
     norm = normalize_kwargs(hp)
     if norm is not None:  # the eval env uses the training statistics (EvalCallback syncs them), raw rewards
@@ -297,6 +310,10 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
 
     info = {"env_id": args.env, "env_kwargs": env_kwargs, "algo": args.algo, "seed": args.seed,
             "hyperparams": hp, "command": command}  # fmt: skip
+    if residual is not None:
+        from .residual import BASE_FOLDER
+
+        info["residual"] = {"base": BASE_FOLDER, "scale": args.residual_scale, "source": str(args.residual_on)}
 
     def save_run(folder: Path, model: Any) -> None:
         folder.mkdir(parents=True, exist_ok=True)
@@ -304,6 +321,10 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
         if isinstance(model.get_env(), VecNormalize):
             model.get_env().save(str(folder / "vecnormalize.pkl"))
         (folder / "env.json").write_text(json.dumps(info, indent=2, default=str))
+        if residual is not None:
+            from .residual import copy_base
+
+            copy_base(args.residual_on, folder)
 
     class SaveBest(BaseCallback):
         """On a new best evaluation, write a loadable run folder to OUT/best."""
@@ -428,6 +449,24 @@ def critic_state_statistics(env_id: str, env_kwargs: dict[str, Any], bc: Any, st
     return {"layout": layout, "mean": raw.mean(dim=0).tolist(), "std": std.tolist()}
 
 
+def residual_hyperparams(hp: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
+    """Check ``--residual-on`` against the run (raises ValueError); the env gets the base's obs_mode."""
+    from .policies import load_policy
+    from .residual import _check_scale
+
+    if args.init_from_bc is not None:
+        raise ValueError("--residual-on and --init-from-bc exclude each other (the base policy stays fixed)")
+    _check_scale(args.residual_scale)
+    base = load_policy(args.residual_on)
+    if base.env_id != args.env:
+        raise ValueError(f"--residual-on policy was trained on {base.env_id}, not {args.env}")
+    env_kwargs = dict(hp.get("env_kwargs", {}))
+    mode = base.env_kwargs.get("obs_mode", "state")
+    if env_kwargs.get("obs_mode", mode) != mode:
+        raise ValueError(f"--residual-on policy reads obs_mode {mode!r}, env_kwargs say {env_kwargs['obs_mode']!r}")
+    return {**hp, "env_kwargs": {**env_kwargs, "obs_mode": mode}}
+
+
 def copy_bc_weights(model: Any, path: str) -> None:
     """Load the BC network's hidden and output layers into ``model``'s actor (see above)."""
     import torch
@@ -456,6 +495,8 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: list[st
         hp = resolve_config(args)
         if args.privileged_critic and args.init_from_bc is None:
             raise ValueError("--privileged-critic works with --init-from-bc PATH only")
+        if args.residual_on is not None:
+            hp = residual_hyperparams(hp, args)
         if args.init_from_bc is not None:
             hp = init_from_bc_hyperparams(hp, args)
         make_env(args.env, **hp.get("env_kwargs", {})).close()  # bad env kwargs fail here, not mid-run

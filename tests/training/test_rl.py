@@ -191,6 +191,42 @@ def test_privileged_critic_reads_the_state_and_the_actor_only_the_sensors(tmp_pa
     assert not torch.allclose(v2, v)
 
 
+def test_residual_run_folder_loads_as_base_plus_correction(tmp_path: Path) -> None:
+    from training.residual import ResidualPolicy
+
+    bc_dir = _tiny_bc(tmp_path / "bc")
+    out = tmp_path / "res"
+    argv = ["--algo", "ppo", "--env", ENV, "--out", str(out), "-n", "16", "--n-envs", "1", "--eval-freq", "0",
+            "--checkpoint-freq", "0", "--residual-on", str(bc_dir), "--residual-scale", "0.25",
+            "-params", "n_steps:16", "batch_size:16", "n_epochs:1", *TINY]  # fmt: skip
+    assert _run(argv) == 0
+    assert (out / "base" / "policy.pt").is_file()
+    policy, bc = load_policy(out), load_policy(bc_dir)
+    assert isinstance(policy, ResidualPolicy) and policy.scale == 0.25
+    assert policy.env_kwargs["obs_mode"] == "sensors"
+    obs = gym.make(ENV, obs_mode="sensors").reset(seed=5)[0]
+    correction = policy.residual.predict(obs)[0]
+    np.testing.assert_allclose(policy.predict(obs)[0], np.clip(bc.predict(obs)[0] + 0.25 * correction, -1, 1),
+                               atol=1e-6)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--residual-scale", "0"], "residual scale must be in"),
+        (["--env", "Tensegrity/SixBarPaired-v0"], "trained on Tensegrity/SixBar-v0"),
+        (["--env-kwargs", '{"obs_mode": "state"}'], "reads obs_mode 'sensors'"),
+        (["--init-from-bc", "BC"], "exclude each other"),
+    ],
+)
+def test_residual_errors(tmp_path: Path, capsys, extra: list[str], message: str) -> None:
+    bc_dir = _tiny_bc(tmp_path / "bc")
+    extra = [str(bc_dir) if x == "BC" else x for x in extra]
+    with pytest.raises(SystemExit) as exc:
+        _run(["--residual-on", str(bc_dir), "-n", "1", *extra])
+    assert exc.value.code == 2 and message in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(
     "extra, message",
     [
