@@ -6,6 +6,8 @@ the true state (the observation passed to :meth:`ILQRExpert.predict` is ignored)
 
 from __future__ import annotations
 
+import dataclasses
+
 import time
 from typing import Any
 
@@ -56,6 +58,8 @@ class ILQRExpert:
             cost penalises (keeps the robot rolling rather than crawling); default 0.9, or the
             variant's entry in ``VARIANT_DEFAULTS``.
         weights: cost weights (see :class:`experts.costs.RollingWeights`); default as ``horizon``.
+            A dict (e.g. from ``--expert-kwargs '{"weights": {"velocity": 0.4}}'``) changes only the
+            named weights of that default.
         reuse_jacobians: re-use the Jacobians of the shifted plan and linearise only the newest knot.
         input_change_weight: thesis 4.7.3 penalty on successive input changes (None: off).
     """
@@ -67,7 +71,7 @@ class ILQRExpert:
         horizon: int | None = None,
         iterations: int = 1,
         min_height_ratio: float | None = None,
-        weights: RollingWeights | None = None,
+        weights: RollingWeights | dict[str, float] | None = None,
         reuse_jacobians: bool = True,
         input_change_weight: float | None = None,
         model_kwargs: dict[str, Any] | None = None,
@@ -75,7 +79,8 @@ class ILQRExpert:
         u = env.unwrapped
         defaults = VARIANT_DEFAULTS.get(u.topology.name, {})
         horizon = defaults.get("horizon", 10) if horizon is None else horizon
-        weights = weights or defaults.get("weights", RollingWeights())
+        if weights is None or isinstance(weights, dict):
+            weights = _with_weights(defaults.get("weights", RollingWeights()), weights or {})
         min_height_ratio = defaults.get("min_height_ratio", 0.9) if min_height_ratio is None else min_height_ratio
         if horizon < 1 or iterations < 1:
             raise ValueError(f"horizon and iterations must be >= 1, got {horizon} and {iterations}")
@@ -111,3 +116,12 @@ class ILQRExpert:
         self.plan = shift(self.result)
         self.u_prev = action
         return action.astype(np.float32), None
+
+
+def _with_weights(base: RollingWeights, changes: dict[str, float]) -> RollingWeights:
+    """``base`` with the named weights changed (raises ValueError naming the allowed ones)."""
+    allowed = [f.name for f in dataclasses.fields(RollingWeights)]
+    unknown = sorted(set(changes) - set(allowed))
+    if unknown:
+        raise ValueError(f"unknown cost weight(s) {unknown}; allowed: {allowed}")
+    return dataclasses.replace(base, **{k: float(v) for k, v in changes.items()})

@@ -39,3 +39,14 @@ def test_bad_names():
         make_model("rigid", env)
     with pytest.raises(ValueError, match="horizon and iterations"):
         ILQRExpert(env, horizon=0)
+    with pytest.raises(ValueError, match=r"unknown cost weight\(s\) \['speed'\]; allowed: \['velocity'"):
+        ILQRExpert(env, weights={"speed": 1.0})
+
+
+def test_weights_dict_changes_only_the_named_weights_of_the_variant_default():
+    from experts.costs import RollingWeights
+
+    six = ILQRExpert(gym.make("Tensegrity/SixBar-v0"), weights={"velocity": 0.4})
+    assert six.cost.w == RollingWeights(velocity=0.4)
+    loop = ILQRExpert(gym.make("Tensegrity/SixBarUnderactuated-v0"), weights={"velocity": 0.4})
+    assert loop.cost.w == RollingWeights(velocity=0.4, shape=2.0)  # the variant's shape weight is kept
