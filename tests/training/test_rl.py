@@ -118,6 +118,14 @@ def test_shipped_hyperparams_parse(algo: str, env_id: str) -> None:
     assert rl.normalize_kwargs(hp) is not None
 
 
+@pytest.mark.parametrize("name", ["ppo_bc.yml", "ppo_residual.yml"])
+def test_fine_tuning_hyperparams_parse(name: str) -> None:
+    hp = rl.load_hyperparams("ppo", ENV, rl.HYPERPARAMS_DIR / name)
+    kwargs = rl.algo_kwargs(hp, "ppo")
+    assert hp["env_kwargs"]["obs_mode"] in ("sensors", "state") and kwargs["use_sde"] is True
+    assert 0 < kwargs["learning_rate"] <= 1e-4 and isinstance(kwargs["policy_kwargs"], dict)
+
+
 def test_unknown_hyperparameter_errors(tmp_path: Path, capsys) -> None:
     conf = tmp_path / "ppo.yml"
     conf.write_text(f"{ENV}:\n  n_timesteps: 1000\n  policy: 'MlpPolicy'\n  learning_rat: 0.001\n")
