@@ -18,14 +18,16 @@ from tensegrity_gym.episode import run_episode  # noqa: E402
 from training import load_policy  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1] / "pretrained" / "SixBar-v0"
-SHIPPED = ["bc", "ppo"]
+SHIPPED = ["bc", "dagger_state", "ppo"]
 
 
 @pytest.fixture(params=SHIPPED)
 def policy(request):
     if request.param == "ppo":
         pytest.importorskip("stable_baselines3")
-    return load_policy(ROOT / request.param)
+    p = load_policy(ROOT / request.param)
+    p.shipped_as = request.param
+    return p
 
 
 def test_shipped_folders_are_small_and_documented():
@@ -44,9 +46,10 @@ def test_shipped_policy_rolls_along_a_commanded_heading(policy):
     assert s["peak_penetration_m"] <= 0.005 and not rec.diverged
 
 
-# Measured on the 8 held-out headings (README, benchmarks/rl_baselines.md): BC 6/8 episodes within
-# the rules, PPO fine-tuned from it 4/8; the bars sit at or under those numbers.
-MIN_PASS = {"BCPolicy": 0.5, "Policy": 0.25}
+# Measured on the 8 held-out headings (README, benchmarks/rl_baselines.md): the sensor BC policy 6/8
+# episodes within the rules; the state DAgger policy and the PPO run fine-tuned from it 8/8 (the RL
+# issue's bar: every episode, centre of mass never below 0.75 x rest).
+MIN_PASS = {"bc": 0.5, "dagger_state": 1.0, "ppo": 1.0}
 
 
 @pytest.mark.slow
@@ -55,5 +58,5 @@ def test_shipped_policy_meets_the_acceptance_rules_on_held_out_headings(policy):
 
     s = evaluate(policy, policy.env_id, policy.env_kwargs, square=False)["summary"]
     assert s["mean_speed_along_command_cm_s"] >= 10.0
-    assert s["pass_fraction"] >= MIN_PASS[type(policy).__name__]
+    assert s["pass_fraction"] >= MIN_PASS[policy.shipped_as]
     assert np.isfinite(s["inference_us_median"])
