@@ -122,7 +122,8 @@ def test_shipped_hyperparams_parse(algo: str, env_id: str) -> None:
 def test_fine_tuning_hyperparams_parse(name: str) -> None:
     hp = rl.load_hyperparams("ppo", ENV, rl.HYPERPARAMS_DIR / name)
     kwargs = rl.algo_kwargs(hp, "ppo")
-    assert hp["env_kwargs"]["obs_mode"] in ("sensors", "state") and kwargs["use_sde"] is True
+    # ppo_bc.yml names no obs_mode: --init-from-bc takes the BC policy's.
+    assert hp.get("env_kwargs", {}).get("obs_mode") in (None, "sensors") and kwargs["use_sde"] is True
     assert 0 < kwargs["learning_rate"] <= 1e-4 and isinstance(kwargs["policy_kwargs"], dict)
 
 

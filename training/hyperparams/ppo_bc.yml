@@ -1,22 +1,21 @@
-# PPO fine-tuning from a behaviour-cloned policy (thesis ch. 7.2.2: learn on top of the imitation policy),
-# rl-zoo3 format:
+# PPO fine-tuning from a behaviour-cloned / DAgger policy (thesis ch. 7.2.2: learn on top of the imitation
+# policy), rl-zoo3 format. The shipped run (pretrained/SixBar-v0/ppo):
 #   tensegrity-gym train-rl --algo ppo --env Tensegrity/SixBar-v0 -conf training/hyperparams/ppo_bc.yml \
-#       --init-from-bc pretrained/SixBar-v0/bc --critic-warmup 100000
-# --init-from-bc replaces the actor with the BC network (sensor observation in the command frame, the BC
+#       --init-from-bc pretrained/SixBar-v0/dagger_state --critic-warmup 100000
+# No env_kwargs here: the env gets the BC policy's obs_mode ("state" for dagger_state, "sensors" for bc).
+# --init-from-bc replaces the actor with the BC network (its observation in the command frame, the BC
 # hidden layers, tanh-squashed gSDE) and switches off VecNormalize's observation normalisation (the BC
-# network carries its own); rewards are still normalised. The critic starts fresh, so the updates are
-# kept small (low learning rate, target_kl) to avoid undoing the BC actor while the critic learns: with
-# learning_rate 3e-5 / target_kl 0.02 the held-out evaluation return rose 633 -> 700 over the first 100k steps,
-# then fell to 200-430 by 500k (clip fraction 0.35-0.41). At 1e-5 / 0.01 over 300k steps the policy kept
-# 1 of 8 held-out episodes within the health limit (its BC start: 6 of 8); 3e-6 with --critic-warmup 100000
-# kept 4 of 8. Use: --init-from-bc PATH --critic-warmup 100000.
+# network carries its own); rewards are still normalised. The critic starts fresh: --critic-warmup trains
+# it alone first, and the small learning rate and target_kl keep PPO near the policy it was handed.
+# Measured (benchmarks/rl_baselines.md): every learning rate from 3e-5 to 3e-6 drifted the sensor BC
+# policy of pretrained/SixBar-v0/bc, and it fell below the health limit more often, not less. From the
+# state DAgger policy, 3e-6 with the warm-up rolled faster (40.3 -> 46.1 cm/s) and kept 24/24 episodes
+# within the rules.
 Tensegrity/SixBar-v0:
   n_timesteps: !!float 3e5
   policy: 'MlpPolicy'
   n_envs: 2
   normalize: true
-  env_kwargs:
-    obs_mode: 'sensors'
   n_steps: 1024
   batch_size: 256
   n_epochs: 5
