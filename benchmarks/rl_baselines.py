@@ -40,6 +40,27 @@ def learning_curve(run: Path) -> tuple[np.ndarray, np.ndarray] | None:
     return data["timesteps"], data["results"].mean(axis=1)
 
 
+def plot_learning_curves(items: list[tuple[str, tuple[np.ndarray, np.ndarray]]], env_id: str, path: Path) -> Path:
+    """One line per (label, (timesteps, mean return)); the legend sits beside the axes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(12, 5))
+    colours = plt.get_cmap("tab20").colors
+    for i, (label, (steps, returns)) in enumerate(items):
+        ax.plot(steps, returns, marker=".", color=colours[i % len(colours)], label=label)
+    ax.set(xlabel="env steps", ylabel="mean evaluation return (held-out headings)",
+           title=f"{env_id}: periodic evaluations, each under its own run's env kwargs")  # fmt: skip
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def _minutes(value: float) -> str:
     return "-" if not np.isfinite(value) else f"{value:.0f}"
 
@@ -54,11 +75,6 @@ def main(argv: list[str] | None = None) -> int:
                    help="JSON settings of the reference iLQR expert, e.g. '{\"min_height_ratio\": 0.95}'")
     p.add_argument("--label", nargs="*", default=None, help="one label per run (default: the folder name)")
     args = p.parse_args(argv)
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     from training import load_policy
     from training.evaluate import evaluate
@@ -103,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         ref = experts.get(r["env_id"], float("nan"))
         lines.append(f"| {r['env_id'].split('/')[-1]} | {r['label']} | {r['algo'].upper()} | {r['init']} | "
-                     f"{r['timesteps'] or 0:,} | {_minutes(r['wall_time_min'])} | {r['speed_cm_s']:.1f} | {r['return']:.0f} | "
+                     f"{'-' if r['timesteps'] is None else format(r['timesteps'], ',')} | {_minutes(r['wall_time_min'])} | {r['speed_cm_s']:.1f} | {r['return']:.0f} | "
                      f"{r['pass']} | {r['passed_of_24']} | {r['min_com_ratio']:.3f} | {ref:.1f} | "
                      f"{THESIS_CM_S.get(r['env_id'], float('nan'))} |")  # fmt: skip
     table = "\n".join(lines)
@@ -112,17 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     (out / "summary.json").write_text(json.dumps({"runs": rows, "expert_cm_s": experts,
                                                   "expert_kwargs": args.expert_kwargs}, indent=2, default=str))
     for env_id, items in curves.items():
-        fig, ax = plt.subplots(figsize=(7, 4))
-        for label, curve in items:
-            if curve is not None:
-                ax.plot(curve[0], curve[1], marker=".", label=label)
-        ax.set(xlabel="env steps", ylabel="mean evaluation return (held-out headings)", title=env_id)
-        ax.grid(alpha=0.3)
-        ax.legend()
-        fig.tight_layout()
-        path = out / f"learning_curves_{env_id.split('/')[-1]}.png"
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
+        path = plot_learning_curves(items, env_id, out / f"learning_curves_{env_id.split('/')[-1]}.png")
         print(f"wrote {path}")
     return 0
 

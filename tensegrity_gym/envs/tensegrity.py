@@ -40,9 +40,11 @@ thesis's L1 "stay spherical" term, eq. 4.4a), ``ctrl_cost = ctrl_cost_weight * m
 to the full weight at the 0.75 x rest health limit (band = ``LOW_COM_BAND`` x rest height above the
 limit). Without it PPO fine-tuned from BC traded the health limit for speed: 60-62 cm/s, but 0-1 of
 8 held-out episodes without a dip below 0.75 x rest (the cliff gives no gradient before it).
-The dips come with speed (hard landings on the next face), and a linear speed reward keeps paying
-for more of it: ``forward_speed_cap`` makes speed beyond the cap worth nothing, so only the costs
-and the health limit speak there.
+The dips come with speed: they are hard landings after fast tips, and the iLQR expert with its
+speed weight cut from 1.0 to 0.4 rolls at 52 instead of 65 cm/s with its CoM at or above 0.89 x
+rest. ``forward_speed_cap`` (m/s) makes speed beyond the cap earn nothing, for tasks that ask for
+a moderate speed. In 200k steps of PPO fine-tuning at a 0.4 m/s cap the policy did not slow down,
+and its pass rate did not change (``benchmarks/rl_baselines.md``).
 
 The default ``healthy_reward`` (0.5) outweighs the shape and control costs of a wandering policy:
 with 0.05, PPO learned to fall early (mean episode length 343 -> 202 steps over 360k steps),
