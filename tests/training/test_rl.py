@@ -28,10 +28,10 @@ def _run(argv: list[str]) -> int:
 
 @pytest.fixture(scope="module")
 def ppo_run(tmp_path_factory) -> Path:
-    """PPO, 1024 steps on 2 subprocess envs, VecNormalize (from ppo.yml), eval and checkpoints."""
+    """PPO, 2048 steps on 2 subprocess envs, VecNormalize (from ppo.yml), eval and checkpoints."""
     out = tmp_path_factory.mktemp("ppo")
-    argv = ["--algo", "ppo", "--env", ENV, "--out", str(out), "-n", "1024", "--n-envs", "2", "--eval-freq", "512",
-            "--eval-episodes", "2", "--eval-max-steps", "20", "--checkpoint-freq", "512",
+    argv = ["--algo", "ppo", "--env", ENV, "--out", str(out), "-n", "2048", "--n-envs", "2", "--eval-freq", "1024",
+            "--eval-episodes", "2", "--eval-max-steps", "20", "--checkpoint-freq", "1024",
             "-params", "n_steps:256", "batch_size:128", "n_epochs:2", *TINY]  # fmt: skip
     assert _run(argv) == 0
     return out
@@ -39,9 +39,9 @@ def ppo_run(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def sac_run(tmp_path_factory) -> Path:
-    """SAC, 800 steps on sensor observations (env kwargs from the command line)."""
+    """SAC, 2000 steps on sensor observations (env kwargs from the command line)."""
     out = tmp_path_factory.mktemp("sac")
-    argv = ["--algo", "sac", "--env", ENV, "--env-kwargs", '{"obs_mode": "sensors"}', "--out", str(out), "-n", "800",
+    argv = ["--algo", "sac", "--env", ENV, "--env-kwargs", '{"obs_mode": "sensors"}', "--out", str(out), "-n", "2000",
             "--eval-freq", "0", "--checkpoint-freq", "0",
             "-params", "learning_starts:400", "batch_size:32", "buffer_size:1000", *TINY]  # fmt: skip
     assert _run(argv) == 0
@@ -66,7 +66,8 @@ def _episode(policy, steps: int = 40) -> int:
 
 def test_ppo_smoke(ppo_run: Path) -> None:
     for name in ("model.zip", "vecnormalize.pkl", "env.json", "best/model.zip", "best/vecnormalize.pkl",
-                 "eval/evaluations.npz", "checkpoints/model_1024_steps.zip"):  # fmt: skip
+                 "eval/evaluations.npz", "checkpoints/model_1024_steps.zip",
+                 "checkpoints/model_2048_steps.zip"):  # fmt: skip
         assert (ppo_run / name).is_file(), name
     assert any((ppo_run / "tb").rglob("events.out.tfevents.*"))
     info = json.loads((ppo_run / "env.json").read_text())
@@ -87,6 +88,10 @@ def test_sac_smoke(sac_run: Path) -> None:
     assert (sac_run / "vecnormalize.pkl").is_file()  # sac.yml: normalise observations, not rewards
     assert policy.vec_normalize.norm_obs and not policy.vec_normalize.norm_reward
     assert _episode(policy) > 0
+    from training.evaluate import evaluate
+
+    s = evaluate(policy, policy.env_id, policy.env_kwargs, headings_deg=[22.5], seconds=0.5, square=False)["summary"]
+    assert s["n_headings"] == 1 and math.isfinite(s["mean_speed_along_command_cm_s"])
 
 
 def test_vecnormalize_saved_and_applied(ppo_run: Path) -> None:
