@@ -24,7 +24,8 @@ import numpy as np
 BASE_FOLDER = "base"
 
 
-def _check_scale(scale: float) -> float:
+def check_scale(scale: float) -> float:
+    """``scale`` as a float, or ValueError unless it is in (0, 2]."""
     if not (np.isfinite(scale) and 0 < scale <= 2):
         raise ValueError(f"residual scale must be in (0, 2], got {scale!r}")
     return float(scale)
@@ -51,7 +52,7 @@ class ResidualAction(gym.Wrapper):
         box = env.action_space
         if not (isinstance(box, gym.spaces.Box) and np.all(box.low == -1) and np.all(box.high == 1)):
             raise ValueError(f"ResidualAction needs a Box(-1, 1) action space, got {box}")
-        self.base, self.scale, self._obs = base, _check_scale(scale), None
+        self.base, self.scale, self._obs = base, check_scale(scale), None
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         if hasattr(self.base, "reset"):
@@ -72,7 +73,7 @@ class ResidualPolicy:
     """A trained residual agent plus its base: ``predict`` gives the action the env receives."""
 
     def __init__(self, residual: Any, base: Any, scale: float) -> None:
-        self.residual, self.base, self.scale = residual, base, _check_scale(scale)
+        self.residual, self.base, self.scale = residual, base, check_scale(scale)
         self.env_id, self.env_kwargs = residual.env_id, residual.env_kwargs
 
     def reset(self) -> None:
@@ -94,7 +95,7 @@ def copy_base(base: str | Path, run: Path) -> Path:
     import shutil
 
     src, dst = Path(base), run / BASE_FOLDER
-    if src.resolve() == dst.resolve():
+    if dst.is_dir():  # already copied (save_run writes a folder more than once)
         return dst
     files = [src] if src.is_file() else [f for f in src.iterdir() if f.is_file()]
     dst.mkdir(parents=True, exist_ok=True)

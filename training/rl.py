@@ -441,7 +441,8 @@ def critic_state_statistics(env_id: str, env_kwargs: dict[str, Any], bc: Any, st
         states.append(obs["state"])
         obs, _, terminated, truncated, _ = env.step(bc.predict(obs["sensors"])[0])
         if terminated or truncated:
-            (obs, _), _ = env.reset(), bc.reset()
+            obs, _ = env.reset()
+            bc.reset()
     env.close()
     n = max(stop for _, stop in layout.values()) - 2  # features: the state without its command
     raw = CommandFrame(layout, np.zeros(n), np.ones(n))(torch.as_tensor(np.array(states)))
@@ -452,11 +453,11 @@ def critic_state_statistics(env_id: str, env_kwargs: dict[str, Any], bc: Any, st
 def residual_hyperparams(hp: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
     """Check ``--residual-on`` against the run (raises ValueError); the env gets the base's obs_mode."""
     from .policies import load_policy
-    from .residual import _check_scale
+    from .residual import check_scale
 
     if args.init_from_bc is not None:
         raise ValueError("--residual-on and --init-from-bc exclude each other (the base policy stays fixed)")
-    _check_scale(args.residual_scale)
+    check_scale(args.residual_scale)
     base = load_policy(args.residual_on)
     if base.env_id != args.env:
         raise ValueError(f"--residual-on policy was trained on {base.env_id}, not {args.env}")

@@ -94,4 +94,6 @@ def test_copy_base_makes_the_run_folder_self_contained(tmp_path):
     (src / "env.json").write_text("{}")
     dst = copy_base(src, tmp_path / "run")
     assert sorted(p.name for p in dst.iterdir()) == ["env.json", "policy.pt"]
-    assert copy_base(dst, tmp_path / "run") == dst  # copying onto itself is a no-op
+    (src / "policy.pt").write_bytes(b"changed")
+    assert copy_base(src, tmp_path / "run") == dst  # a second save of the same run folder copies nothing
+    assert (dst / "policy.pt").read_bytes() == b"x"
