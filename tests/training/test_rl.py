@@ -225,36 +225,27 @@ def test_residual_run_folder_loads_as_base_plus_correction(tmp_path: Path) -> No
 
 
 @pytest.mark.parametrize(
-    "extra, message",
+    "start, extra, message",
     [
-        (["--residual-scale", "0"], "residual scale must be in"),
-        (["--env", "Tensegrity/SixBarPaired-v0"], "trained on Tensegrity/SixBar-v0"),
-        (["--env-kwargs", '{"obs_mode": "state"}'], "reads obs_mode 'sensors'"),
-        (["--init-from-bc", "BC"], "exclude each other"),
+        ("--init-from-bc", ["--algo", "sac"], "PPO only"),
+        ("--init-from-bc", ["--env", "Tensegrity/SixBarPaired-v0"], "trained on Tensegrity/SixBar-v0"),
+        ("--init-from-bc", ["--env-kwargs", '{"obs_mode": "state"}'], "obs_mode"),
+        ("--init-from-bc", ["--privileged-critic", "--env-kwargs", '{"obs_mode": "sensors"}'], "needs obs_mode 'both'"),
+        ("--residual-on", ["--residual-scale", "0"], "residual scale must be in"),
+        ("--residual-on", ["--env", "Tensegrity/SixBarPaired-v0"], "trained on Tensegrity/SixBar-v0"),
+        ("--residual-on", ["--env-kwargs", '{"obs_mode": "state"}'], "reads obs_mode 'sensors'"),
+        ("--residual-on", ["--init-from-bc", "BC"], "exclude each other"),
     ],
 )
-def test_residual_errors(tmp_path: Path, capsys, extra: list[str], message: str) -> None:
+def test_starting_from_a_bc_policy_errors(tmp_path: Path, capsys, start: str, extra: list[str], message: str) -> None:
     bc_dir = _tiny_bc(tmp_path / "bc")
     extra = [str(bc_dir) if x == "BC" else x for x in extra]
     with pytest.raises(SystemExit) as exc:
-        _run(["--residual-on", str(bc_dir), "-n", "1", *extra])
+        _run([start, str(bc_dir), "-n", "1", *extra])
     assert exc.value.code == 2 and message in capsys.readouterr().err
 
 
-@pytest.mark.parametrize(
-    "extra, message",
-    [
-        (["--algo", "sac"], "PPO only"),
-        (["--env", "Tensegrity/SixBarPaired-v0"], "trained on Tensegrity/SixBar-v0"),
-        (["--env-kwargs", '{"obs_mode": "state"}'], "obs_mode"),
-        (["--privileged-critic", "--env-kwargs", '{"obs_mode": "sensors"}'], "needs obs_mode 'both'"),
-    ],
-)
-def test_init_from_bc_errors(tmp_path: Path, capsys, extra: list[str], message: str) -> None:
-    bc_dir = _tiny_bc(tmp_path / "bc")
-    with pytest.raises(SystemExit) as exc:
-        _run(["--init-from-bc", str(bc_dir), "-n", "1", *extra])
-    assert exc.value.code == 2 and message in capsys.readouterr().err
+def test_init_from_a_missing_bc_policy_names_it(tmp_path: Path, capsys) -> None:
     with pytest.raises(SystemExit):
         _run(["--init-from-bc", str(tmp_path / "nothing"), "-n", "1"])
     assert "no BC policy" in capsys.readouterr().err
