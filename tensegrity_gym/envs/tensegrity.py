@@ -25,7 +25,9 @@ Rest lengths stop at their bounds (``rest_length_range``).
 | command (unit vector, world x-y) | 2 | - |
 
 ``obs_mode="sensors"`` (onboard sensing, thesis ch. 6): rod unit vectors (18), rest-length
-deviations of the actuated cables from neutral (A, m), command (2): 44 values for SixBar.
+deviations of the actuated cables from neutral (A, m), command (2): 44 values for SixBar. With
+``sensor_velocities=True`` the gyro-derived node velocities (3N, m/s, world frame; thesis eq. 5.21)
+come before the command: 80 values for SixBar.
 
 ``obs_mode="both"``: ``Dict({"state": ..., "sensors": ...})`` with the two vectors above (what the
 demonstration datasets store, so a policy can be trained on either).
@@ -111,6 +113,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         rough_height: float = 0.03,
         terrain_seed: int = 0,
         obs_mode: str = "state",
+        sensor_velocities: bool = False,
         frame_skip: int = 5,
         timestep: float = 0.002,
         forward_reward_weight: float = 1.0,
@@ -171,6 +174,9 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         else:
             self.task = WaypointTask(waypoints, waypoint_radius)
         self._obs_mode = obs_mode
+        if not isinstance(sensor_velocities, bool | np.bool_):
+            raise ValueError(f"sensor_velocities must be True or False, got {sensor_velocities!r}")
+        self._sensor_velocities = bool(sensor_velocities)
         self._flat = terrain == "flat"
         self._forward_reward_weight = forward_reward_weight
         self._forward_speed_cap = math.inf if forward_speed_cap is None else float(forward_speed_cap)
@@ -324,7 +330,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
     def obs_layout(self, mode: str | None = None) -> dict[str, slice]:
         """Slices of the named parts of an observation vector of ``mode`` (default: the env's mode).
 
-        ``"sensors"``: ``rod_vectors`` (3R), ``rest_deviation`` (A, m), ``command`` (2).
+        ``"sensors"``: ``rod_vectors`` (3R), ``rest_deviation`` (A, m), with ``sensor_velocities``
+        ``node_velocities`` (3N, m/s), ``command`` (2).
         ``"state"``: ``node_positions`` (3N, m), ``node_velocities`` (3N, m/s), with a payload
         ``payload_position`` (3, m) and ``payload_velocity`` (3, m/s), ``rest_lengths`` (A, m),
         ``command`` (2). R rods, N nodes, A actuated cables. For ``obs_mode="both"`` pass the key.
@@ -335,6 +342,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         topo, n_act = self.topology, len(self._actuated)
         if mode == "sensors":
             sizes = [("rod_vectors", 3 * topo.n_rods), ("rest_deviation", n_act)]
+            if self._sensor_velocities:
+                sizes += [("node_velocities", 3 * topo.n_nodes)]
         else:
             sizes = [("node_positions", 3 * topo.n_nodes), ("node_velocities", 3 * topo.n_nodes)]
             if topo.has_payload:
@@ -430,7 +439,10 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         return self._state_obs()
 
     def _sensor_obs(self) -> np.ndarray:
-        parts = [self.physics.rod_vectors().ravel(), self._act - self._neutral_rest, self._command]
+        parts = [self.physics.rod_vectors().ravel(), self._act - self._neutral_rest]
+        if self._sensor_velocities:
+            parts.append(self.physics.node_velocity_data)
+        parts.append(self._command)
         return np.concatenate(parts)
 
     def _state_obs(self) -> np.ndarray:

@@ -155,6 +155,23 @@ def test_sensor_observation_layout():
     np.testing.assert_allclose(obs[42:], [math.cos(0.3), math.sin(0.3)])
 
 
+def test_sensor_velocities_add_the_state_node_velocities_before_the_command(env_id):
+    env = gym.make(env_id, obs_mode="both", sensor_velocities=True, heading=0.3)
+    env.reset(seed=0)
+    obs, *_ = env.step(env.action_space.sample())
+    u = env.unwrapped
+    sensors, state = u.obs_layout("sensors"), u.obs_layout("state")
+    assert list(sensors) == ["rod_vectors", "rest_deviation", "node_velocities", "command"]
+    n = 3 * u.topology.n_nodes
+    assert obs["sensors"].shape == (sensors["command"].stop,) == (SHAPES[env_id][1] + n,)
+    np.testing.assert_array_equal(obs["sensors"][sensors["node_velocities"]], obs["state"][state["node_velocities"]])
+    assert np.abs(obs["sensors"][sensors["node_velocities"]]).max() > 0  # moving after a step
+    plain = gym.make(env_id, obs_mode="sensors")
+    assert plain.observation_space.shape == (SHAPES[env_id][1],)  # the default stays as it was
+    with pytest.raises(ValueError, match="sensor_velocities must be True or False"):
+        gym.make(env_id, sensor_velocities="yes")
+
+
 def test_state_observation_layout():
     env = gym.make(SIXBAR, heading=0.0)
     obs, _ = env.reset(seed=0)
