@@ -74,7 +74,9 @@ class SensorNoise(gym.ObservationWrapper, RecordConstructorArgs):
     ``obs_mode="sensors"``: every rod unit vector is turned by a random rotation whose angle has a
     standard deviation of ``orientation_deg`` along each of the two directions perpendicular to the
     rod (RMS tilt ``sqrt(2) * orientation_deg``), and stays a unit vector; each rest-length deviation
-    gets N(0, ``rest_length``) m.
+    gets N(0, ``rest_length``) m; with the env's ``sensor_velocities=True`` the gyro-derived node
+    velocities (thesis 5.21) get N(0, ``node_velocity``) m/s: the channel the estimators of
+    :mod:`tensegrity_gym.estimation` consume (their default measurement noise is these values).
     ``obs_mode="state"``: node velocities (and the payload velocity) get N(0, ``node_velocity``)
     m/s, rest lengths N(0, ``rest_length``) m, node (and payload) positions N(0, ``node_position``)
     m, which is 0 by default: the thesis measures no positions (they are what its filters estimate).
@@ -125,6 +127,8 @@ class SensorNoise(gym.ObservationWrapper, RecordConstructorArgs):
     def _additive_parts(self, mode: str, L: dict[str, slice]) -> list[tuple[slice, float]]:
         if mode == "sensors":
             parts = [(L["rest_deviation"], self.rest_length_std)]
+            if "node_velocities" in L:  # env kwarg sensor_velocities=True
+                parts.append((L["node_velocities"], self.node_velocity_std))
         else:
             parts = [
                 (L["node_positions"], self.node_position_std),

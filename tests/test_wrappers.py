@@ -55,6 +55,24 @@ def test_sensor_noise_sensors_mode_statistics() -> None:
     np.testing.assert_array_equal(x[:, L["command"]], np.broadcast_to(clean[-2:], (N_SAMPLES, 2)))
 
 
+def test_sensor_noise_noises_the_sensor_velocity_channel() -> None:
+    env = make(obs_mode="sensors", sensor_velocities=True)
+    clean, _ = env.reset(seed=0)
+    w = SensorNoise(env, node_velocity=1.0)
+    w.reset(seed=0)
+    L = w.unwrapped.obs_layout()
+    x = noisy_samples(w, clean, n=1000)
+    dv = x[:, L["node_velocities"]] - clean[L["node_velocities"]]
+    assert dv.shape == (1000, 36)
+    assert dv.std() == pytest.approx(1.0, rel=REL_TOL)
+    assert abs(dv.mean()) < 0.05
+    assert x[:, L["rest_deviation"]].std(axis=0).mean() == pytest.approx(0.05, rel=REL_TOL)
+    np.testing.assert_array_equal(x[:, L["command"]], np.broadcast_to(clean[-2:], (1000, 2)))
+    quiet = SensorNoise(env, node_velocity=0.0)
+    quiet.reset(seed=0)
+    np.testing.assert_array_equal(quiet.observation(clean)[L["node_velocities"]], clean[L["node_velocities"]])
+
+
 def test_sensor_noise_state_mode_statistics() -> None:
     env = make(obs_mode="state")
     clean, _ = env.reset(seed=1)
