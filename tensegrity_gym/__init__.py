@@ -5,6 +5,12 @@ Importing the package registers the environments under the ``Tensegrity`` namesp
 
 from gymnasium.envs.registration import register, registry
 
+from . import rendering
+
+# MUJOCO_GL=osmesa without libOSMesa breaks `import mujoco` itself (an AttributeError deep in
+# PyOpenGL): say which package is missing before anything imports mujoco.
+rendering.check_backend(("osmesa",))
+
 __version__ = "0.1.0"
 
 ENV_IDS = {

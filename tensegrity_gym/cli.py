@@ -92,9 +92,11 @@ def _report(env, policy, record) -> dict[str, float]:
 
 
 def demo(args: argparse.Namespace) -> int:
+    frame_every = 3  # 10 ms steps: ~33 fps video
     if args.video:
         os.environ.setdefault("MUJOCO_GL", "egl")
-    frame_every = 3  # 10 ms steps: ~33 fps video
+        print(f"rendering a 640x480 frame every {frame_every * 10} ms ({os.environ['MUJOCO_GL']}): "
+              "on a CPU this takes about 10x the plain demo", file=sys.stderr, flush=True)  # fmt: skip
     env, policy, record = _roll(args, render_every=frame_every if args.video else 0)
     u = env.unwrapped
     _report(env, policy, record)
@@ -178,7 +180,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("demo", parents=[common], help="settle a robot and roll it; plot (and film) the track")
     d.add_argument("--out", default="outputs/demo", help="folder for the plot and video (default outputs/demo)")
-    d.add_argument("--video", action="store_true", help="also render an MP4 (GIF without ffmpeg); uses MUJOCO_GL=egl")
+    d.add_argument("--video", action="store_true", help="also render an MP4 (GIF without ffmpeg) from the camera that follows the robot; "
+                   "MUJOCO_GL=egl unless set; software rendering makes the demo about 10x slower")
     d.set_defaults(func=demo)
 
     r = sub.add_parser("rollout", parents=[common], help="run one expert episode and print its metrics")

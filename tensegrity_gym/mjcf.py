@@ -150,6 +150,18 @@ def _payload_body(topology: Topology, params: Params, nodes: np.ndarray) -> str:
     )
 
 
+# Largest physics step (s) at which the settle and random-action rolls stay finite, measured per
+# variant on its default preset: 10 ms for the six-bars (peak penetration 3.7 mm there); the
+# centre payload's light rods on its 0.9 kg payload blow up at 10 ms and are fine at 8 ms.
+MAX_STABLE_TIMESTEP = {"center_payload": 0.008}
+DEFAULT_MAX_TIMESTEP = 0.01
+
+
+def max_stable_timestep(topology: Topology) -> float:
+    """Largest physics step (s) the model of ``topology`` is known to be stable at."""
+    return MAX_STABLE_TIMESTEP.get(topology.name, DEFAULT_MAX_TIMESTEP)
+
+
 def build_mjcf(
     topology: Topology,
     params: Params,
@@ -157,8 +169,10 @@ def build_mjcf(
     timestep: float = 0.002,
 ) -> str:
     """MJCF text of the robot in its closed-form neutral pose, centred ``BUILD_HEIGHT`` above the origin."""
-    if not 0 < timestep <= 0.01:
-        raise ValueError(f"timestep must be in (0, 0.01] s, got {timestep}")
+    top = max_stable_timestep(topology)
+    if not 0 < timestep <= top:
+        raise ValueError(f"timestep must be in (0, {top:g}] s for {topology.name} (implicitfast, stiff contacts), "
+                         f"got {timestep}")  # fmt: skip
     terrain = terrain or Terrain()
     nodes = topology.node_positions(params.rod_length)
     stiffness = cable_stiffness(topology, params)
@@ -212,7 +226,7 @@ def build_mjcf(
   <worldbody>
     <light pos="0 0 6" dir="0 0 -1" directional="true" castshadow="true"/>
     {terrain.geom_xml(params.friction, solref, params.rolling_friction)}
-    <camera name="track" mode="trackcom" pos="1.6 -1.6 1.3" xyaxes="1 1 0 -0.35 0.35 0.87"/>
+    <camera name="track" mode="trackcom" pos="{_vec(_track_camera_pos(params.rod_length))}" xyaxes="1 1 0 -0.35 0.35 0.87"/>
     {"".join(bodies)}
   </worldbody>
   <tendon>{"".join(tendons)}</tendon>
@@ -221,6 +235,16 @@ def build_mjcf(
     <subtreelinvel name="com_velocity" body="world"/></sensor>
 </mujoco>
 """
+
+
+def _track_camera_pos(rod_length: float) -> np.ndarray:
+    """Build-time position (m) of the ``track`` camera.
+
+    A ``trackcom`` camera keeps the offset from the centre of mass that it has in the model as
+    built, where the robot's centre of mass is at ``(0, 0, BUILD_HEIGHT)``; the offset, 2.0 m
+    for a 60 cm robot, scales with the rod length so every preset fills the frame alike.
+    """
+    return np.array([1.3, -1.3, 0.85]) * (rod_length / 0.6) + [0.0, 0.0, BUILD_HEIGHT]
 
 
 def build_model(topology: Topology, params: Params, terrain: Terrain | None = None, timestep: float = 0.002) -> mujoco.MjModel:

@@ -67,7 +67,9 @@ import json
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
+import time
 import warnings
 from pathlib import Path
 from typing import Any
@@ -562,6 +564,10 @@ def _compiled_library(functions: list[ca.Function], key: str) -> Path | None:
     if cc is None:
         warnings.warn("no C compiler found: the point-mass model runs in casadi's interpreter", stacklevel=3)
         return None
+    # First use of a configuration: say why nothing else happens for a while (stderr, one line).
+    print(f"tensegrity-gym: compiling the point-mass model with {Path(cc).name} (first use of this robot, "
+          f"about 10-20 s; cached in {root})", file=sys.stderr, flush=True)  # fmt: skip
+    start = time.perf_counter()
     try:
         root.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=root) as tmp:
@@ -579,6 +585,7 @@ def _compiled_library(functions: list[ca.Function], key: str) -> Path | None:
         warnings.warn(f"compiling the point-mass model failed ({err} {stderr}); using casadi's interpreter",
                       stacklevel=3)  # fmt: skip
         return None
+    print(f"tensegrity-gym: compiled in {time.perf_counter() - start:.1f} s", file=sys.stderr, flush=True)
     return lib
 
 

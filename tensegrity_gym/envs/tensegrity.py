@@ -59,10 +59,11 @@ the simulation diverges (``info["diverged"]``; the last finite observation is re
 the waypoint route is complete. Truncated by ``TimeLimit`` (1000 steps = 10 s by default).
 
 ## Info
-Identical keys at reset and step: ``com_position`` (3,), ``com_velocity`` (3,), ``com_height``,
-``command`` (2,), ``goal_index`` (-1 for the heading task), ``cable_tensions`` (C,) N,
-``rest_lengths`` (C,) m, ``ground_penetration`` m, ``is_healthy``, ``diverged``, ``reward_forward``,
-``reward_shape``, ``reward_ctrl``, ``reward_survive``, ``reward_low_com``.
+Identical keys and types at reset and step. float64 arrays: ``com_position`` (3,) m,
+``com_velocity`` (3,) m/s, ``command`` (2,), ``cable_tensions`` (C,) N, ``rest_lengths`` (C,) m.
+Python ``float``: ``com_height`` m, ``ground_penetration`` m, ``reward_forward``, ``reward_shape``,
+``reward_ctrl``, ``reward_survive``, ``reward_low_com``. Python ``bool``: ``is_healthy``,
+``diverged``. Python ``int``: ``goal_index`` (-1 for the heading task).
 """
 
 from __future__ import annotations
@@ -79,13 +80,16 @@ from gymnasium.envs.mujoco import MujocoEnv
 from ..equilibrium import rest_states, transform_free_bodies
 from ..mjcf import build_mjcf
 from ..params import DEFAULT_PRESET, Params, get_preset
+from ..rendering import prepare_rendering
 from ..physics import TensegrityPhysics
 from ..tasks import SQUARE_ROUTE, TASKS, HeadingTask, WaypointTask
 from ..terrain import Terrain
 from ..topology import make_topology
 
 OBS_MODES = ("state", "sensors", "both")
-DEFAULT_CAMERA_CONFIG = {"type": 1, "trackbodyid": 0, "distance": 2.2, "elevation": -25.0, "azimuth": 135.0}
+# The default view is the model's "track" camera, which follows the centre of mass (mjcf.py). This
+# free-camera configuration applies to camera_id=-1 (Gymnasium's free camera).
+DEFAULT_CAMERA_CONFIG = {"distance": 2.5, "elevation": -25.0, "azimuth": 135.0, "lookat": np.array([0.0, 0.0, 0.25])}
 MAX_SPEED = 50.0  # m/s: a body moving faster than this is treated as a numerical blow-up
 # Width of the band above the lower health limit in which low_com_cost_weight ramps from 0 to full,
 # as a fraction of the settled rest height (0.75 -> 0.85 x rest by default).
@@ -95,7 +99,7 @@ LOW_COM_BAND = 0.10
 class TensegrityEnv(MujocoEnv, utils.EzPickle):
     """Tensegrity rolling env. See the module docstring and README for every keyword."""
 
-    metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 100}
+    metadata = {"render_modes": ["human", "rgb_array", "depth_array", "rgbd_tuple"], "render_fps": 100}
 
     def __init__(
         self,
@@ -184,13 +188,18 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self._ctrl_cost_weight = ctrl_cost_weight
         self._healthy_reward = healthy_reward
         self._terminate_when_unhealthy = terminate_when_unhealthy
-        self._healthy_height = (lo * self.rest.com_height.mean(), hi * self.rest.com_height.mean())
+        rest_height = float(self.rest.com_height.mean())
+        self._healthy_height = (lo * rest_height, hi * rest_height)  # Python floats: bool comparisons
         self._low_com_cost_weight = low_com_cost_weight
-        band = LOW_COM_BAND * self.rest.com_height.mean()
+        band = LOW_COM_BAND * rest_height
         self._low_com = (self._healthy_height[0] + band, band)  # (top of the band, its width), m
         self._reset_noise_scale = reset_noise_scale
 
         self._reset_options: dict | None = None  # set by reset(), read by reset_model()
+        if render_mode is not None:
+            prepare_rendering()
+        if camera_id is None and camera_name is None and default_camera_config is None:
+            camera_name = "track"  # follows the centre of mass, whatever Gymnasium's free-camera defaults
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / (timestep * frame_skip)))}
         MujocoEnv.__init__(
             self,
@@ -260,6 +269,14 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         self._reset_options = options
         return super().reset(seed=seed, options=options)
+
+    def render(self):
+        """Gymnasium's render, with the env's GL context made current first (another renderer in the
+        process, e.g. a ``mujoco.Renderer``, may have left its own current: frames came out black)."""
+        viewer = getattr(self.mujoco_renderer, "viewer", None)
+        if viewer is not None and hasattr(viewer, "make_context_current"):
+            viewer.make_context_current()
+        return super().render()
 
     def _get_reset_info(self) -> dict[str, Any]:
         self._last_info = self._info(0.0, 0.0, 0.0, self._healthy_reward if self.is_healthy else 0.0)
@@ -460,22 +477,22 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
     ) -> dict[str, Any]:  # fmt: skip
         ph = self.physics
         rest = ph.rest_lengths()
-        return {
+        return {  # types as documented: float64 arrays, Python float / bool / int scalars
             "com_position": self._com.copy(),
             "com_velocity": ph.com_velocity(),
-            "com_height": self.com_height if height is None else height,
+            "com_height": float(self.com_height if height is None else height),
             "command": self._command.copy(),
-            "goal_index": self.task.goal_index,
+            "goal_index": int(self.task.goal_index),
             "cable_tensions": ph.cable_tensions(rest),
             "rest_lengths": rest,
-            "ground_penetration": ph.ground_penetration(),
-            "is_healthy": self.is_healthy if healthy is None else healthy,
+            "ground_penetration": float(ph.ground_penetration()),
+            "is_healthy": bool(self.is_healthy if healthy is None else healthy),
             "diverged": False,
-            "reward_forward": forward,
-            "reward_shape": shape,
-            "reward_ctrl": ctrl,
-            "reward_survive": survive,
-            "reward_low_com": low,
+            "reward_forward": float(forward),
+            "reward_shape": float(shape),
+            "reward_ctrl": float(ctrl),
+            "reward_survive": float(survive),
+            "reward_low_com": float(low),
         }
 
 

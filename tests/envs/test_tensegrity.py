@@ -210,12 +210,35 @@ def test_bad_actions_raise():
         ({"heading": float("nan")}, "heading must be a finite angle"),
         ({"task": "waypoints", "waypoints": [(1, 2, 3)]}, "waypoints must be"),
         ({"rod_bend_deg": 130}, "rod_bend_deg applies only"),
-        ({"timestep": 0.05}, r"timestep must be in \(0, 0.01\]"),
+        ({"timestep": 0.05}, r"timestep must be in \(0, 0.01\] s for six_bar"),
     ],
 )
 def test_bad_kwargs_raise(kwargs, match):
     with pytest.raises(ValueError, match=match):
         gym.make(SIXBAR, **kwargs)
+
+
+def test_unstable_timestep_is_rejected_per_variant():
+    with pytest.raises(ValueError, match=r"timestep must be in \(0, 0.008\] s for center_payload"):
+        gym.make("Tensegrity/CenterPayload-v0", timestep=0.01, frame_skip=1)
+    gym.make(SIXBAR, timestep=0.01, frame_skip=1).reset(seed=0)  # the six-bar is stable there
+
+
+def test_info_value_types_are_documented_python_types():
+    env = gym.make(SIXBAR)
+    _, info0 = env.reset(seed=0)
+    _, _, _, _, info1 = env.step(env.action_space.sample())
+    arrays = {"com_position", "com_velocity", "command", "cable_tensions", "rest_lengths"}
+    for info in (info0, info1):
+        for key, value in info.items():
+            if key in arrays:
+                assert isinstance(value, np.ndarray) and value.dtype == np.float64, key
+            elif key in ("is_healthy", "diverged"):
+                assert type(value) is bool, key
+            elif key == "goal_index":
+                assert type(value) is int, key
+            else:
+                assert type(value) is float, key
 
 
 def test_blow_up_ends_episode_with_flag_and_finite_observation():
@@ -301,15 +324,70 @@ def test_async_vector_env():
     envs.close()
 
 
-def test_rgb_rendering_headless():
-    env = gym.make(SIXBAR, render_mode="rgb_array", width=160, height=120)
+def _robot_pixels(env) -> float:
+    """Fraction of the env's default view covered by the robot's bodies (segmentation render)."""
+    u = env.unwrapped
+    camera = u.mujoco_renderer.camera_id  # the camera env.render() uses
+    with mujoco.Renderer(u.model, 120, 160) as renderer:
+        renderer.enable_segmentation_rendering()
+        renderer.update_scene(u.data, camera=camera)
+        seg = renderer.render()
+    robot_geoms = np.flatnonzero(u.model.geom_bodyid > 0)  # every geom not on the world body
+    is_geom = seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)
+    return float((is_geom & np.isin(seg[..., 0], robot_geoms)).mean())
+
+
+@pytest.mark.parametrize("terrain", ["flat", "incline", "rough"])
+def test_default_view_follows_the_robot(env_id, terrain):
+    env = gym.make(env_id, render_mode="rgb_array", width=160, height=120, terrain=terrain)
     env.reset(seed=0)
     try:
         frame = env.render()
     except Exception as e:  # pragma: no cover - depends on the machine's OpenGL
         pytest.skip(f"no OpenGL context: {e}")
     assert frame.shape == (120, 160, 3) and frame.std() > 5
+    assert _robot_pixels(env) > 0.01
+    # Far from the start (a 10 s roll at 1 m/s), the robot is still in the middle of the frame.
+    u = env.unwrapped
+    x, y, _ = u.physics.com()
+    shift = [7.0, -5.0, u.terrain.height_at(x + 7.0, y - 5.0) - u.terrain.height_at(x, y)]  # stay on the ground
+    for j in range(u.model.njnt):
+        u.data.qpos[u.model.jnt_qposadr[j] : u.model.jnt_qposadr[j] + 3] += shift
+    mujoco.mj_forward(u.model, u.data)
+    assert _robot_pixels(env) > 0.01
     env.close()
+
+
+def test_rendered_roll_keeps_the_robot_in_frame():
+    """The first and last frame of a 10 s roll show the robot (the demo video's camera)."""
+    import experts
+
+    env = gym.make(SIXBAR, render_mode="rgb_array", width=160, height=120, heading=0.0)
+    env.reset(seed=0)
+    try:
+        env.render()
+    except Exception as e:  # pragma: no cover - depends on the machine's OpenGL
+        pytest.skip(f"no OpenGL context: {e}")
+    gait = experts.make("gait", env)
+    start = env.unwrapped.physics.com().copy()
+    first = _robot_pixels(env)
+    obs = None
+    for _ in range(1000):
+        action, _ = gait.predict(obs)
+        obs, *_ = env.step(action)
+    assert np.linalg.norm(env.unwrapped.physics.com()[:2] - start[:2]) > 1.0
+    assert first > 0.01 and _robot_pixels(env) > 0.01
+    assert env.render().std() > 5
+
+
+def test_rgbd_tuple_render_mode():
+    env = gym.make(SIXBAR, render_mode="rgbd_tuple", width=64, height=48)
+    env.reset(seed=0)
+    try:
+        rgb, depth = env.render()
+    except Exception as e:  # pragma: no cover - depends on the machine's OpenGL
+        pytest.skip(f"no OpenGL context: {e}")
+    assert rgb.shape == (48, 64, 3) and depth.shape == (48, 64)
 
 
 def test_registered_ids():
