@@ -330,10 +330,10 @@ def build_dataset(config: GenerationConfig, folder: Path) -> Any:
     try:
         os.environ["MINARI_DATASETS_PATH"] = str(tmp_root)
         with make_env(config) as env, warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message=".*(author_email|eval_env)", category=UserWarning)
+            warnings.filterwarnings("ignore", message=".*(author_email|eval_env|code_permalink)", category=UserWarning)
             dataset = create_dataset_from_buffers(
                 config.dataset_id, buffers, env=env, algorithm_name=_algorithm_name(config),
-                author="tensegrity-gym", code_permalink="https://github.com/tensegrity-gym/tensegrity-gym",
+                author="tensegrity-gym", code_permalink=code_url(),
                 description=_description(config), requirements=_requirements(),
             )  # fmt: skip
             dataset.storage.update_metadata({"tensegrity_gym": _metadata(config, env)})
@@ -387,6 +387,30 @@ def _metadata(config: GenerationConfig, env: gym.Env) -> dict[str, Any]:
     preset = dataclasses.asdict(u.params)
     return {"format_version": FORMAT_VERSION, "code_version": tensegrity_gym.__version__,
             "config": config.to_json(), "params": preset, "obs_layouts": layouts}  # fmt: skip
+
+
+CODE_URL_LABELS = ("repository", "source", "sourcecode", "code", "homepage")  # [project.urls] keys, in order
+
+
+def code_url() -> str | None:
+    """The package's code URL from its ``Project-URL`` metadata (pyproject ``[project.urls]``), or None.
+
+    Only a "Repository", "Source", "Source Code", "Code" or "Homepage" entry counts (the first in that
+    order); the dataset's ``code_permalink`` is left out rather than pointing anywhere else.
+    """
+    from importlib.metadata import PackageNotFoundError, metadata
+
+    try:
+        entries = metadata("tensegrity-gym").get_all("Project-URL") or []
+    except PackageNotFoundError:
+        return None
+    urls: dict[str, str] = {}
+    for entry in entries:
+        label, _, url = entry.partition(",")
+        key = "".join(ch for ch in label.lower() if ch.isalnum())
+        if url.strip().startswith(("https://", "http://")):
+            urls.setdefault(key, url.strip())
+    return next((urls[k] for k in CODE_URL_LABELS if k in urls), None)
 
 
 def _requirements() -> list[str]:
@@ -486,22 +510,33 @@ def build_parser(parser: Any = None) -> Any:
     import tensegrity_gym
 
     p = parser or argparse.ArgumentParser(prog="python -m experts.datasets", description=__doc__.split("\n")[0])
-    p.add_argument("--dataset-id", required=True, help="Minari id to create, e.g. tensegrity/sixbar-ilqr-v0")
-    p.add_argument("--env", default="Tensegrity/SixBar-v0", choices=sorted(tensegrity_gym.ENV_IDS), help="env id")
-    p.add_argument("--env-kwargs", default="{}", help="JSON dict of extra env kwargs, e.g. '{\"preset\": \"table_4_2\"}'")
-    p.add_argument("--expert", default="ilqr", choices=["ilqr", "mpc", "gait"], help="expert (default ilqr)")
-    p.add_argument("--model", default="point_mass", choices=["point_mass", "mujoco"], help="expert's dynamics model")
+    p.add_argument("--dataset-id", required=True,
+                   help="Minari id to create, NAMESPACE/NAME-vN, e.g. tensegrity/sixbar-ilqr-v0; required")
+    p.add_argument("--env", default="Tensegrity/SixBar-v0", choices=sorted(tensegrity_gym.ENV_IDS),
+                   help="environment to record (default Tensegrity/SixBar-v0)")  # fmt: skip
+    p.add_argument("--env-kwargs", default="{}",
+                   help="JSON object of extra env kwargs, e.g. '{\"preset\": \"table_4_2\"}' (default {})")
+    p.add_argument("--expert", default="ilqr", choices=["ilqr", "mpc", "gait"],
+                   help="expert controller: receding-horizon iLQR, MPC, or the open-loop gait (default ilqr)")
+    p.add_argument("--model", default="point_mass", choices=["point_mass", "mujoco"],
+                   help="dynamics model of the ilqr/mpc expert; ignored by gait (default point_mass)")
     p.add_argument("--expert-kwargs", default="{}",
-                   help="JSON dict of extra expert settings, e.g. '{\"min_height_ratio\": 0.95}'")  # fmt: skip
+                   help="JSON object of extra expert settings, e.g. '{\"min_height_ratio\": 0.95}' "
+                        "(default {})")  # fmt: skip
     p.add_argument("--episodes", type=int, default=150, help="episodes to record (default 150)")
     p.add_argument("--seconds", type=float, default=10.0, help="episode length in seconds (default 10)")
     p.add_argument("--seed", type=int, default=0, help="episode i is reset with seed + i (default 0)")
-    p.add_argument("--rod-mass", type=float, default=0.10, help="rod-mass randomisation half-width (default 0.10)")
+    p.add_argument("--rod-mass", type=float, default=0.10,
+                   help="rod masses are scaled by a random factor in 1 +- this, a fraction in [0, 1); 0 disables "
+                        "(default 0.10)")  # fmt: skip
     p.add_argument("--heading-correction", type=float, default=0.05,
                    help="lateral drift (m) that triggers a corrective heading; 0 disables (default 0.05)")  # fmt: skip
-    p.add_argument("--obs-noise", action="store_true", help="store observations with Table 5.2 sensor noise")
-    p.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
-    p.add_argument("--resume", action="store_true", help="finish an interrupted generation of this dataset id")
+    p.add_argument("--obs-noise", action="store_true",
+                   help="store observations with the thesis Table 5.2 sensor noise (default noise-free)")
+    p.add_argument("--workers", type=int, default=1, help="parallel episode-recording processes (default 1)")
+    p.add_argument("--resume", action="store_true",
+                   help="finish an interrupted generation of this dataset id, keeping its finished episodes (the other "
+                        "options must match the interrupted run's)")  # fmt: skip
     return p
 
 

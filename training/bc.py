@@ -481,24 +481,43 @@ def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     p = parser or argparse.ArgumentParser(prog="python -m training.bc", description=__doc__.split("\n")[0])
     p.add_argument("--data", nargs="+", required=True,
-                   help="Minari dataset ids and/or folders of episode_*.npz files (DAgger rounds)")  # fmt: skip
-    p.add_argument("--out", required=True, help="run folder to write (policy.pt, env.json, train_log.csv)")
-    p.add_argument("--env", default=None, help="env id (default: the dataset's)")
-    p.add_argument("--episodes", type=int, default=None, help="use only the first N episodes of --data")
-    p.add_argument("--preset", default="default", choices=list(PRESETS), help="network preset (thesis: 2 x 100 tanh)")
-    p.add_argument("--hidden", type=int, nargs="+", default=None, help="hidden layer widths (overrides the preset)")
-    p.add_argument("--action-mode", default="continuous", choices=ACTION_MODES)
-    p.add_argument("--obs-mode", default="sensors", choices=["sensors", "state"])
-    p.add_argument("--no-symmetry", action="store_true", help="no symmetry relabelling augmentation")
+                   help="one or more Minari dataset ids (e.g. tensegrity/sixbar-ilqr-v0) and/or folders of "
+                        "episode_*.npz files (DAgger rounds, generator staging); required")  # fmt: skip
+    p.add_argument("--out", required=True,
+                   help="run folder to write: policy.pt, last.pt, env.json, config.json, train_log.csv, tb/; required")
+    p.add_argument("--env", default=None,
+                   help="env id; must equal the env the data was recorded on (default: taken from the first --data)")
+    p.add_argument("--episodes", type=int, default=None, help="use only the first N episodes of --data (default all)")
+    p.add_argument("--preset", default="default", choices=list(PRESETS),
+                   help="network preset: thesis = 2 x 100 tanh (thesis Fig. 6.1), default = 3 x 256 relu "
+                        "(default: default)")  # fmt: skip
+    p.add_argument("--hidden", type=int, nargs="+", default=None,
+                   help="hidden layer widths, e.g. 128 128 (overrides the preset's; default the preset's)")
+    p.add_argument("--action-mode", default="continuous", choices=ACTION_MODES,
+                   help="policy output: continuous = one tanh action per motor in [-1, 1] (MSE loss); discrete = "
+                        "{-1, 0, +1} per motor (3 logits, cross-entropy; expert actions rounded at +-1/3) "
+                        "(default continuous)")  # fmt: skip
+    p.add_argument("--obs-mode", default="sensors", choices=["sensors", "state"],
+                   help="policy input: sensors = rod unit vectors, rest-length deviations and command; state = "
+                        "the full simulator state vector (default sensors)")  # fmt: skip
+    p.add_argument("--no-symmetry", action="store_true",
+                   help="turn off the augmentation that relabels each sample by a random rotational symmetry of the "
+                        "robot (default on)")  # fmt: skip
     p.add_argument("--history", type=int, default=1,
                    help="observations per input: the current and history-1 previous ones (default 1)")  # fmt: skip
-    p.add_argument("--noise", type=float, default=0.05, help="input noise in standard deviations (default 0.05)")
-    p.add_argument("--epochs", type=int, default=100)
-    p.add_argument("--patience", type=int, default=10)
-    p.add_argument("--batch-size", type=int, default=1024)
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--max-minutes", type=float, default=None, help="stop training after this wall time")
+    p.add_argument("--noise", type=float, default=0.05,
+                   help="std of the Gaussian noise added to every standardised input during training, in "
+                        "standard deviations of that input; 0 disables (default 0.05)")  # fmt: skip
+    p.add_argument("--epochs", type=int, default=100, help="maximum passes over the training set (default 100)")
+    p.add_argument("--patience", type=int, default=10,
+                   help="early stopping: stop after this many epochs without a lower validation loss (default 10)")
+    p.add_argument("--batch-size", type=int, default=1024, help="samples per gradient step (default 1024)")
+    p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate, > 0 (default 1e-3)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the network init, train/validation episode split, batch order, augmentation and "
+                        "noise (default 0)")  # fmt: skip
+    p.add_argument("--max-minutes", type=float, default=None,
+                   help="stop training after this many minutes of wall time (default no limit)")
     return p
 
 

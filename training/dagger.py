@@ -117,11 +117,18 @@ def _write_rows(path: Path, rows: list[dict[str, Any]]) -> None:
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     p = bc_parser(parser or argparse.ArgumentParser(prog="python -m training.dagger", description=__doc__.split("\n")[0]))
     p.add_argument("--rounds", type=int, default=3, help="DAgger rounds after the initial BC (default 3)")
-    p.add_argument("--episodes-per-round", type=int, default=25, help="expert-labelled learner episodes per round")
-    p.add_argument("--beta", type=float, default=0.5, help="probability of executing the expert's action in round 1")
-    p.add_argument("--decay", type=float, default=0.5, help="beta is multiplied by this every round")
-    p.add_argument("--workers", type=int, default=1, help="parallel rollout processes")
-    p.add_argument("--init", default=None, help="start from this trained policy folder instead of BC on --data")
+    p.add_argument("--episodes-per-round", type=int, default=25,
+                   help="learner episodes rolled and labelled by the expert in each round (default 25)")
+    p.add_argument("--beta", type=float, default=0.5,
+                   help="probability in [0, 1] of executing the expert's action instead of the learner's in round 1 "
+                        "(default 0.5)")  # fmt: skip
+    p.add_argument("--decay", type=float, default=0.5,
+                   help="round k executes the expert's action with probability beta * decay**(k-1); in [0, 1] "
+                        "(default 0.5)")  # fmt: skip
+    p.add_argument("--workers", type=int, default=1, help="parallel rollout processes (default 1)")
+    p.add_argument("--init", default=None,
+                   help="round 0: start from this trained policy folder instead of behaviour cloning on --data "
+                        "(default: train BC)")  # fmt: skip
     return p
 
 

@@ -436,17 +436,21 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="dynamics model of expert:ilqr / expert:mpc (default point_mass)")
     p.add_argument("--headings", type=_finite, nargs="+", default=list(DEFAULT_HEADINGS_DEG), metavar="DEG",
                    help="commanded headings in degrees (default the 8 held-out headings 22.5 + 45 k)")
-    p.add_argument("--seconds", type=_positive, default=10.0, help="length of each heading episode (default 10 s)")
+    p.add_argument("--seconds", type=_positive, default=10.0,
+                   help="length of each heading episode in seconds (default 10)")
     p.add_argument("--seed", type=int, default=0, help="episode i is reset with seed SEED + i (default 0)")
     p.add_argument("--square", action=argparse.BooleanOptionalAction, default=True,
                    help="also roll the 1 m square waypoint route, thesis Fig. 6.4 (default on)")
-    p.add_argument("--square-seconds", type=_positive, default=60.0, help="square route time limit (default 60 s)")
+    p.add_argument("--square-seconds", type=_positive, default=60.0,
+                   help="square route time limit in seconds (default 60)")
     p.add_argument("--waypoint-radius", type=_positive_metres, default=None,
-                   help="waypoint radius in m (default the env's, 0.2)")
+                   help="distance in m at which a square-route waypoint counts as reached (default the env's, 0.2)")
     p.add_argument("--out", default=None,
                    help="folder for runs.csv, summary.json and the plots (default outputs/evaluate/NAME)")
-    p.add_argument("--json", default=None, help="also write the summary dictionary to this JSON file")
-    p.add_argument("--no-progress-bar", action="store_true", help="no tqdm progress bar over episodes")
+    p.add_argument("--json", default=None,
+                   help="also write the summary dictionary to this JSON file (default: only summary.json in --out)")
+    p.add_argument("--no-progress-bar", action="store_true",
+                   help="hide the tqdm progress bar over episodes (default shown)")
     return p  # fmt: skip
 
 

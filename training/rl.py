@@ -216,40 +216,53 @@ def _positive_int(text: str) -> int:
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     """The ``train-rl`` arguments (pass a subparser to add them to another CLI)."""
     p = parser or argparse.ArgumentParser(prog="python -m training.rl", description=__doc__.split("\n")[0])
-    p.add_argument("--algo", default="ppo", choices=ALGOS, help="SB3 algorithm (default ppo)")
-    p.add_argument("--env", type=_env_id, default="Tensegrity/SixBar-v0", help="registered env id")
+    p.add_argument("--algo", default="ppo", choices=ALGOS,
+                   help="Stable-Baselines3 algorithm: ppo (on-policy) or sac (off-policy) (default ppo)")
+    p.add_argument("--env", type=_env_id, default="Tensegrity/SixBar-v0",
+                   help="registered env id (default Tensegrity/SixBar-v0)")
     p.add_argument("--env-kwargs", type=_json_dict, default=None,
-                   help="JSON object of env kwargs, e.g. '{\"obs_mode\": \"sensors\"}' (replaces the YAML env_kwargs)")
+                   help="JSON object of env kwargs, e.g. '{\"obs_mode\": \"sensors\"}' (replaces the YAML env_kwargs; "
+                        "default the YAML's)")
     p.add_argument("-conf", "--conf-file", default=None,
                    help="rl-zoo3 hyper-parameter YAML (default training/hyperparams/ALGO.yml)")
     p.add_argument("-params", "--hyperparams", nargs="+", default=[], metavar="KEY:VALUE",
                    help="override hyper-parameters, e.g. n_steps:256 'policy_kwargs:dict(net_arch=[64])'")
-    p.add_argument("-n", "--timesteps", type=_positive_int, default=None, help="override n_timesteps")
-    p.add_argument("--n-envs", type=_positive_int, default=None, help="override n_envs (SubprocVecEnv when > 1)")
+    p.add_argument("-n", "--timesteps", type=_positive_int, default=None,
+                   help="total training timesteps (10 ms env steps summed over all envs; default the YAML's "
+                        "n_timesteps)")  # fmt: skip
+    p.add_argument("--n-envs", type=_positive_int, default=None,
+                   help="parallel training envs, SubprocVecEnv when > 1 (default the YAML's n_envs)")
     p.add_argument("--seed", type=int, default=0, help="seed of the model and the envs (default 0)")
     p.add_argument("--out", default=None, help="run folder (default outputs/rl/ALGO_ENV_seedSEED)")
     p.add_argument("--eval-freq", type=int, default=50_000,
                    help="evaluate every this many timesteps, 0 or less to disable (default 50000)")
     p.add_argument("--eval-episodes", type=_positive_int, default=len(EVAL_HEADINGS),
-                   help=f"episodes per evaluation, cycling through {len(EVAL_HEADINGS)} held-out headings")
-    p.add_argument("--eval-max-steps", type=_positive_int, default=None, help="cut evaluation episodes to this length")
+                   help=f"episodes per evaluation, cycling through {len(EVAL_HEADINGS)} held-out headings "
+                        f"(default {len(EVAL_HEADINGS)})")  # fmt: skip
+    p.add_argument("--eval-max-steps", type=_positive_int, default=None,
+                   help="cut evaluation episodes to this many 10 ms steps (default the env's time limit)")
     p.add_argument("--checkpoint-freq", type=int, default=100_000,
                    help="checkpoint every this many timesteps, 0 or less to disable (default 100000)")
-    p.add_argument("--device", default="auto", help="torch device (default auto)")
-    p.add_argument("--no-progress-bar", action="store_true", help="no tqdm/rich progress bar")
-    p.add_argument("--init-from-bc", metavar="PATH", default=None, help="start from a behaviour-cloning policy")
+    p.add_argument("--device", default="auto",
+                   help="torch device: auto, cpu, cuda or cuda:N (default auto: cuda if available)")
+    p.add_argument("--no-progress-bar", action="store_true",
+                   help="hide the tqdm/rich progress bar (default shown when tqdm and rich are installed)")
+    p.add_argument("--init-from-bc", metavar="PATH", default=None,
+                   help="PPO: initialise the actor from this behaviour-cloning run folder (a continuous, history-1 "
+                        "train-bc/dagger policy; default random init)")  # fmt: skip
     p.add_argument("--critic-warmup", type=int, default=0, metavar="STEPS",
                    help="PPO: train only the critic for the first STEPS timesteps (the actor is frozen; "
-                        "useful with --init-from-bc, whose critic starts untrained)")  # fmt: skip
+                        "useful with --init-from-bc, whose critic starts untrained; default 0: off)")  # fmt: skip
     p.add_argument("--privileged-critic", action="store_true",
                    help="with --init-from-bc: the critic sees the full simulator state (obs_mode 'both'), the "
-                        "actor only the BC policy's sensors (asymmetric actor-critic)")  # fmt: skip
+                        "actor only the BC policy's sensors (asymmetric actor-critic; default off)")  # fmt: skip
     p.add_argument("--residual-on", metavar="PATH", default=None,
                    help="residual RL: the agent learns a correction added to this fixed policy's actions "
-                        "(a BC/DAgger or training.rl folder; see training.residual)")  # fmt: skip
+                        "(a BC/DAgger or training.rl folder; see training.residual; default off)")  # fmt: skip
     p.add_argument("--residual-scale", type=float, default=0.3,
                    help="with --residual-on: the correction is at most this (action units, default 0.3)")
-    p.add_argument("--verbose", type=int, default=1, help="SB3 verbosity (default 1)")
+    p.add_argument("--verbose", type=int, default=1,
+                   help="SB3 verbosity: 0 silent, 1 training logs, 2 debug (default 1)")
     return p  # fmt: skip
 
 

@@ -35,6 +35,7 @@ def test_round_trip_recovers_env_and_every_step():
     assert report["generated"] == 3 and not staging_dir(config.dataset_id).exists()
     ds = minari.load_dataset("tensegrity/test-gait-v0")
     assert ds.total_episodes == 3 and ds.total_steps == 60
+    assert ds.storage.metadata.get("code_permalink") == datasets.code_url()  # a real URL or absent
     meta = ds.storage.metadata["tensegrity_gym"]
     assert meta["config"]["seed"] == 5 and meta["params"]["rod_length"] == pytest.approx(0.6)
     env = ds.recover_environment()
@@ -55,6 +56,30 @@ def test_round_trip_recovers_env_and_every_step():
     np.testing.assert_allclose(obs["state"], ep.observations["state"][10], atol=1e-9)
     obs_list, act_list = load_transitions(["tensegrity/test-gait-v0"], obs_key="state", limit=2)
     assert len(obs_list) == 2 and obs_list[0].shape == (20, 98) and act_list[0].shape == (20, 24)
+
+
+def test_code_permalink_is_a_project_url_of_the_installed_package_or_absent(monkeypatch):
+    import importlib.metadata
+
+    entries = importlib.metadata.metadata("tensegrity-gym").get_all("Project-URL") or []
+    assert datasets.code_url() in {None, *(e.partition(",")[2].strip() for e in entries)}
+
+    class Meta:  # stands in for the installed package's metadata with these Project-URL entries
+        def __init__(self, urls):
+            self.urls = urls
+
+        def get_all(self, key):
+            return self.urls if key == "Project-URL" else None
+
+    def project_urls(urls):
+        monkeypatch.setattr(importlib.metadata, "metadata", lambda name: Meta(urls))
+
+    project_urls(["Reference, https://escholarship.org/uc/item/2fj2b242"])  # the thesis is not code
+    assert datasets.code_url() is None
+    project_urls(["Homepage, https://example.org", "Source Code, https://example.org/src", "Reference, https://x.org"])
+    assert datasets.code_url() == "https://example.org/src"  # a Source entry beats Homepage
+    project_urls(None)
+    assert datasets.code_url() is None
 
 
 def test_existing_dataset_and_unfinished_run_are_refused():
