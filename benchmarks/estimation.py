@@ -1,0 +1,264 @@
+"""State-estimation benchmark (thesis sec. 5.5.4): EKF and UKF on the onboard sensors, beside Tables 5.3-5.4.
+
+(a) ``at-rest``: preset table_5_1, the robot at rest, no actuation, a perturbed initial estimate,
+500 updates of 5 ms (MuJoCo 1 ms x 5), Table 5.2 noise through ``SensorNoise``. Both filters read
+the same noisy observations. Prints error quantiles (.025/.25/.5/.75/.975) of node x/y/z position,
+node x/y/z velocity and cable rest length beside the thesis's, the UKF-vs-EKF node-position
+ratio, and the ground nodes apart (contacts, the thesis's "popcorn").
+(d) time per filter update (median, p95), BLAS on one thread.
+
+Box plots like thesis Figs. 5.6-5.11, ``summary.json`` and ``table.md`` go to ``--out``.
+Hooks for rolling while estimating and closed loop: :func:`run_estimation` takes a ``policy``
+``(env, obs, estimates) -> action`` (``estimates``: name -> current state estimate, env frame).
+
+    python benchmarks/estimation.py --seeds 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+import tensegrity_gym  # noqa: F401  (registers the envs)
+from tensegrity_gym.estimation import make_estimator
+from tensegrity_gym.wrappers import SensorNoise
+
+QUANTILES = (0.025, 0.25, 0.5, 0.75, 0.975)
+ROWS = ("Node X-Position [m]", "Node Y-Position [m]", "Node Z-Position [m]", "Node X-Velocity [m/s]",
+        "Node Y-Velocity [m/s]", "Node Z-Velocity [m/s]", "Cable Length [m]")  # fmt: skip
+# Thesis Table 5.3 (EKF) and 5.4 (UKF). The EKF's X-position .025 quantile is printed as +0.0259
+# in the thesis, surely -0.0259 (it is below the .25 quantile, -0.0090).
+THESIS = {
+    "ekf": [(-0.0259, -0.0090, -0.0001, 0.0088, 0.0268), (-0.0270, -0.0088, -0.0002, 0.0091, 0.0275),
+            (-0.0399, -0.0114, -0.0023, 0.0099, 0.0337), (-2.1107, -0.6596, 0.0669, 0.8314, 2.2275),
+            (-2.1757, -0.7662, 0.0021, 0.8187, 2.2903), (0.5444, 2.5021, 3.3084, 4.0654, 5.4781),
+            (-0.0123, -0.0042, 0.0009, 0.0065, 0.0252)],
+    "ukf": [(-0.0180, -0.0059, 0.0000, 0.0061, 0.0172), (-0.0178, -0.0062, -0.0002, 0.0062, 0.0182),
+            (-0.0344, -0.0172, -0.0078, -0.0010, 0.0100), (-0.0933, -0.0302, -0.0003, 0.0316, 0.0943),
+            (-0.0900, -0.0307, 0.0007, 0.0326, 0.0940), (-0.0927, -0.0315, 0.0030, 0.0345, 0.0962),
+            (-0.0285, -0.0104, -0.0009, 0.008, 0.0255)],
+}  # fmt: skip
+# Initial-estimate perturbation (standard deviations; also the initial covariance's).
+PERTURB = {"position": 0.01, "velocity": 0.1, "rest_length": 0.01}  # m, m/s, m
+Policy = Callable[[gym.Env, Any, dict[str, np.ndarray]], np.ndarray]
+
+
+def make_env(preset: str = "table_5_1", timestep: float = 0.001, frame_skip: int = 5, **env_kwargs: Any) -> gym.Env:
+    """Sensor-observation env (with node velocities) under Table 5.2 ``SensorNoise``; dt = timestep x frame_skip."""
+    env = gym.make("Tensegrity/SixBar-v0", preset=preset, timestep=timestep, frame_skip=frame_skip,
+                   obs_mode="sensors", sensor_velocities=True, **env_kwargs)  # fmt: skip
+    return SensorNoise(env)
+
+
+def perturbed_start(x_true: np.ndarray, n_points: int, rng: np.random.Generator,
+                    stds: dict[str, float] = PERTURB) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """``x_true`` (nx,) plus N(0, P0) and P0 (diagonal, ``stds`` per part of [p, v, l0])."""
+    m = 3 * n_points
+    std = np.empty(len(x_true))
+    std[:m], std[m : 2 * m], std[2 * m :] = stds["position"], stds["velocity"], stds["rest_length"]
+    return x_true + rng.normal(0.0, std), np.diag(std**2)
+
+
+def run_estimation(
+    env: gym.Env, estimators: dict[str, Any], steps: int, seed: int, policy: Policy | None = None,
+    perturb: dict[str, float] | None = PERTURB,
+) -> dict[str, Any]:  # fmt: skip
+    """One episode with every estimator on the same noisy observations.
+
+    ``policy(env, obs, estimates)`` picks the action (``None``: zero, the robot at rest);
+    ``perturb``: initial estimate = truth + noise of these stds (``None``: each estimator's own
+    reset from the first observation). Returns ``truth`` (T, nx), per estimator ``errors`` (T, nx)
+    (estimate - truth, env frame) and ``times`` (T,) s per update.
+    """
+    obs, info = env.reset(seed=seed)
+    model = next(iter(estimators.values())).model
+    rng = np.random.default_rng([seed, 0xE57])
+    x_true = model.state_from_env(env)
+    start = perturbed_start(x_true, model.n_points, rng, perturb) if perturb is not None else (None, None)
+    estimates = {}
+    for name, est in estimators.items():
+        estimates[name] = est.reset(obs, info, state=start[0], covariance=start[1])
+    truth, errors, times = [], {n: [] for n in estimators}, {n: [] for n in estimators}
+    zero = np.zeros(env.action_space.shape)
+    for _ in range(steps):
+        action = zero if policy is None else np.asarray(policy(env, obs, estimates), dtype=float)
+        obs, _, terminated, truncated, info = env.step(action)
+        x_true = model.state_from_env(env)
+        truth.append(x_true)
+        for name, est in estimators.items():
+            t0 = time.perf_counter()
+            estimates[name] = est.update(obs, action)
+            times[name].append(time.perf_counter() - t0)
+            errors[name].append(estimates[name] - x_true)
+        if terminated or truncated:
+            break
+    return {"truth": np.array(truth), "errors": {n: np.array(e) for n, e in errors.items()},
+            "times": {n: np.array(t) for n, t in times.items()}}  # fmt: skip
+
+
+def error_parts(errors: np.ndarray, truth: np.ndarray, n_nodes: int, n_points: int) -> dict[str, np.ndarray]:
+    """Flattened errors per table row (ROWS) and extras: positions relative to the centre of mass,
+    ground nodes' (the 3 lowest per step) z position / velocity, the other nodes' z velocity."""
+    t, m = len(errors), 3 * n_points
+    p = errors[:, :m].reshape(t, n_points, 3)[:, :n_nodes]
+    v = errors[:, m : 2 * m].reshape(t, n_points, 3)[:, :n_nodes]
+    rel = p - p.mean(axis=1, keepdims=True)  # equal node masses: the CoM error is the mean error
+    z_true = truth[:, 2:m:3][:, :n_nodes]
+    ground = np.zeros_like(z_true, dtype=bool)
+    np.put_along_axis(ground, np.argsort(z_true, axis=1)[:, :3], True, axis=1)
+    out = {row: arr.ravel() for row, arr in zip(ROWS, [p[..., 0], p[..., 1], p[..., 2], v[..., 0], v[..., 1], v[..., 2]])}
+    out[ROWS[6]] = errors[:, 2 * m :].ravel()
+    out["position_rel_com"] = rel.ravel()
+    out["ground_z_position"], out["ground_z_velocity"] = p[..., 2][ground], v[..., 2][ground]
+    out["upper_z_velocity"] = v[..., 2][~ground]
+    return out
+
+
+def summarize(parts: dict[str, np.ndarray], times: np.ndarray) -> dict[str, Any]:
+    """Quantiles per row, mean absolute errors and update times (ms)."""
+    pos = np.concatenate([parts[r] for r in ROWS[:3]])
+    vel = np.concatenate([parts[r] for r in ROWS[3:6]])
+    return {
+        "quantiles": {r: np.quantile(parts[r], QUANTILES).tolist() for r in ROWS},
+        "mean_abs_position_m": float(np.abs(pos).mean()),
+        "mean_abs_position_rel_com_m": float(np.abs(parts["position_rel_com"]).mean()),
+        "mean_abs_velocity_m_s": float(np.abs(vel).mean()),
+        "mean_abs_rest_length_m": float(np.abs(parts[ROWS[6]]).mean()),
+        "ground_z_position_quantiles": np.quantile(parts["ground_z_position"], QUANTILES).tolist(),
+        "ground_z_velocity_std": float(parts["ground_z_velocity"].std()),
+        "upper_z_velocity_std": float(parts["upper_z_velocity"].std()),
+        "update_ms_median": float(np.median(times) * 1e3),
+        "update_ms_p95": float(np.percentile(times, 95) * 1e3),
+    }
+
+
+def thesis_mean_abs(name: str) -> tuple[float, float]:
+    """Rough mean absolute node position / velocity error of a thesis table: the mean |.| of its
+    five quantiles, weighted like a normal distribution's (only the quantiles are published)."""
+    w = np.array([0.1, 0.2, 0.4, 0.2, 0.1])
+    rows = np.abs(np.array(THESIS[name]))
+    return float((rows[:3] @ w).mean()), float((rows[3:6] @ w).mean())
+
+
+def format_table(summaries: dict[str, dict[str, Any]]) -> str:
+    """Markdown: per filter, our quantiles beside the thesis's."""
+    lines = []
+    for name, s in summaries.items():
+        lines += [f"\n**{name.upper()}** (ours | thesis Table {'5.3' if name == 'ekf' else '5.4'})\n",
+                  "| state | " + " | ".join(f"{q:g}" for q in QUANTILES) + " |",
+                  "|---|" + "---|" * len(QUANTILES)]  # fmt: skip
+        for row, ref in zip(ROWS, THESIS[name]):
+            ours = s["quantiles"][row]
+            lines.append(f"| {row} | " + " | ".join(f"{a:+.4f} \\| {b:+.4f}" for a, b in zip(ours, ref)) + " |")
+    return "\n".join(lines)
+
+
+def box_plots(parts: dict[str, dict[str, np.ndarray]], out: Path) -> None:
+    """Figs. 5.6-5.11 style: per filter, node position, node velocity and cable length errors."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups = {"position": (ROWS[:3], "m"), "velocity": (ROWS[3:6], "m/s"), "cable_length": (ROWS[6:], "m")}
+    for name, p in parts.items():
+        for group, (rows, unit) in groups.items():
+            fig, ax = plt.subplots(figsize=(5, 3.5))
+            ax.boxplot([p[r] for r in rows], notch=True, whis=1.5, sym="r^",
+                       tick_labels=[r.split(" [")[0].replace("Node ", "") for r in rows])  # fmt: skip
+            ax.set_ylabel(f"estimation error ({unit})")
+            ax.set_title(f"{name.upper()}: {group.replace('_', ' ')} error at rest")
+            ax.grid(alpha=0.3)
+            fig.tight_layout()
+            fig.savefig(out / f"{name}_{group}.png", dpi=110)
+            plt.close(fig)
+
+
+def at_rest(seeds: int, steps: int, out: Path | None, plots: bool, ukf_kwargs: dict[str, Any],
+            estimator_kwargs: dict[str, Any], perturb: dict[str, float] = PERTURB) -> dict[str, Any]:  # fmt: skip
+    """Benchmark (a) and (d): returns the summaries per filter."""
+    env = make_env()
+    base = env.unwrapped
+    names = ("ekf", "ukf")
+    estimators = {n: make_estimator(n, env, **estimator_kwargs, **(ukf_kwargs if n == "ukf" else {})) for n in names}
+    model = estimators["ukf"].model
+    assert abs(model.dt - base.dt) < 1e-12 and abs(base.dt - 0.005) < 1e-12, (model.dt, base.dt)
+    runs = [run_estimation(env, estimators, steps, seed, perturb=perturb) for seed in tqdm(range(seeds), desc="at rest", unit="run")]
+    truth = np.concatenate([r["truth"] for r in runs])
+    n = base.topology.n_nodes
+    parts = {k: error_parts(np.concatenate([r["errors"][k] for r in runs]), truth, n, model.n_points) for k in names}
+    times = {k: np.concatenate([r["times"][k] for r in runs]) for k in names}
+    summaries = {k: summarize(parts[k], times[k]) for k in names}
+    result = {"summaries": summaries, "seeds": seeds, "steps": steps, "dt": base.dt, "perturbation": perturb,
+              "ukf_kwargs": ukf_kwargs, "estimator_kwargs": estimator_kwargs,
+              "thesis_mean_abs": {k: thesis_mean_abs(k) for k in names}}  # fmt: skip
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "summary.json").write_text(json.dumps(result, indent=1))
+        (out / "table.md").write_text(format_table(summaries) + "\n")
+        if plots:
+            box_plots(parts, out)
+    env.close()
+    return result
+
+
+def report(result: dict[str, Any]) -> str:
+    s, lines = result["summaries"], []
+    lines.append(format_table(s))
+    lines.append("\n| filter | mean abs node position (mm) | rel. to CoM (mm) | mean abs node velocity (m/s) | "
+                 "mean abs rest length (mm) | ground z-velocity std (m/s) | upper z-velocity std (m/s) | "
+                 "update median (ms) | update p95 (ms) |")  # fmt: skip
+    lines.append("|---|" + "---|" * 8)
+    for k, v in s.items():
+        lines.append(
+            f"| {k.upper()} | {v['mean_abs_position_m'] * 1e3:.2f} | {v['mean_abs_position_rel_com_m'] * 1e3:.2f} | "
+            f"{v['mean_abs_velocity_m_s']:.4f} | {v['mean_abs_rest_length_m'] * 1e3:.2f} | "
+            f"{v['ground_z_velocity_std']:.4f} | {v['upper_z_velocity_std']:.4f} | {v['update_ms_median']:.2f} | "
+            f"{v['update_ms_p95']:.2f} |"
+        )
+    t = result["thesis_mean_abs"]
+    for k in s:
+        lines.append(f"| thesis {k.upper()} (from its quantiles, approx.) | {t[k][0] * 1e3:.1f} | - | {t[k][1]:.3f} | "
+                     "- | - | - | - | - |")  # fmt: skip
+    ratio = s["ukf"]["mean_abs_position_m"] / s["ekf"]["mean_abs_position_m"]
+    lines.append(f"\nUKF / EKF mean absolute node-position error: {ratio:.3f} "
+                 f"(UKF {100 * (1 - ratio):+.1f} % better; thesis: 32 % better)")  # fmt: skip
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog=__doc__.split("\n\n", 1)[1])  # fmt: skip
+    ap.add_argument("--seeds", type=int, default=5, help="episodes (start face and yaw, noise, perturbation)")
+    ap.add_argument("--steps", type=int, default=500, help="filter updates of 5 ms per episode (thesis: 500)")
+    ap.add_argument("--ukf-scheme", choices=("thesis", "merwe"), default="thesis", help="UKF sigma points")
+    ap.add_argument("--alpha", type=float, default=0.5, help="merwe sigma-point spread")
+    ap.add_argument("--no-resample", action="store_true", help="UKF reuses the propagated sigma points (thesis 5.45)")
+    ap.add_argument("--accel-std", type=float, default=None, help="process noise: model acceleration error (m/s^2)")
+    ap.add_argument("--perturb", type=float, nargs=3, metavar=("POS", "VEL", "REST"),
+                    default=[PERTURB["position"], PERTURB["velocity"], PERTURB["rest_length"]],
+                    help="initial-estimate error stds (m, m/s, m), also the initial covariance")
+    ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "estimation")
+    ap.add_argument("--no-plots", action="store_true")
+    args = ap.parse_args(argv)
+    ukf_kwargs: dict[str, Any] = {"scheme": args.ukf_scheme, "resample": not args.no_resample}
+    if args.ukf_scheme == "merwe":
+        ukf_kwargs["alpha"] = args.alpha
+    est_kwargs = {} if args.accel_std is None else {"accel_std": args.accel_std}
+    perturb = dict(zip(("position", "velocity", "rest_length"), args.perturb))
+    result = at_rest(args.seeds, args.steps, args.out, not args.no_plots, ukf_kwargs, est_kwargs, perturb)
+    print(report(result))
+    if args.out is not None:
+        print(f"\nwrote {args.out}/summary.json, table.md" + ("" if args.no_plots else " and box plots"))
+
+
+if __name__ == "__main__":
+    main()
