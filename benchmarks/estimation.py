@@ -114,7 +114,8 @@ def error_parts(errors: np.ndarray, truth: np.ndarray, n_nodes: int, n_points: i
     z_true = truth[:, 2:m:3][:, :n_nodes]
     ground = np.zeros_like(z_true, dtype=bool)
     np.put_along_axis(ground, np.argsort(z_true, axis=1)[:, :3], True, axis=1)
-    out = {row: arr.ravel() for row, arr in zip(ROWS, [p[..., 0], p[..., 1], p[..., 2], v[..., 0], v[..., 1], v[..., 2]])}
+    columns = [p[..., 0], p[..., 1], p[..., 2], v[..., 0], v[..., 1], v[..., 2]]
+    out = {row: arr.ravel() for row, arr in zip(ROWS, columns)}
     out[ROWS[6]] = errors[:, 2 * m :].ravel()
     out["position_rel_com"] = rel.ravel()
     out["ground_z_position"], out["ground_z_velocity"] = p[..., 2][ground], v[..., 2][ground]
@@ -191,7 +192,8 @@ def at_rest(seeds: int, steps: int, out: Path | None, plots: bool, ukf_kwargs: d
     estimators = {n: make_estimator(n, env, **estimator_kwargs, **(ukf_kwargs if n == "ukf" else {})) for n in names}
     model = estimators["ukf"].model
     assert abs(model.dt - base.dt) < 1e-12 and abs(base.dt - 0.005) < 1e-12, (model.dt, base.dt)
-    runs = [run_estimation(env, estimators, steps, seed, perturb=perturb) for seed in tqdm(range(seeds), desc="at rest", unit="run")]
+    seeds_bar = tqdm(range(seeds), desc="at rest", unit="run")
+    runs = [run_estimation(env, estimators, steps, seed, perturb=perturb) for seed in seeds_bar]
     truth = np.concatenate([r["truth"] for r in runs])
     n = base.topology.n_nodes
     parts = {k: error_parts(np.concatenate([r["errors"][k] for r in runs]), truth, n, model.n_points) for k in names}
@@ -235,8 +237,8 @@ def report(result: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog=__doc__.split("\n\n", 1)[1])  # fmt: skip
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], epilog=__doc__.split("\n\n", 1)[1],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     ap.add_argument("--seeds", type=int, default=5, help="episodes (start face and yaw, noise, perturbation)")
     ap.add_argument("--steps", type=int, default=500, help="filter updates of 5 ms per episode (thesis: 500)")
     ap.add_argument("--ukf-scheme", choices=("thesis", "merwe"), default="thesis", help="UKF sigma points")

@@ -76,7 +76,8 @@ class MeasurementModel:
         self.neutral_rest = np.asarray(neutral_rest, dtype=float).copy()
         n_act = len(topology.actuated_cables)
         if self.neutral_rest.shape != (n_act,):
-            raise ValueError(f"neutral_rest must have shape ({n_act},) (actuated cables), got {self.neutral_rest.shape}")
+            shape = self.neutral_rest.shape
+            raise ValueError(f"neutral_rest must have shape ({n_act},) (actuated cables), got {shape}")
         if self.n_points < topology.n_nodes:
             raise ValueError(f"n_points must be >= {topology.n_nodes} (the nodes), got {n_points}")
         self.velocities = bool(velocities)

@@ -65,7 +65,8 @@ def test_make_estimator_checks() -> None:
         make_estimator("ekf", gym.make("Tensegrity/SixBar-v0", obs_mode="sensors", terrain="incline"))
     est = make_estimator("ekf", env)
     obs, info = env.reset(seed=0)
-    with pytest.raises(ValueError, match=r"obs must have shape \(80,\) at step 0, got \(44,\) \(an env made with sensor_velocities"):
+    hint = r"obs must have shape \(80,\) at step 0, got \(44,\) \(an env made with sensor_velocities"
+    with pytest.raises(ValueError, match=hint):
         est.reset(obs["sensors"][:44])
     est.reset(obs, info)
     with pytest.raises(ValueError, match="'sensors'"):
