@@ -231,8 +231,8 @@ def report(result: dict[str, Any]) -> str:
         lines.append(f"| thesis {k.upper()} (from its quantiles, approx.) | {t[k][0] * 1e3:.1f} | - | {t[k][1]:.3f} | "
                      "- | - | - | - | - |")  # fmt: skip
     ratio = s["ukf"]["mean_abs_position_m"] / s["ekf"]["mean_abs_position_m"]
-    lines.append(f"\nUKF / EKF mean absolute node-position error: {ratio:.3f} "
-                 f"(UKF {100 * (1 - ratio):+.1f} % better; thesis: 32 % better)")  # fmt: skip
+    verdict = f"{100 * abs(1 - ratio):.1f} % {'better' if ratio < 1 else 'worse'}"
+    lines.append(f"\nUKF / EKF mean absolute node-position error: {ratio:.3f} (UKF {verdict}; thesis: 32 % better)")
     return "\n".join(lines)
 
 
