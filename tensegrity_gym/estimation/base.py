@@ -19,7 +19,6 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-import scipy.linalg as sla
 from threadpoolctl import ThreadpoolController
 
 # Dense products of ~100 x 100 run 3-15x slower with a threaded BLAS on a busy machine (measured:
@@ -170,12 +169,12 @@ class KalmanEstimator:
         return o[: self.nz]
 
     def _solve_gain(self, cross: np.ndarray, s: np.ndarray, step: int) -> np.ndarray:
-        """``K = cross S^-1`` (nx, nz) through a Cholesky factor of the innovation covariance S."""
+        """``K = cross S^-1`` (nx, nz), the innovation covariance S checked positive definite."""
         try:
-            c = sla.cho_factor(s, lower=True, check_finite=False)
+            np.linalg.cholesky(s)
         except np.linalg.LinAlgError:
             raise ValueError(f"the innovation covariance is not positive definite at step {step}") from None
-        return sla.cho_solve(c, cross.T, check_finite=False).T
+        return np.linalg.solve(s, cross.T).T
 
 
 def _symmetric(name: str, value: Any, n: int, definite: bool) -> np.ndarray:
