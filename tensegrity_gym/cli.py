@@ -56,7 +56,7 @@ def _write_video(frames: list[np.ndarray], path: Path, fps: int) -> Path:
         return gif
 
 
-def _roll(args: argparse.Namespace, render_every: int = 0):
+def _roll(args: argparse.Namespace, render_every: int = 0, size: tuple[int, int] = (640, 480)):
     """Build the env and the controller named by ``args``, run one episode; (env, policy, record)."""
     import gymnasium as gym
 
@@ -66,7 +66,7 @@ def _roll(args: argparse.Namespace, render_every: int = 0):
 
     kwargs = {"heading": math.radians(args.heading)}
     if render_every:
-        kwargs.update(render_mode="rgb_array", width=640, height=480)
+        kwargs.update(render_mode="rgb_array", width=size[0], height=size[1])
     env = gym.make(args.env, max_episode_steps=int(round(args.seconds * 100)), **kwargs)
     u = env.unwrapped
     policy = experts.make(args.expert, env, **({} if args.expert == "gait" else {"model": args.model}))
@@ -92,12 +92,14 @@ def _report(env, policy, record) -> dict[str, float]:
 
 
 def demo(args: argparse.Namespace) -> int:
-    frame_every = 3  # 10 ms steps: ~33 fps video
-    if args.video:
+    # 10 ms steps: a ~33 fps MP4, or a small 12.5 fps GIF (the README's picture).
+    frame_every, size = (8, (256, 192)) if args.gif else (3, (640, 480))
+    video = args.video or args.gif
+    if video:
         os.environ.setdefault("MUJOCO_GL", "egl")
-        print(f"rendering a 640x480 frame every {frame_every * 10} ms ({os.environ['MUJOCO_GL']}): "
+        print(f"rendering a {size[0]}x{size[1]} frame every {frame_every * 10} ms ({os.environ['MUJOCO_GL']}): "
               "on a CPU this takes about 10x the plain demo", file=sys.stderr, flush=True)  # fmt: skip
-    env, policy, record = _roll(args, render_every=frame_every if args.video else 0)
+    env, policy, record = _roll(args, render_every=frame_every if video else 0, size=size)
     u = env.unwrapped
     _report(env, policy, record)
     out = Path(args.out)
@@ -106,9 +108,15 @@ def demo(args: argparse.Namespace) -> int:
     plot = out / f"{stem}_track.png"
     _plot_track(record, plot, f"{args.env}, heading {args.heading:.0f} deg", u.dt, u.rest_com_height)
     print(f"wrote {plot}")
-    if args.video:
-        video = _write_video(record.frames, out / f"{stem}.mp4", fps=int(round(1 / (u.dt * frame_every))))
-        print(f"wrote {video}")
+    fps = int(round(1 / (u.dt * frame_every)))
+    if args.gif:
+        import imageio.v2 as imageio
+
+        gif = out / f"{stem}.gif"
+        imageio.mimsave(gif, record.frames, duration=1000 / fps, loop=0)
+        print(f"wrote {gif}")
+    elif args.video:
+        print(f"wrote {_write_video(record.frames, out / f'{stem}.mp4', fps=fps)}")
     env.close()
     return 0
 
@@ -182,6 +190,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="outputs/demo", help="folder for the plot and video (default outputs/demo)")
     d.add_argument("--video", action="store_true", help="also render an MP4 (GIF without ffmpeg) from the camera that follows the robot; "
                    "MUJOCO_GL=egl unless set; software rendering makes the demo about 10x slower")
+    d.add_argument("--gif", action="store_true",
+                   help="render a small looping GIF (256x192, 12.5 fps) instead of the MP4: the README's picture")
     d.set_defaults(func=demo)
 
     r = sub.add_parser("rollout", parents=[common], help="run one expert episode and print its metrics")
