@@ -223,6 +223,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self.action_space = spaces.Box(-1.0, 1.0, (self.topology.n_motors,), dtype=np.float32)
         self._action_shape = self.action_space.shape
         self._action = np.zeros(self.topology.n_motors)
+        self._disturbance = np.zeros(self.topology.n_motors)
+        self._disturbed = False
         self._dev = np.zeros(len(actuated))
         self._dt = self.dt
         # Views into MjData (MuJoCo updates them in place; cached to keep step() lean).
@@ -373,6 +375,23 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         return layout
 
     @property
+    def actuator_disturbance(self) -> np.ndarray:
+        """Disturbance (n_motors,) added to every motor's clipped action, as a fraction of
+        ``max_cable_speed`` (thesis sec. 6.4); each cable still moves at most at ``max_cable_speed``."""
+        return self._disturbance.copy()
+
+    def set_actuator_disturbance(self, disturbance: np.ndarray | None) -> None:
+        """Set the disturbance applied from the next step on (``None``: none); see ``actuator_disturbance``."""
+        if disturbance is None:
+            self._disturbance[:], self._disturbed = 0.0, False
+            return
+        w = np.asarray(disturbance, dtype=np.float64)
+        if w.shape != self._action_shape or not np.isfinite(w).all():
+            raise ValueError(f"disturbance must be a finite array of shape {self._action_shape}, got {w!r}")
+        self._disturbance[:] = w
+        self._disturbed = bool(np.any(w))
+
+    @property
     def command(self) -> np.ndarray:
         """Current unit command direction (2,)."""
         return self._command.copy()
@@ -382,16 +401,17 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         a = np.asarray(action, dtype=np.float64)
         if a.shape != self._action_shape:
             raise ValueError(f"action must have shape {self._action_shape}, got {a.shape}")
-        if not math.isfinite(float(a.sum())):
+        if not np.isfinite(a).all():  # element-wise: 1e307 is finite (and clipped), a sum of them is not
             raise ValueError(f"action must be finite, got {a}")
         a = np.minimum(np.maximum(a, -1.0, out=self._action), 1.0, out=self._action)
         com = self._com  # view of the whole-robot centre of mass, updated in place by MuJoCo
         x0, y0 = float(com[0]), float(com[1])
         command = self._command
+        motor = a + self._disturbance if self._disturbed else a
         if self._ctrl_view is not None:
-            np.dot(self._ctrl_map, a, out=self._ctrl_view)
+            np.dot(self._ctrl_map, motor, out=self._ctrl_view)
         else:
-            self.data.ctrl[self._actuated] = self._ctrl_map @ a
+            self.data.ctrl[self._actuated] = self._ctrl_map @ motor
         self._do_substeps()
 
         # Blow-up: a MuJoCo bad qpos/qvel/qacc warning (MuJoCo then resets the state itself), or

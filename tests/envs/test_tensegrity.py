@@ -192,6 +192,33 @@ def test_bad_actions_raise():
         env.step(np.r_[np.inf, np.zeros(23)])
 
 
+def test_huge_finite_actions_are_clipped_not_rejected():
+    env = gym.make(SIXBAR)
+    env.reset(seed=0)
+    act0 = env.unwrapped.data.act.copy()
+    env.step(np.full(24, 1e307))
+    step = env.unwrapped.params.max_cable_speed * env.unwrapped.dt
+    np.testing.assert_allclose(env.unwrapped.data.act - act0, step, rtol=1e-6)
+
+
+def test_actuator_disturbance_adds_to_the_clipped_action():
+    env = gym.make(SIXBAR)
+    env.reset(seed=0)
+    u = env.unwrapped
+    act0 = u.data.act.copy()
+    w = np.linspace(-0.1, 0.1, 24)
+    u.set_actuator_disturbance(w)
+    env.step(np.r_[np.zeros(12), np.full(12, 5.0)])  # the second half clipped to 1; 1 + w capped at max speed
+    moved = (u.data.act - act0) / (u.params.max_cable_speed * u.dt)
+    np.testing.assert_allclose(moved[:12], w[:12], atol=1e-6)
+    np.testing.assert_allclose(moved[12:], np.minimum(1.0 + w[12:], 1.0), atol=1e-6)
+    np.testing.assert_array_equal(u.actuator_disturbance, w)
+    with pytest.raises(ValueError, match=r"disturbance must be a finite array of shape \(24,\)"):
+        u.set_actuator_disturbance(np.zeros(3))
+    u.set_actuator_disturbance(None)
+    assert not u.actuator_disturbance.any()
+
+
 @pytest.mark.parametrize(
     "kwargs, match",
     [
