@@ -11,6 +11,7 @@ Results are cached per (variant, parameters, timestep), so resetting an env cost
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -47,18 +48,26 @@ class RestStates:
 def _settle(physics: TensegrityPhysics, max_steps: int, tol: float = 1e-10) -> int:
     """Step with kinetic-energy damping until a kinetic-energy peak falls below ``tol`` (J)."""
     model, data = physics.model, physics.data
-    prev_ke, rising = 0.0, False
+    prev_ke, rising, peak = 0.0, False, math.inf
     for step in range(max_steps):
         mujoco.mj_step(model, data)
         ke = physics.kinetic_energy()
+        if not math.isfinite(ke):
+            raise RuntimeError(f"tensegrity blew up while settling at step {step} (kinetic energy {ke} J): "
+                               "lower the stiffness or the timestep")  # fmt: skip
         if ke < prev_ke and rising:  # a peak: remove all kinetic energy
-            if prev_ke < tol:
+            peak = prev_ke
+            if peak < tol:
                 return step
             data.qvel[:] = 0.0
             ke = 0.0
         rising = ke > prev_ke
         prev_ke = ke
-    raise RuntimeError(f"tensegrity did not settle within {max_steps} steps (kinetic energy {prev_ke:.3g} J)")
+    raise RuntimeError(
+        f"tensegrity did not settle within {max_steps} steps: the last kinetic-energy peak was {peak:.3g} J, "
+        f"above the {tol:g} J tolerance (stiff cables oscillate faster than the timestep resolves: lower "
+        "the stiffness or the timestep)"
+    )
 
 
 def _rotation_to(a: np.ndarray, b: np.ndarray) -> np.ndarray:

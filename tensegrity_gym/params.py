@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Any
 
@@ -36,6 +37,15 @@ class Params:
     inner_rest_length_range: tuple[float, float] = (0.01, 0.15)  # m (thesis sec. 4.9.2)
 
     def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):  # JSON gives lists, and a str is no number: normalise or name it
+            value = getattr(self, f.name)
+            if f.name.endswith("_range"):
+                if isinstance(value, str | bytes) or not hasattr(value, "__len__") or len(value) != 2:
+                    raise ValueError(f"{f.name} must be a (low, high) pair of numbers, got {value!r}")
+                value = tuple(_real(f"{f.name}[{i}]", v) for i, v in enumerate(value))
+            else:
+                value = _real(f.name, value)
+            object.__setattr__(self, f.name, value)  # frozen: hashable tuples and floats, as the caches need
         positive = (
             "rod_length", "rod_mass", "stiffness", "max_cable_speed", "rod_radius",
             "max_tension", "payload_mass", "payload_radius", "inner_stiffness",
@@ -86,6 +96,13 @@ class Params:
         if unknown:
             raise ValueError(f"unknown parameter(s) {sorted(unknown)}; allowed: {field_names()}")
         return dataclasses.replace(self, **changes)
+
+
+def _real(name: str, value: Any) -> float:
+    """``value`` as a float, or ``ValueError`` naming ``name`` (bools and strings are not numbers here)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a number, got {value!r} ({type(value).__name__})")
+    return float(value)
 
 
 def _neutral_length(h: float) -> float:

@@ -85,11 +85,15 @@ class WaypointTask:
         if not radius > 0:
             raise ValueError(f"waypoint_radius must be > 0 m, got {radius}")
         self.waypoints, self.radius, self.index = points, float(radius), 0
+        self.default_waypoints = points
         self._last = np.array([1.0, 0.0])
 
     def reset(self, rng: np.random.Generator, options: dict | None = None) -> None:
+        """Start the route again: ``options["waypoints"]`` for this episode only, else the default route."""
         if options and "waypoints" in options:
-            self.__init__(options["waypoints"], self.radius)
+            self.waypoints = WaypointTask(options["waypoints"], self.radius).waypoints
+        else:
+            self.waypoints = self.default_waypoints
         self.index = 0
         self._last = np.array([1.0, 0.0])
 

@@ -90,7 +90,7 @@ OBS_MODES = ("state", "sensors", "both")
 # The default view is the model's "track" camera, which follows the centre of mass (mjcf.py). This
 # free-camera configuration applies to camera_id=-1 (Gymnasium's free camera).
 DEFAULT_CAMERA_CONFIG = {"distance": 2.5, "elevation": -25.0, "azimuth": 135.0, "lookat": np.array([0.0, 0.0, 0.25])}
-MAX_SPEED = 50.0  # m/s: a body moving faster than this is treated as a numerical blow-up
+MAX_SPEED = 50.0  # m/s: a body with a linear velocity component above this is treated as a numerical blow-up
 # Width of the band above the lower health limit in which low_com_cost_weight ramps from 0 to full,
 # as a fraction of the settled rest height (0.75 -> 0.85 x rest by default).
 LOW_COM_BAND = 0.10
@@ -141,6 +141,9 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
             raise ValueError(f"unknown env kwarg(s) {sorted(unknown)}; allowed: {sorted(ENV_KWARGS)}")
         kwargs = {k: v for k, v in locals().items() if k in ENV_KWARGS}
         utils.EzPickle.__init__(self, **kwargs)
+        _check_numbers(kwargs)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         _check_choice("task", task, TASKS)
         _check_choice("obs_mode", obs_mode, OBS_MODES)
         if not (isinstance(frame_skip, int | np.integer) and frame_skip >= 1):
@@ -173,6 +176,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self.rest = rest_states(variant, self.params, timestep, self.topology.rod_bend_deg if self.topology.has_payload else None)
         self._xml = build_mjcf(self.topology, self.params, self.terrain, timestep)
 
+        self.task_name = task
         if task == "heading":
             self.task = HeadingTask(heading, line_tolerance=heading_correction)
         else:
@@ -195,7 +199,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self._low_com = (self._healthy_height[0] + band, band)  # (top of the band, its width), m
         self._reset_noise_scale = reset_noise_scale
 
-        self._reset_options: dict | None = None  # set by reset(), read by reset_model()
+        self._reset_options: dict[str, Any] = {}  # this episode's validated options: set by reset(), read by reset_model()
         if render_mode is not None:
             prepare_rendering()
         if camera_id is None and camera_name is None and default_camera_config is None:
@@ -255,10 +259,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         options = self._reset_options
         face = int(self.np_random.integers(len(self.rest.faces)))
         yaw = float(self.np_random.uniform(-math.pi, math.pi))
-        if options and "face" in options:
-            face = int(options["face"])
-        if options and "yaw" in options:
-            yaw = float(options["yaw"])
+        face = options.get("face", face)
+        yaw = options.get("yaw", yaw)
         self._set_physics_state(face, yaw)
         if self._reset_noise_scale > 0:
             self._add_reset_noise()
@@ -269,8 +271,39 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         return self._last_obs
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        self._reset_options = options
+        """Gymnasium reset. ``options`` (this episode only): ``face`` (int, base triangle index),
+        ``yaw`` (rad), and ``heading`` (rad, heading task) or ``waypoints`` ((x, y) pairs in m,
+        waypoint task); anything else raises ``ValueError``."""
+        self._reset_options = self._check_reset_options(options)
         return super().reset(seed=seed, options=options)
+
+    def _check_reset_options(self, options: dict | None) -> dict[str, Any]:
+        """``options`` validated and normalised (ints, floats), or ``ValueError`` naming the option."""
+        if options is None:
+            return {}
+        if not isinstance(options, dict):
+            raise ValueError(f"reset options must be a dict or None, got {type(options).__name__}")
+        task_key = "heading" if isinstance(self.task, HeadingTask) else "waypoints"
+        allowed = ("face", "yaw", task_key)
+        unknown = sorted(set(options) - set(allowed), key=str)
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown} for task {self.task_name!r}; allowed: {list(allowed)}")
+        out: dict[str, Any] = {}
+        if "face" in options:
+            face, n = options["face"], len(self.rest.faces)
+            if isinstance(face, bool) or not isinstance(face, int | np.integer) or not 0 <= face < n:
+                raise ValueError(f"reset option face must be an integer in [0, {n - 1}], got {face!r}")
+            out["face"] = int(face)
+        for key in ("yaw", "heading"):
+            if key in options:
+                value = options[key]
+                if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating) \
+                        or not math.isfinite(value):  # fmt: skip
+                    raise ValueError(f"reset option {key} must be a finite angle in radians, got {value!r}")
+                out[key] = float(value)
+        if "waypoints" in options:
+            out["waypoints"] = WaypointTask(options["waypoints"], self.task.radius).waypoints  # raises if bad
+        return out
 
     def render(self):
         """Gymnasium's render, with the env's GL context made current first (another renderer in the
@@ -398,7 +431,10 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
 
     # --- step -------------------------------------------------------------------------------
     def step(self, action: np.ndarray):
-        a = np.asarray(action, dtype=np.float64)
+        a = np.asarray(action)
+        if a.dtype.kind not in "fiu":  # strings, complex, bools, objects: not a rest-length velocity
+            raise ValueError(f"action must be an array of real numbers, got dtype {a.dtype}")
+        a = a.astype(np.float64, copy=False)
         if a.shape != self._action_shape:
             raise ValueError(f"action must have shape {self._action_shape}, got {a.shape}")
         if not np.isfinite(a).all():  # element-wise: 1e307 is finite (and clipped), a sum of them is not
@@ -415,7 +451,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self._do_substeps()
 
         # Blow-up: a MuJoCo bad qpos/qvel/qacc warning (MuJoCo then resets the state itself), or
-        # a body speed that is non-finite or above MAX_SPEED (NaN fails the comparison). Angular
+        # a linear velocity component of a body that is non-finite or above MAX_SPEED (NaN fails the
+        # comparison; the largest component is within sqrt(3) of the speed, and cheaper). Angular
         # velocities are left out: a thin rod may legitimately spin fast about its own axis.
         w, (i, j, k) = self._warnings, self._bad_warnings
         bad = int(w[i]) + int(w[j]) + int(w[k])
@@ -514,6 +551,29 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
             "reward_survive": float(survive),
             "reward_low_com": float(low),
         }
+
+
+# Numeric kwargs: (name, may be None, must be an integer). Checked before anything else uses them,
+# so a string from a JSON typo gets a ValueError naming the kwarg, not a TypeError deep inside.
+_NUMERIC_KWARGS = (
+    ("rod_bend_deg", True, False), ("heading", True, False), ("heading_correction", True, False),
+    ("waypoint_radius", False, False), ("incline_deg", False, False), ("rough_height", False, False),
+    ("terrain_seed", False, True), ("frame_skip", False, True), ("timestep", False, False),
+    ("forward_reward_weight", False, False), ("forward_speed_cap", True, False), ("shape_cost_weight", False, False),
+    ("ctrl_cost_weight", False, False), ("healthy_reward", False, False), ("low_com_cost_weight", False, False),
+    ("reset_noise_scale", False, False), ("width", False, True), ("height", False, True),
+)  # fmt: skip
+
+
+def _check_numbers(kwargs: dict[str, Any]) -> None:
+    for name, optional, integer in _NUMERIC_KWARGS:
+        value = kwargs[name]
+        if value is None and optional:
+            continue
+        kinds = (int, np.integer) if integer else (int, float, np.integer, np.floating)
+        if isinstance(value, bool) or not isinstance(value, kinds):
+            what = "an integer" if integer else "a number"
+            raise ValueError(f"{name} must be {what}{' or None' if optional else ''}, got {value!r}")
 
 
 def _check_choice(name: str, value: Any, allowed: Sequence[str]) -> None:

@@ -448,3 +448,79 @@ def test_forward_speed_cap_pays_no_speed_beyond_the_cap():
         rewards[cap] = [env.step(np.zeros(24))[1] for _ in range(3)]
     assert rewards[None][0] > 0.5  # uncapped: the speed itself, m/s
     assert rewards[0.05] == pytest.approx([min(r, 0.05) for r in rewards[None]])
+
+
+@pytest.mark.parametrize(
+    "options, match",
+    [
+        ({"heading": float("nan")}, "reset option heading must be a finite angle"),
+        ({"heading": float("inf")}, "reset option heading must be a finite angle"),
+        ({"heading": "north"}, "reset option heading must be a finite angle"),
+        ({"yaw": float("nan")}, "reset option yaw must be a finite angle"),
+        ({"face": 1.7}, r"reset option face must be an integer in \[0, 7\]"),
+        ({"face": "top"}, r"reset option face must be an integer in \[0, 7\]"),
+        ({"face": 8}, r"reset option face must be an integer in \[0, 7\]"),
+        ({"face": True}, r"reset option face must be an integer"),
+        ({"colour": 1}, r"unknown reset option\(s\) \['colour'\] for task 'heading'; allowed: \['face', 'yaw', 'heading'\]"),
+        ({"waypoints": [(1, 0)]}, r"unknown reset option\(s\) \['waypoints'\]"),
+        ([("heading", 0.0)], "reset options must be a dict or None"),
+    ],
+)
+def test_bad_reset_options_raise_naming_the_option(options, match):
+    env = gym.make(SIXBAR)
+    with pytest.raises(ValueError, match=match):
+        env.reset(seed=0, options=options)
+
+
+def test_bad_waypoint_options_raise_and_waypoints_last_one_episode():
+    env = gym.make(SIXBAR, task="waypoints")
+    with pytest.raises(ValueError, match="waypoints must be a non-empty list of finite"):
+        env.reset(seed=0, options={"waypoints": [(float("nan"), 0.0)]})
+    with pytest.raises(ValueError, match=r"unknown reset option\(s\) \['heading'\] for task 'waypoints'"):
+        env.reset(seed=0, options={"heading": 0.0})
+    env.reset(seed=0, options={"waypoints": [(5.0, 5.0)]})
+    np.testing.assert_array_equal(env.unwrapped.task.waypoints, [[5.0, 5.0]])
+    env.reset(seed=1)  # no options: the env's own route again
+    np.testing.assert_array_equal(env.unwrapped.task.waypoints, tensegrity_gym.tasks.SQUARE_ROUTE)
+
+
+def test_reset_options_accept_numpy_scalars():
+    env = gym.make(SIXBAR)
+    obs, _ = env.reset(seed=0, options={"face": np.int64(2), "yaw": np.float32(0.5), "heading": np.float64(1.0)})
+    assert np.isfinite(obs).all()
+    np.testing.assert_allclose(obs[-2:], [math.cos(1.0), math.sin(1.0)])
+
+
+def test_params_ranges_accept_lists_as_json_gives_them():
+    env = gym.make(SIXBAR, params={"rest_length_range": [0.3, 1.0]})
+    env.reset(seed=0)
+    assert env.unwrapped.params.rest_length_range == (0.3, 1.0)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"params": {"stiffness": "800"}}, r"stiffness must be a number, got '800' \(str\)"),
+        ({"params": {"rest_length_range": "0.3"}}, r"rest_length_range must be a \(low, high\) pair"),
+        ({"ctrl_cost_weight": "0.1"}, "ctrl_cost_weight must be a number, got '0.1'"),
+        ({"heading": "east"}, "heading must be a number or None"),
+        ({"frame_skip": 2.5}, "frame_skip must be an integer"),
+        ({"render_mode": "rgb"}, r"render_mode must be None or one of \['human', 'rgb_array'"),
+    ],
+)
+def test_wrongly_typed_kwargs_raise_value_errors_naming_them(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make(SIXBAR, **kwargs)
+
+
+@pytest.mark.parametrize("action", [np.full(24, "0.5"), np.full(24, 0.5 + 0j), np.full(24, True)])
+def test_non_real_actions_raise(action):
+    env = gym.make(SIXBAR)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action must be an array of real numbers"):
+        env.step(action)
+
+
+def test_settle_failure_reports_the_last_energy_peak():
+    with pytest.raises(RuntimeError, match=r"last kinetic-energy peak was [1-9]"):
+        gym.make(SIXBAR, params={"stiffness": 1e7})
