@@ -21,6 +21,7 @@ The same episode collector labels the states a learner visits for DAgger (``acto
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -30,7 +31,7 @@ import shutil
 import tempfile
 import time
 import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -279,7 +280,19 @@ def generate(config: GenerationConfig, workers: int = 1, resume: bool = False, p
     if dataset_exists(config.dataset_id):
         raise ValueError(f"Minari dataset {config.dataset_id!r} already exists; pick another id or version, "
                          f"or delete it with `minari delete {config.dataset_id}`")  # fmt: skip
+    # Build the env and the expert once before anything is staged: a bad setting fails here and
+    # leaves nothing behind (it also compiles the point-mass model into the cache before the
+    # workers start, which would otherwise all compile it at once).
+    import experts
+
+    with make_env(config) as env:
+        experts.make(config.expert, env, **config.expert_kwargs)
     stage = staging_dir(config.dataset_id)
+    with _exclusive(stage):
+        return _generate_staged(config, stage, workers, resume, progress)
+
+
+def _generate_staged(config: GenerationConfig, stage: Path, workers: int, resume: bool, progress: bool) -> dict[str, Any]:
     config_file = stage / "config.json"
     if config_file.exists():
         if not resume:
@@ -293,13 +306,6 @@ def generate(config: GenerationConfig, workers: int = 1, resume: bool = False, p
         stage.mkdir(parents=True, exist_ok=True)
         _write_json_atomic(config_file, config.to_json())
     done_before = sum(episode_path(stage, i).exists() for i in range(config.episodes))
-
-    # Build the expert once here first: compiles the point-mass model into the cache before the
-    # workers start (they would otherwise all compile it at once).
-    import experts
-
-    with make_env(config) as env:
-        experts.make(config.expert, env, **config.expert_kwargs)
     start = time.perf_counter()
     times = collect_episodes(config, stage, range(config.episodes), workers=workers, progress=progress)
     wall = time.perf_counter() - start
@@ -310,10 +316,34 @@ def generate(config: GenerationConfig, workers: int = 1, resume: bool = False, p
             "workers": workers}  # fmt: skip
 
 
+class DatasetLocked(ValueError):
+    """Another process is generating the same dataset id."""
+
+
+@contextlib.contextmanager
+def _exclusive(stage: Path) -> Iterator[None]:
+    """Hold the lock of staging folder ``stage`` (a ``filelock`` beside it, with the holder's PID in
+    ``<stage>.lock.pid``), or raise :class:`DatasetLocked` naming the holder at once."""
+    from filelock import FileLock, Timeout
+
+    stage.parent.mkdir(parents=True, exist_ok=True)
+    lock, pid_file = FileLock(f"{stage}.lock"), Path(f"{stage}.lock.pid")
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        holder = pid_file.read_text().strip() if pid_file.exists() else "unknown"
+        raise DatasetLocked(f"another generation of this dataset is running (PID {holder}; staging folder {stage}); "
+                            "wait for it, or stop it and pass --resume") from None  # fmt: skip
+    try:
+        pid_file.write_text(str(os.getpid()))
+        yield
+    finally:
+        pid_file.unlink(missing_ok=True)
+        lock.release()
+
+
 def build_dataset(config: GenerationConfig, folder: Path) -> Any:
     """Write the Minari dataset from the staged episodes, atomically (temporary root, then rename)."""
-    import minari
-    from minari import create_dataset_from_buffers
     from minari.data_collector import EpisodeBuffer
     from minari.storage import get_dataset_path
 
@@ -326,6 +356,17 @@ def build_dataset(config: GenerationConfig, folder: Path) -> Any:
     root = Path(get_dataset_path())
     root.mkdir(parents=True, exist_ok=True)
     tmp_root = Path(tempfile.mkdtemp(prefix=".partial-", dir=root.parent))
+    try:
+        return _build_in(config, buffers, tmp_root, final)
+    finally:  # built and renamed into place, or failed: the temporary root never survives
+        shutil.rmtree(tmp_root, ignore_errors=True)
+
+
+def _build_in(config: GenerationConfig, buffers: list[Any], tmp_root: Path, final: Path) -> Any:
+    import minari
+    from minari import create_dataset_from_buffers
+    from minari.storage import get_dataset_path
+
     old = os.environ.get("MINARI_DATASETS_PATH")
     try:
         os.environ["MINARI_DATASETS_PATH"] = str(tmp_root)
@@ -348,7 +389,6 @@ def build_dataset(config: GenerationConfig, folder: Path) -> Any:
             create_namespace(namespace)
     final.parent.mkdir(parents=True, exist_ok=True)
     os.rename(built, final)
-    shutil.rmtree(tmp_root, ignore_errors=True)
     return minari.load_dataset(config.dataset_id)
 
 

@@ -97,6 +97,40 @@ def test_existing_dataset_and_unfinished_run_are_refused():
         generate(changed, resume=True, progress=False)
 
 
+def test_a_run_that_fails_at_start_up_stages_nothing():
+    bad = GenerationConfig("tensegrity/test-start-v0", episodes=1, seconds=0.05, env_kwargs={"frame_skip": 0}, **GAIT)
+    with pytest.raises(ValueError, match="frame_skip"):
+        generate(bad, progress=False)
+    assert not staging_dir(bad.dataset_id).exists()
+    good = GenerationConfig("tensegrity/test-start-v0", episodes=1, seconds=0.05, **GAIT)
+    assert generate(good, progress=False)["generated"] == 1  # no --resume needed, nothing refused
+
+
+def test_a_second_run_on_the_same_id_exits_2_naming_the_holder(private_roots):
+    config = GenerationConfig("tensegrity/test-lock-v0", episodes=1, seconds=0.05, **GAIT)
+    with datasets._exclusive(staging_dir(config.dataset_id)):
+        args = [sys.executable, "-m", "experts.datasets", "--dataset-id", config.dataset_id, "--expert", "gait",
+                "--episodes", "1", "--seconds", "0.05"]  # fmt: skip
+        second = subprocess.run(args, env=dict(os.environ), capture_output=True, text=True, timeout=300)
+    assert second.returncode == 2 and f"PID {os.getpid()}" in second.stderr
+    assert not staging_dir(config.dataset_id).exists()  # the refused run staged nothing
+    assert generate(config, progress=False)["generated"] == 1  # the lock is released
+
+
+def test_a_failed_build_leaves_no_partial_folder(private_roots, monkeypatch):
+    config = GenerationConfig("tensegrity/test-partial-v0", episodes=1, seconds=0.05, **GAIT)
+
+    def broken(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(minari, "create_dataset_from_buffers", broken)
+    with pytest.raises(OSError, match="disk full"):
+        generate(config, progress=False)
+    root = Path(os.environ["MINARI_DATASETS_PATH"])
+    assert not list(root.parent.glob(".partial-*")) and not (root / "tensegrity" / "test-partial-v0").exists()
+    assert staging_dir(config.dataset_id).exists()  # the finished episodes are kept for --resume
+
+
 def test_killed_run_resumes_without_losing_finished_episodes(private_roots):
     args = [sys.executable, "-m", "experts.datasets", "--dataset-id", "tensegrity/test-kill-v0", "--expert", "gait",
             "--episodes", "12", "--seconds", "3"]  # fmt: skip
