@@ -229,6 +229,10 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self._action = np.zeros(self.topology.n_motors)
         self._disturbance = np.zeros(self.topology.n_motors)
         self._disturbed = False
+        self._motor_scale = np.ones(self.topology.n_motors)
+        self._motor_faults = False
+        self._forcerange = self.model.actuator_forcerange.copy()  # intact cables
+        self._faults: dict[str, Any] = {"stuck": [], "slow": {}, "snapped": []}
         self._dev = np.zeros(len(actuated))
         self._dt = self.dt
         # Views into MjData (MuJoCo updates them in place; cached to keep step() lean).
@@ -425,6 +429,47 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self._disturbed = bool(np.any(w))
 
     @property
+    def faults(self) -> dict[str, Any]:
+        """Current faults (see :meth:`set_faults`): ``{"stuck": [...], "slow": {...}, "snapped": [...]}``."""
+        return {"stuck": list(self._faults["stuck"]), "slow": dict(self._faults["slow"]),
+                "snapped": list(self._faults["snapped"])}  # fmt: skip
+
+    def set_faults(self, stuck: Sequence[int] = (), slow: dict[int, float] | None = None,
+                   snapped: Sequence[int] = ()) -> None:  # fmt: skip
+        """Break the robot from the next step on (0-based indices, as in arrays); replaces earlier faults.
+
+        Args:
+            stuck: motors that no longer move (their cables hold their rest lengths).
+            slow: ``{motor: fraction}``, motors that run at that fraction in [0, 1] of their speed.
+            snapped: cables (0-based over all cables) that carry no tension any more.
+
+        Faults persist across resets until the next call (``set_faults()`` repairs everything); the
+        ``ActuatorFaults`` wrapper draws and schedules them per episode.
+        """
+        n_motors, n_cables = self.topology.n_motors, self.topology.n_cables
+        slow = dict(slow or {})
+        for name, indices, n in (("stuck", list(stuck), n_motors), ("slow", list(slow), n_motors),
+                                 ("snapped", list(snapped), n_cables)):  # fmt: skip
+            for i in indices:
+                if isinstance(i, bool) or not isinstance(i, int | np.integer) or not 0 <= i < n:
+                    raise ValueError(f"{name} indices must be integers in [0, {n - 1}], got {i!r}")
+        for i, fraction in slow.items():
+            if isinstance(fraction, bool) or not isinstance(fraction, int | float | np.number) or not 0 <= fraction <= 1:
+                raise ValueError(f"slow[{i}] must be a speed fraction in [0, 1], got {fraction!r}")
+        scale = np.ones(n_motors)
+        for i, fraction in slow.items():
+            scale[i] = float(fraction)
+        scale[list(stuck)] = 0.0
+        self._motor_scale[:] = scale
+        self._motor_faults = bool((scale != 1.0).any())
+        forcerange = self._forcerange.copy()
+        forcerange[list(snapped)] = 0.0  # a force range of [0, 0]: the cable can pull no more
+        self.model.actuator_forcerange[:] = forcerange
+        self.physics.refresh()
+        self._faults = {"stuck": sorted(int(i) for i in stuck), "slow": {int(i): float(f) for i, f in slow.items()},
+                        "snapped": sorted(int(i) for i in snapped)}  # fmt: skip
+
+    @property
     def command(self) -> np.ndarray:
         """Current unit command direction (2,)."""
         return self._command.copy()
@@ -444,6 +489,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         x0, y0 = float(com[0]), float(com[1])
         command = self._command
         motor = a + self._disturbance if self._disturbed else a
+        if self._motor_faults:
+            motor = motor * self._motor_scale  # stuck motors hold, slow ones run at their fraction
         if self._ctrl_view is not None:
             np.dot(self._ctrl_map, motor, out=self._ctrl_view)
         else:

@@ -524,3 +524,25 @@ def test_non_real_actions_raise(action):
 def test_settle_failure_reports_the_last_energy_peak():
     with pytest.raises(RuntimeError, match=r"last kinetic-energy peak was [1-9]"):
         gym.make(SIXBAR, params={"stiffness": 1e7})
+
+
+def test_faults_stuck_slow_motors_and_snapped_cables():
+    env = gym.make(SIXBAR)
+    env.reset(seed=0)
+    u = env.unwrapped
+    act0 = u.data.act.copy()
+    u.set_faults(stuck=[0], slow={1: 0.5}, snapped=[5])
+    assert u.faults == {"stuck": [0], "slow": {1: 0.5}, "snapped": [5]}
+    _, _, _, _, info = env.step(np.ones(24))
+    moved = (u.data.act - act0) / (u.params.max_cable_speed * u.dt)
+    np.testing.assert_allclose(moved[:3], [0.0, 0.5, 1.0], atol=1e-9)
+    assert info["cable_tensions"][5] == 0.0 and info["cable_tensions"][4] > 0
+    mujoco.mj_forward(u.model, u.data)
+    assert u.data.actuator_force[5] == 0.0
+    u.set_faults()  # repaired
+    env.step(np.zeros(24))
+    assert env.unwrapped.physics.cable_tensions()[5] > 0
+    with pytest.raises(ValueError, match=r"snapped indices must be integers in \[0, 23\]"):
+        u.set_faults(snapped=[24])
+    with pytest.raises(ValueError, match=r"slow\[2\] must be a speed fraction in \[0, 1\]"):
+        u.set_faults(slow={2: 1.5})
