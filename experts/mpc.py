@@ -60,6 +60,7 @@ import numpy as np
 
 from tensegrity_gym.dynamics.limits import input_bounds as motor_input_bounds
 
+from .observer import StateSource
 from .receding_horizon import _BLAS, make_model
 
 SOLVERS = ("highs", "osqp", "qpoases")
@@ -474,6 +475,9 @@ class MPCExpert:
             extra feature of :class:`LinearMPC` (None: off; it slowed rolling where tried).
         model_kwargs, solver_options: passed to the model / ``casadi.conic``. For the
             point-mass model ``friction_damping`` defaults to ``POINT_MASS_FRICTION``.
+        observer, observer_kwargs: ``None`` (the true state), ``"ekf"``, ``"ukf"`` or an estimator
+            object: plan from the estimate of the observation passed to :meth:`predict`
+            (:mod:`experts.observer`; point-mass model, sensor observation with velocities).
     """
 
     def __init__(
@@ -494,6 +498,8 @@ class MPCExpert:
         contact_reach: float = 0.005,
         model_kwargs: dict[str, Any] | None = None,
         solver_options: dict[str, Any] | None = None,
+        observer: Any = None,
+        observer_kwargs: dict[str, Any] | None = None,
     ) -> None:
         self.env = env
         u = env.unwrapped
@@ -529,6 +535,7 @@ class MPCExpert:
             input_trust=input_trust, rest_trust=rest_trust, input_bounds=self._input_bounds,
             features=features, n_features=n_features, solver_options=solver_options,
         )  # fmt: skip
+        self.source = StateSource(env, self.model, observer, observer_kwargs, who="MPCExpert")
         self.reset()
 
     def _input_bounds(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -554,7 +561,9 @@ class MPCExpert:
         return np.asarray(x)[idx], J, bound
 
     def reset(self) -> None:
-        """Forget the previous input (call at the start of every episode)."""
+        """Forget the previous input (call at the start of every episode); an observer restarts
+        from the next observation."""
+        self.source.reset()
         self.u_prev = np.zeros(self.model.nu)
         self.solution: MPCSolution | None = None
         self.solve_times: list[float] = []
@@ -566,7 +575,7 @@ class MPCExpert:
         if episode_start is not None and np.any(episode_start):
             self.reset()
         start = time.perf_counter()
-        x = self.model.state_from_env(self.env)
+        x = self.source.state(observation)
         self.mpc.min_height = self.min_height
         if self.snap:
             x, shift = snap_to_ground(self.model, x, self._depth, self._reach)
@@ -581,6 +590,7 @@ class MPCExpert:
         self.u_prev = action
         action = np.clip(action.astype(np.float32), -1.0, 1.0)
         assert np.all(np.abs(action) <= 1.0), action
+        self.source.applied(action)
         return action, None
 
 

@@ -1,7 +1,9 @@
 """Receding-horizon iLQR expert bound to one env (thesis sec. 4.7): plan, apply the first input, shift.
 
-The expert reads the env's privileged simulator state and its current command, so it acts on
-the true state (the observation passed to :meth:`ILQRExpert.predict` is ignored).
+By default the expert reads the env's privileged simulator state and its current command, so it
+acts on the true state (the observation passed to :meth:`ILQRExpert.predict` is ignored); with
+``observer="ekf"``/``"ukf"`` (or an estimator object) it plans from a filter's estimate of what
+the observation says (:mod:`experts.observer`).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from tensegrity_gym.dynamics.mujoco_model import MujocoModel
 
 from .costs import RollingCost, RollingWeights
 from .ilqr import ILQR, shift, shift_jacobians
+from .observer import StateSource
 
 MODELS = ("mujoco", "point_mass")
 # Per-variant defaults, from short sweeps (6 s runs, preset 4.3):
@@ -62,6 +65,10 @@ class ILQRExpert:
             named weights of that default.
         reuse_jacobians: re-use the Jacobians of the shifted plan and linearise only the newest knot.
         input_change_weight: thesis 4.7.3 penalty on successive input changes (None: off).
+        observer: ``None`` (the true state), ``"ekf"``, ``"ukf"`` or an estimator object: plan from
+            the estimate of the observation passed to :meth:`predict` (:mod:`experts.observer`;
+            needs ``model="point_mass"`` and a sensor observation with ``sensor_velocities=True``).
+        observer_kwargs: for :func:`tensegrity_gym.estimation.make_estimator` (e.g. ``accel_std``).
     """
 
     def __init__(
@@ -75,6 +82,8 @@ class ILQRExpert:
         reuse_jacobians: bool = True,
         input_change_weight: float | None = None,
         model_kwargs: dict[str, Any] | None = None,
+        observer: Any = None,
+        observer_kwargs: dict[str, Any] | None = None,
     ) -> None:
         u = env.unwrapped
         defaults = VARIANT_DEFAULTS.get(u.topology.name, {})
@@ -90,10 +99,18 @@ class ILQRExpert:
         self.cost = RollingCost(self.model, neutral, min_height_ratio * u.rest_com_height, weights)
         self.solver = ILQR(self.model, self.cost, horizon, max_iter=iterations, input_change_weight=input_change_weight)
         self.reuse_jacobians = reuse_jacobians
+        self.source = StateSource(env, self.model, observer, observer_kwargs, who="ILQRExpert")
         self.reset()
 
+    @property
+    def estimator(self) -> Any:
+        """The observer's estimator (None: the expert reads the true state)."""
+        return self.source.estimator
+
     def reset(self) -> None:
-        """Forget the warm start (call at the start of every episode)."""
+        """Forget the warm start (call at the start of every episode); an observer restarts from
+        the next observation."""
+        self.source.reset()
         self.plan = np.zeros((self.solver.horizon, self.model.nu))
         self.result = None
         self.u_prev: np.ndarray | None = None
@@ -105,7 +122,7 @@ class ILQRExpert:
         if episode_start is not None and np.any(episode_start):
             self.reset()
         u = self.env.unwrapped
-        x = self.model.state_from_env(self.env)
+        x = self.source.state(observation)
         self.cost.command = u.command
         start = time.perf_counter()
         jac = shift_jacobians(self.result) if self.reuse_jacobians and self.result is not None else None
@@ -115,7 +132,9 @@ class ILQRExpert:
         action = self.result.U[0].copy()
         self.plan = shift(self.result)
         self.u_prev = action
-        return action.astype(np.float32), None
+        action = action.astype(np.float32)
+        self.source.applied(action)
+        return action, None
 
 
 def _with_weights(base: RollingWeights, changes: dict[str, float]) -> RollingWeights:

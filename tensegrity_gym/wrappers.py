@@ -1,14 +1,17 @@
-"""Gymnasium wrappers for the tensegrity envs: sensor noise, domain randomisation, discrete actions.
+"""Gymnasium wrappers for the tensegrity envs: sensor noise, state estimation, domain randomisation,
+discrete actions.
 
 | wrapper | changes | thesis |
 |---|---|---|
 | :class:`SensorNoise` | Gaussian measurement noise on the observation | Table 5.2 |
+| :class:`StateEstimate` | sensor observation -> EKF/UKF estimate in the ``obs_mode="state"`` layout | ch. 5 |
 | :class:`DomainRandomization` | rod masses, cable stiffness, friction rescaled | sec. 6 (IL data: mass +-10 %) |
 | :class:`DiscreteActions` | ``MultiDiscrete([3] * n_motors)``, {-1, 0, +1} per motor | sec. 6 (IL action set) |
 
-All three wrap any env whose ``unwrapped`` is a :class:`~tensegrity_gym.envs.tensegrity.TensegrityEnv`
+All of them wrap any env whose ``unwrapped`` is a :class:`~tensegrity_gym.envs.tensegrity.TensegrityEnv`
 (``DiscreteActions`` any env with a ``Box(-1, 1, (n,))`` action space), e.g.
-``DiscreteActions(SensorNoise(DomainRandomization(gym.make("Tensegrity/SixBar-v0"))))``.
+``DiscreteActions(SensorNoise(DomainRandomization(gym.make("Tensegrity/SixBar-v0"))))``;
+``StateEstimate`` goes right above ``SensorNoise`` (or the env), over the env's own sensor observation.
 
 Random streams: each wrapper draws from its own ``numpy`` generator. ``reset(seed=s)`` derives it
 from ``s`` (the seed the env's ``np_random`` gets) with a wrapper-specific spawn key, so a seeded
@@ -28,7 +31,8 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import RecordConstructorArgs
 
-__all__ = ["DiscreteActions", "DomainRandomization", "SensorNoise"]
+__all__ = ["DiscreteActions", "DomainRandomization", "SensorNoise", "StateEstimate", "check_sensor_observation"]
+TRUE_STATE_INFO_KEY = "true_state"
 
 # Spawn keys that keep the wrappers' streams apart from each other and from the env's.
 _NOISE_KEY = 0x5E5
@@ -180,6 +184,100 @@ def _rotate_randomly(v: np.ndarray, std: float, rng: np.random.Generator) -> np.
     axis = np.divide(w, angle, out=np.zeros_like(w), where=angle > 0)
     out = np.cos(angle) * v + np.sin(angle) * axis
     return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+class StateEstimate(gym.Wrapper, RecordConstructorArgs):
+    """The onboard sensors through an EKF / UKF: the estimated state, laid out as ``obs_mode="state"``.
+
+    Wraps an env whose observation is its own sensor observation with node velocities
+    (``gym.make(..., obs_mode="sensors", sensor_velocities=True)``, optionally under
+    :class:`SensorNoise`, which then is what the filter sees). ``reset`` starts the filter from the
+    first observation (the rest face and yaw that fit the rod vectors,
+    :mod:`tensegrity_gym.estimation.initial`); every ``step`` updates it with the action applied
+    (clipped to [-1, 1] as the env does) and the observation that followed. The observation is
+    :meth:`~tensegrity_gym.estimation.base.KalmanEstimator.state_observation`: node positions about
+    the centre of mass, node velocities, (payload,) rest lengths, command, in the exact layout and
+    space (``Box(-inf, inf, float64)``) of the same env made with ``obs_mode="state"``, so any state
+    policy runs on sensors only. ``info["true_state"]`` holds the true state observation (same
+    layout, from the simulator), to measure the estimation error.
+
+    Args:
+        env: the sensor-observation env (see above); flat terrain (the point-mass model's ground).
+        estimator: ``"ekf"``, ``"ukf"`` or an estimator object (``reset(obs, info)``,
+            ``update(obs, action)``, ``state_observation()``), e.g. from
+            :func:`~tensegrity_gym.estimation.make_estimator`.
+        estimator_kwargs: for :func:`~tensegrity_gym.estimation.make_estimator` (noise
+            standard deviations ``orientation_deg``, ``rest_length``, ``node_velocity``,
+            ``accel_std``, UKF ``scheme``, ...); with an estimator object, none.
+
+    Deterministic: the filter draws nothing, so a seeded reset (``SensorNoise`` included)
+    reproduces the episode.
+    """
+
+    def __init__(self, env: gym.Env, estimator: Any = "ukf", **estimator_kwargs: Any) -> None:
+        RecordConstructorArgs.__init__(self, estimator=estimator, **estimator_kwargs)
+        gym.Wrapper.__init__(self, env)
+        base = _tensegrity(env, "StateEstimate")
+        check_sensor_observation(env, "StateEstimate")
+        if isinstance(estimator, str):
+            from .estimation import make_estimator
+
+            estimator = make_estimator(estimator, env, **estimator_kwargs)
+        else:
+            missing = [m for m in ("reset", "update", "state_observation") if not hasattr(estimator, m)]
+            if missing:
+                raise ValueError(f"estimator must be 'ekf', 'ukf' or an estimator object; {type(estimator).__name__} "
+                                 f"lacks {missing}")  # fmt: skip
+            if estimator_kwargs:
+                raise ValueError(f"estimator_kwargs {sorted(estimator_kwargs)} apply to an estimator given by name")
+        self.estimator = estimator
+        self._base = base
+        self.state_layout = base.obs_layout("state")
+        size = self.state_layout["command"].stop
+        self.observation_space = spaces.Box(-np.inf, np.inf, (size,), dtype=np.float64)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset the env and start the filter from its first observation."""
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.estimator.reset(obs, info)
+        info[TRUE_STATE_INFO_KEY] = self.true_state()
+        return self._estimate(), info
+
+    def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        applied = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        self.estimator.update(obs, applied)
+        info[TRUE_STATE_INFO_KEY] = self.true_state()
+        return self._estimate(), reward, terminated, truncated, info
+
+    def true_state(self) -> np.ndarray:
+        """The env's true state observation (``obs_mode="state"`` layout), from the simulator."""
+        return np.asarray(self._base._state_obs(), dtype=np.float64).copy()
+
+    def _estimate(self) -> np.ndarray:
+        return np.asarray(self.estimator.state_observation(), dtype=np.float64)
+
+
+def check_sensor_observation(env: gym.Env, who: str) -> None:
+    """ValueError unless ``env``'s outermost observation is the env's own sensor observation with node
+    velocities (``obs_mode="sensors"``/``"both"``, ``sensor_velocities=True``; ``SensorNoise`` is fine):
+    what an estimator consumes. ``who`` names the caller in the message."""
+    base = env.unwrapped
+    if base.obs_mode not in ("sensors", "both"):
+        raise ValueError(f"{who} needs a sensor observation: make the env with obs_mode='sensors' and "
+                         f"sensor_velocities=True, got obs_mode={base.obs_mode!r}")  # fmt: skip
+    layout = base.obs_layout("sensors")
+    if "node_velocities" not in layout:
+        raise ValueError(f"{who} needs the gyro-derived node velocities: make the env with sensor_velocities=True")
+    space = env.observation_space
+    if base.obs_mode == "both":
+        space = getattr(space, "spaces", {}).get("sensors")
+    size = layout["command"].stop
+    if getattr(space, "shape", None) != (size,):
+        raise ValueError(f"{who} expects the env's own sensor observation of shape ({size},), got "
+                         f"{env.observation_space}; wrap the env (or SensorNoise) directly")  # fmt: skip
 
 
 class DomainRandomization(gym.Wrapper, RecordConstructorArgs):

@@ -4,6 +4,8 @@
     tensegrity-gym evaluate expert:gait --seconds 10
     tensegrity-gym evaluate expert:ilqr --model mujoco --headings 0 90 --no-square
     python -m training.evaluate expert:mpc --json mpc.json
+    tensegrity-gym evaluate pretrained/SixBar-v0/sensors --sensor-noise --no-square
+    tensegrity-gym evaluate expert:ilqr --observer ukf --sensor-noise --no-square
 
 Heading episodes (thesis Figs. 6.2/6.3): one episode per commanded heading (default the 8 held-out
 headings 22.5 + 45 k degrees), episode ``i`` seeded ``seed + i`` (the env seeds the start face
@@ -15,6 +17,12 @@ with (a safety margin) is replaced by the rule's, so every policy is judged by t
 Square route (thesis Fig. 6.4): the env's ``task="waypoints"`` over :data:`SQUARE_ROUTE` (1 m
 square, waypoint radius 0.2 m unless overridden) within a time limit; reports the waypoints
 reached, whether the route was completed and how long it took.
+
+Sensors only: ``sensor_noise=True`` (``--sensor-noise``) puts Table 5.2
+:class:`~tensegrity_gym.wrappers.SensorNoise` on what the policy observes, through the policy's
+own ``wrap_env`` when it has one (a loaded policy: a sensors pipeline adds its state estimator on
+top, :mod:`training.policies`); ``--observer ekf|ukf`` runs an expert on a filter's estimate of
+the env's sensor observation (with node velocities) instead of the true state.
 
 Every ``policy.predict`` call is timed (``time.perf_counter``): median and p95 in microseconds
 (for an expert that is its control update). Writes, into ``--out``: ``runs.csv`` (one row per
@@ -109,14 +117,21 @@ def _replay_waypoints(com: np.ndarray, waypoints: np.ndarray, radius: float) -> 
     return reached
 
 
-def _make_env(env_id: str, env_kwargs: dict[str, Any]):
+def _make_env(env_id: str, env_kwargs: dict[str, Any], policy: Any = None, sensor_noise: bool = False):
     import gymnasium as gym
 
     import tensegrity_gym  # noqa: F401  (registers the envs)
 
     kwargs = {k: v for k, v in env_kwargs.items() if k != "max_episode_steps"}
     # The episode length is set through run_episode(max_steps=...): no TimeLimit cut before it.
-    return gym.make(env_id, max_episode_steps=10**9, **kwargs)
+    env = gym.make(env_id, max_episode_steps=10**9, **kwargs)
+    if hasattr(policy, "wrap_env"):  # a loaded policy: its noise and estimator stack
+        return policy.wrap_env(env, sensor_noise)
+    if sensor_noise:
+        from tensegrity_gym.wrappers import SensorNoise
+
+        return SensorNoise(env)
+    return env
 
 
 def evaluate(
@@ -134,6 +149,7 @@ def evaluate(
     out: str | Path | None = None,
     name: str | None = None,
     progress: bool = False,
+    sensor_noise: bool = False,
 ) -> dict[str, Any]:
     """Roll ``policy`` on each heading of ``headings_deg`` and (if ``square``) on the square route.
 
@@ -147,6 +163,8 @@ def evaluate(
         square, square_seconds, waypoints, waypoint_radius: the waypoint route (default
             :data:`tensegrity_gym.tasks.SQUARE_ROUTE`, the env's default radius) and its time limit.
         out: if given, write ``runs.csv``, ``summary.json`` and the plots there.
+        sensor_noise: Table 5.2 ``SensorNoise`` on the observation (through ``policy.wrap_env``
+            if the policy has one, e.g. a sensors pipeline's noise and estimator); default off.
 
     Returns:
         ``{"config", "summary", "runs"}``: ``runs`` has one dict per episode (the row of
@@ -177,7 +195,7 @@ def evaluate(
     bar = tqdm(total=len(headings_deg) + int(square), desc=f"evaluate {name}", unit="episode", disable=not progress)
 
     if headings_deg:
-        env = _make_env(env_id, {**base, "task": "heading", "heading": None})
+        env = _make_env(env_id, {**base, "task": "heading", "heading": None}, policy, sensor_noise)
         u = env.unwrapped
         env_info = {"dt": u.dt, "rest_com_height": u.rest_com_height, "actuated": u.topology.actuated_cables}
         timed = TimedPolicy(make_policy(env))
@@ -196,7 +214,7 @@ def evaluate(
         kw = {**base, "task": "waypoints", "waypoints": waypoints}
         if waypoint_radius is not None:
             kw["waypoint_radius"] = float(waypoint_radius)
-        env = _make_env(env_id, kw)
+        env = _make_env(env_id, kw, policy, sensor_noise)
         u = env.unwrapped
         env_info = env_info or {"dt": u.dt, "rest_com_height": u.rest_com_height,
                                 "actuated": u.topology.actuated_cables}  # fmt: skip
@@ -252,7 +270,7 @@ def evaluate(
             "policy": policy if isinstance(policy, str) else name, "env_id": env_id, "env_kwargs": base,
             "expert_kwargs": dict(expert_kwargs or {}), "headings_deg": headings_deg, "seconds": seconds,
             "square": square, "square_seconds": square_seconds, "seed": seed, "waypoints": waypoints,
-            "waypoint_radius": waypoint_radius,
+            "waypoint_radius": waypoint_radius, "sensor_noise": bool(sensor_noise),
             "rules": {"max_penetration_m": MAX_PENETRATION_M, "min_com_height_ratio": MIN_COM_HEIGHT_RATIO},
         },  # fmt: skip
         "summary": summary,
@@ -434,6 +452,12 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help=f"env id for an expert (default {DEFAULT_ENV}); a saved policy uses its own env")
     p.add_argument("--model", default=None, choices=["point_mass", "mujoco"],
                    help="dynamics model of expert:ilqr / expert:mpc (default point_mass)")
+    p.add_argument("--observer", default=None, choices=["ekf", "ukf"],
+                   help="expert:ilqr / expert:mpc plan from this filter's estimate of the sensor observation "
+                        "(obs_mode sensors with node velocities) instead of the true state (default: true state)")
+    p.add_argument("--sensor-noise", action="store_true",
+                   help="Table 5.2 sensor noise on what the policy (or the observer) sees; a sensors pipeline "
+                        "adds its estimator on top (default off)")
     p.add_argument("--headings", type=_finite, nargs="+", default=list(DEFAULT_HEADINGS_DEG), metavar="DEG",
                    help="commanded headings in degrees (default the 8 held-out headings 22.5 + 45 k)")
     p.add_argument("--seconds", type=_positive, default=10.0,
@@ -471,11 +495,22 @@ def _resolve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> tuple
                          f"{', '.join(EXPERT_PREFIX + e for e in experts.EXPERTS)})")  # fmt: skip
         if expert == "gait" and args.model is not None:
             parser.error("--model applies to expert:ilqr and expert:mpc only (the gait has no model)")
+        if expert == "gait" and args.observer is not None:
+            parser.error("--observer applies to expert:ilqr and expert:mpc only (the gait reads no state)")
+        if args.observer is not None and args.model == "mujoco":
+            parser.error("--observer needs --model point_mass (the filters estimate the point-mass state)")
         kw = {} if expert == "gait" else {"model": args.model or "point_mass"}
         name = expert if expert == "gait" else f"{expert}_{kw['model']}"
-        return args.policy, args.env or DEFAULT_ENV, {}, kw, name
+        env_kwargs: dict[str, Any] = {}
+        if args.observer is not None:
+            kw["observer"] = args.observer
+            env_kwargs = {"obs_mode": "sensors", "sensor_velocities": True}
+            name += f"_{args.observer}"
+        return args.policy, args.env or DEFAULT_ENV, env_kwargs, kw, name
     if args.model is not None:
         parser.error("--model applies to expert:ilqr and expert:mpc only, not to a saved policy")
+    if args.observer is not None:
+        parser.error("--observer applies to expert:ilqr and expert:mpc only (a sensors pipeline brings its own)")
     path = Path(args.policy)
     if not path.exists():
         parser.error(f"no policy at {args.policy} (give a saved policy folder or expert:ilqr|expert:mpc|expert:gait)")
@@ -526,7 +561,7 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         result = evaluate(policy, env_id, env_kwargs, headings_deg=args.headings, seconds=args.seconds,
                           square=args.square, square_seconds=args.square_seconds, seed=args.seed,
                           waypoint_radius=args.waypoint_radius, expert_kwargs=expert_kwargs, out=out, name=name,
-                          progress=not args.no_progress_bar)  # fmt: skip
+                          progress=not args.no_progress_bar, sensor_noise=args.sensor_noise)  # fmt: skip
     except (ValueError, TypeError) as exc:  # e.g. env kwargs the env rejects
         parser.error(str(exc))
     _print_report(result)

@@ -1,4 +1,4 @@
-"""Load a saved policy: an SB3 run folder (written by ``training.rl``) or a BC / DAgger folder.
+"""Load a saved policy: an SB3 run folder (``training.rl``), a BC / DAgger folder, or a sensors pipeline.
 
     from training.policies import load_policy
     p = load_policy("outputs/rl/ppo_SixBar-v0_seed0")
@@ -9,16 +9,35 @@
 The run folder holds ``model.zip``, ``env.json`` and, when the run normalised observations,
 ``vecnormalize.pkl``; ``predict`` applies those saved statistics (frozen) before the network.
 Loading unpickles files: only load run folders you trust.
+
+Every loaded policy has ``make_env(sensor_noise=True, **env_kwargs)``: the whole stack it expects,
+``gym.make(p.env_id, **{**p.env_kwargs, **env_kwargs})`` under Table 5.2
+:class:`~tensegrity_gym.wrappers.SensorNoise` (on whatever it observes; ``sensor_noise=False``
+leaves it out, a dict sets its standard deviations) and, for a sensors pipeline, the
+:class:`~tensegrity_gym.wrappers.StateEstimate` filter on top; ``wrap_env(env, sensor_noise=True)``
+puts the same wrappers on an env already made. A sensors pipeline folder (``pipeline.json``, e.g.
+``pretrained/SixBar-v0/sensors``) names a state policy and an estimator::
+
+    {"kind": "state_estimate", "env_id": "Tensegrity/SixBar-v0",
+     "env_kwargs": {"obs_mode": "sensors", "sensor_velocities": true},
+     "base": "../dagger_state", "estimator": "ukf", "estimator_kwargs": {}, "sensor_noise": {}}
+
+``base`` is a policy folder relative to the pipeline folder (or absolute), loaded with
+:func:`load_policy`; :class:`EstimatedStatePolicy` runs it on the estimate.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import pickle
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+PIPELINE_FILE = "pipeline.json"
+PIPELINE_KINDS = ("state_estimate",)
 
 
 class Policy:
@@ -54,16 +73,134 @@ class Policy:
         return f"Policy({self.algo} on {self.env_id}, env_kwargs={self.env_kwargs}, {norm} VecNormalize)"
 
 
-def load_policy(path: str | Path, device: str = "cpu") -> Any:
-    """Load a saved policy: a ``training.rl`` run folder (or its ``model.zip``) or a BC / DAgger
-    folder (``policy.pt``, from ``training.bc`` / ``training.dagger``).
+def wrap_env(policy: Any, env: Any, sensor_noise: bool | dict[str, float] = True) -> Any:
+    """``env`` with the wrappers ``policy`` expects: :class:`~tensegrity_gym.wrappers.SensorNoise` (if
+    ``sensor_noise``: True for Table 5.2, or a dict of its standard deviations), then, for a sensors
+    pipeline, its :class:`~tensegrity_gym.wrappers.StateEstimate`."""
+    from tensegrity_gym.wrappers import SensorNoise, StateEstimate
 
-    Either way the result has SB3-style ``predict(obs, state, episode_start, deterministic)`` and
-    ``env_id`` / ``env_kwargs``.
+    if sensor_noise:
+        env = SensorNoise(env, **(sensor_noise if isinstance(sensor_noise, dict) else {}))
+    estimator = getattr(policy, "estimator", None)
+    if estimator is not None:
+        env = StateEstimate(env, estimator, **getattr(policy, "estimator_kwargs", {}))
+    return env
+
+
+def make_env(policy: Any, sensor_noise: bool | dict[str, float] = True, **env_kwargs: Any) -> Any:
+    """The whole env stack ``policy`` expects: ``gym.make(policy.env_id, **{**policy.env_kwargs,
+    **env_kwargs})`` (``max_episode_steps`` too) through :func:`wrap_env`."""
+    import gymnasium as gym
+
+    import tensegrity_gym  # noqa: F401  (registers the envs)
+
+    env = gym.make(policy.env_id, **{**policy.env_kwargs, **env_kwargs})
+    return wrap_env(policy, env, sensor_noise)
+
+
+class EstimatedStatePolicy:
+    """A state policy run on a filter's estimate from the onboard sensors (a sensors-only pipeline).
+
+    ``make_env()`` builds ``StateEstimate(SensorNoise(gym.make(env_id, obs_mode="sensors",
+    sensor_velocities=True)), estimator)``, whose observation is the estimated state in the
+    ``obs_mode="state"`` layout; ``predict`` passes it to the base policy.
+
+    Attributes: ``base`` (the state policy), ``env_id``, ``env_kwargs`` (of the sensor env),
+    ``estimator`` (``"ekf"``/``"ukf"``), ``estimator_kwargs``, ``sensor_noise`` (SensorNoise
+    standard deviations, ``{}``: Table 5.2), ``algo`` (``"<base algo>+<estimator>"``).
+    """
+
+    def __init__(self, base: Any, env_id: str, env_kwargs: dict[str, Any], estimator: str,
+                 estimator_kwargs: dict[str, Any] | None = None,
+                 sensor_noise: dict[str, float] | None = None) -> None:  # fmt: skip
+        if estimator not in ("ekf", "ukf"):
+            raise ValueError(f"estimator must be 'ekf' or 'ukf', got {estimator!r}")
+        base_mode = dict(getattr(base, "env_kwargs", {}) or {}).get("obs_mode", "state")
+        if base_mode != "state":
+            raise ValueError(f"the base policy of a state-estimate pipeline must observe obs_mode='state', "
+                             f"got {base_mode!r}")  # fmt: skip
+        self.base, self.env_id, self.env_kwargs = base, env_id, dict(env_kwargs)
+        self.estimator, self.estimator_kwargs = estimator, dict(estimator_kwargs or {})
+        self.sensor_noise = dict(sensor_noise or {})
+        self.algo = f"{getattr(base, 'algo', 'policy')}+{estimator}"
+        self.observation_space = getattr(base, "observation_space", None)
+        self.action_space = getattr(base, "action_space", None)
+
+    def reset(self) -> None:
+        if hasattr(self.base, "reset"):
+            self.base.reset()
+
+    def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
+        """The base policy's action for the estimated state (StateEstimate's observation)."""
+        return self.base.predict(obs, state, episode_start, deterministic)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return self.predict(obs)[0]
+
+    def wrap_env(self, env: Any, sensor_noise: bool | dict[str, float] = True) -> Any:
+        """``env`` (the sensor env) under SensorNoise (this pipeline's deviations) and StateEstimate."""
+        if sensor_noise is True:
+            sensor_noise = self.sensor_noise or True
+        return wrap_env(self, env, sensor_noise)
+
+    def make_env(self, sensor_noise: bool | dict[str, float] = True, **env_kwargs: Any) -> Any:
+        """The whole stack: sensor env, SensorNoise (unless ``sensor_noise=False``), StateEstimate."""
+        import gymnasium as gym
+
+        import tensegrity_gym  # noqa: F401
+
+        return self.wrap_env(gym.make(self.env_id, **{**self.env_kwargs, **env_kwargs}), sensor_noise)
+
+    def __repr__(self) -> str:
+        return f"EstimatedStatePolicy({self.estimator} -> {self.base!r}, {self.env_id}, {self.env_kwargs})"
+
+
+def load_pipeline(folder: Path, device: str = "cpu") -> EstimatedStatePolicy:
+    """Load a sensors-pipeline folder (``pipeline.json``, module docstring)."""
+    file = folder / PIPELINE_FILE
+    try:
+        cfg = json.loads(file.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{file} is not valid JSON: {exc}") from exc
+    missing = [k for k in ("kind", "env_id", "env_kwargs", "base", "estimator") if k not in cfg]
+    if missing:
+        raise ValueError(f"{file} lacks {', '.join(missing)}")
+    if cfg["kind"] not in PIPELINE_KINDS:
+        raise ValueError(f"{file}: unknown kind {cfg['kind']!r} (known: {', '.join(PIPELINE_KINDS)})")
+    base_path = Path(cfg["base"])
+    base = load_policy(base_path if base_path.is_absolute() else folder / base_path, device)
+    return EstimatedStatePolicy(base, cfg["env_id"], cfg["env_kwargs"], cfg["estimator"],
+                                cfg.get("estimator_kwargs"), cfg.get("sensor_noise"))  # fmt: skip
+
+
+def load_policy(path: str | Path, device: str = "cpu") -> Any:
+    """Load a saved policy: a ``training.rl`` run folder (or its ``model.zip``), a BC / DAgger
+    folder (``policy.pt``, from ``training.bc`` / ``training.dagger``) or a sensors pipeline
+    (``pipeline.json``).
+
+    Either way the result has SB3-style ``predict(obs, state, episode_start, deterministic)``,
+    ``env_id`` / ``env_kwargs`` and ``make_env(sensor_noise=True, **env_kwargs)`` /
+    ``wrap_env(env, sensor_noise=True)`` (module docstring).
     """
     import tensegrity_gym  # noqa: F401  (registers the envs, so gym.make(policy.env_id) works)
 
     path = Path(path)
+    if (path / PIPELINE_FILE).is_file():
+        return load_pipeline(path, device)
+    return _with_env_makers(_load(path, device))
+
+
+def _with_env_makers(policy: Any) -> Any:
+    """``policy`` with ``make_env`` / ``wrap_env`` bound to it (module functions of the same names)."""
+    if not hasattr(policy, "make_env"):
+        policy.make_env = functools.partial(make_env, policy)
+    if not hasattr(policy, "wrap_env"):
+        policy.wrap_env = functools.partial(wrap_env, policy)
+    return policy
+
+
+def _load(path: Path, device: str) -> Any:
     if path.name == "policy.pt" or (path / "policy.pt").is_file():
         from .bc import load_bc_policy
 
@@ -73,7 +210,7 @@ def load_policy(path: str | Path, device: str = "cpu") -> Any:
     folder = path.parent if path.suffix == ".zip" else path
     if not folder.is_dir():
         raise FileNotFoundError(f"no policy folder at {folder} (expected policy.pt from BC/DAgger, "
-                                "or model.zip + env.json from training.rl)")
+                                f"model.zip + env.json from training.rl, or {PIPELINE_FILE})")
     model_file, info_file, norm_file = folder / "model.zip", folder / "env.json", folder / "vecnormalize.pkl"
     for f in (model_file, info_file):
         if not f.is_file():
