@@ -5,13 +5,23 @@
 the same noisy observations. Prints error quantiles (.025/.25/.5/.75/.975) of node x/y/z position,
 node x/y/z velocity and cable rest length beside the thesis's, the UKF-vs-EKF node-position
 ratio, and the ground nodes apart (contacts, the thesis's "popcorn").
+(b) ``rolling``: the same errors while the iLQR expert rolls on the true state (the 8 held-out
+headings, ``--seconds`` each, the filters started from the first observation as in closed loop),
+preset ``--preset`` (default table_4_3, the preset the expert and the shipped policies were tuned
+on) at the env's control step (10 ms), Table 5.2 noise.
+(c) ``closed-loop``: 8 held-out headings x 10 s through ``training.evaluate`` (its rules: CoM >=
+0.75 x rest height, penetration <= 5 mm): iLQR on the true state, iLQR on the EKF and on the UKF
+of the noisy sensor observation (``observer=``), and the shipped sensors-only pipeline
+``pretrained/SixBar-v0/sensors`` (``--pipeline``), all with Table 5.2 noise on what the filter sees.
 (d) time per filter update (median, p95), BLAS on one thread.
 
-Box plots like thesis Figs. 5.6-5.11, ``summary.json`` and ``table.md`` go to ``--out``.
-Hooks for rolling while estimating and closed loop: :func:`run_estimation` takes a ``policy``
-``(env, obs, estimates) -> action`` (``estimates``: name -> current state estimate, env frame).
+Box plots like thesis Figs. 5.6-5.11, ``summary.json`` and ``table.md`` (a, d), ``rolling.json`` /
+``rolling.md`` (b) and ``closed_loop.json`` / ``closed_loop.md`` (c) go to ``--out``.
+:func:`run_estimation` takes a ``policy`` ``(env, obs, estimates) -> action`` (``estimates``:
+name -> current state estimate, env frame).
 
-    python benchmarks/estimation.py --seeds 5
+    python benchmarks/estimation.py --seeds 5                     # (a), (b), (c), (d)
+    python benchmarks/estimation.py --parts closed-loop           # (c) only
 """
 
 from __future__ import annotations
@@ -69,16 +79,16 @@ def perturbed_start(x_true: np.ndarray, n_points: int, rng: np.random.Generator,
 
 def run_estimation(
     env: gym.Env, estimators: dict[str, Any], steps: int, seed: int, policy: Policy | None = None,
-    perturb: dict[str, float] | None = PERTURB,
+    perturb: dict[str, float] | None = PERTURB, options: dict[str, Any] | None = None,
 ) -> dict[str, Any]:  # fmt: skip
     """One episode with every estimator on the same noisy observations.
 
     ``policy(env, obs, estimates)`` picks the action (``None``: zero, the robot at rest);
     ``perturb``: initial estimate = truth + noise of these stds (``None``: each estimator's own
     reset from the first observation). Returns ``truth`` (T, nx), per estimator ``errors`` (T, nx)
-    (estimate - truth, env frame) and ``times`` (T,) s per update.
+    (estimate - truth, env frame) and ``times`` (T,) s per update. ``options`` go to ``env.reset``.
     """
-    obs, info = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed, options=options)
     model = next(iter(estimators.values())).model
     rng = np.random.default_rng([seed, 0xE57])
     x_true = model.state_from_env(env)
@@ -215,17 +225,7 @@ def at_rest(seeds: int, steps: int, out: Path | None, plots: bool, ukf_kwargs: d
 def report(result: dict[str, Any]) -> str:
     s, lines = result["summaries"], []
     lines.append(format_table(s))
-    lines.append("\n| filter | mean abs node position (mm) | rel. to CoM (mm) | mean abs node velocity (m/s) | "
-                 "mean abs rest length (mm) | ground z-velocity std (m/s) | upper z-velocity std (m/s) | "
-                 "update median (ms) | update p95 (ms) |")  # fmt: skip
-    lines.append("|---|" + "---|" * 8)
-    for k, v in s.items():
-        lines.append(
-            f"| {k.upper()} | {v['mean_abs_position_m'] * 1e3:.2f} | {v['mean_abs_position_rel_com_m'] * 1e3:.2f} | "
-            f"{v['mean_abs_velocity_m_s']:.4f} | {v['mean_abs_rest_length_m'] * 1e3:.2f} | "
-            f"{v['ground_z_velocity_std']:.4f} | {v['upper_z_velocity_std']:.4f} | {v['update_ms_median']:.2f} | "
-            f"{v['update_ms_p95']:.2f} |"
-        )
+    lines += [""] + error_table(s)
     t = result["thesis_mean_abs"]
     for k in s:
         lines.append(f"| thesis {k.upper()} (from its quantiles, approx.) | {t[k][0] * 1e3:.1f} | - | {t[k][1]:.3f} | "
@@ -236,18 +236,182 @@ def report(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def error_table(summaries: dict[str, dict[str, Any]]) -> list[str]:
+    """Markdown rows: mean absolute errors and update times per filter."""
+    lines = ["| filter | mean abs node position (mm) | rel. to CoM (mm) | mean abs node velocity (m/s) | "
+             "mean abs rest length (mm) | ground z-velocity std (m/s) | upper z-velocity std (m/s) | "
+             "update median (ms) | update p95 (ms) |", "|---|" + "---|" * 8]  # fmt: skip
+    for k, v in summaries.items():
+        lines.append(
+            f"| {k.upper()} | {v['mean_abs_position_m'] * 1e3:.2f} | {v['mean_abs_position_rel_com_m'] * 1e3:.2f} | "
+            f"{v['mean_abs_velocity_m_s']:.4f} | {v['mean_abs_rest_length_m'] * 1e3:.2f} | "
+            f"{v['ground_z_velocity_std']:.4f} | {v['upper_z_velocity_std']:.4f} | {v['update_ms_median']:.2f} | "
+            f"{v['update_ms_p95']:.2f} |"
+        )
+    return lines
+
+
+def _headings() -> tuple[float, ...]:
+    from training.evaluate import DEFAULT_HEADINGS_DEG
+
+    return DEFAULT_HEADINGS_DEG
+
+
+def rolling(preset: str, seconds: float, headings: tuple[float, ...], out: Path | None,
+            estimator_kwargs: dict[str, Any], ukf_kwargs: dict[str, Any]) -> dict[str, Any]:  # fmt: skip
+    """Benchmark (b): both filters on the same noisy observations while the iLQR expert rolls on the
+    true state, one episode per heading (seed = index), filters reset from the first observation."""
+    import experts
+
+    env = SensorNoise(gym.make("Tensegrity/SixBar-v0", preset=preset, obs_mode="sensors", sensor_velocities=True,
+                               task="heading", heading=None, max_episode_steps=10**9))  # fmt: skip
+    base = env.unwrapped
+    names = ("ekf", "ukf")
+    estimators = {n: make_estimator(n, env, **estimator_kwargs, **(ukf_kwargs if n == "ukf" else {})) for n in names}
+    expert = experts.make("ilqr", env)
+    steps = max(1, int(round(seconds / base.dt)))
+
+    def policy(env: gym.Env, obs: Any, estimates: dict[str, np.ndarray]) -> np.ndarray:
+        return expert.predict(obs)[0]
+
+    runs = []
+    for i, heading in enumerate(tqdm(headings, desc="rolling", unit="episode")):
+        expert.reset()
+        runs.append(run_estimation(env, estimators, steps, i, policy, perturb=None,
+                                   options={"heading": float(np.radians(heading))}))  # fmt: skip
+    model = estimators["ukf"].model
+    truth = np.concatenate([r["truth"] for r in runs])
+    n = base.topology.n_nodes
+    parts = {k: error_parts(np.concatenate([r["errors"][k] for r in runs]), truth, n, model.n_points) for k in names}
+    times = {k: np.concatenate([r["times"][k] for r in runs]) for k in names}
+    summaries = {k: summarize(parts[k], times[k]) for k in names}
+    # CoM height error: what the iLQR cost's height term and the rules see (equal node masses)
+    m = 3 * model.n_points
+    for k in names:
+        err = np.concatenate([r["errors"][k][:, 2:m:3][:, :n].mean(axis=1) for r in runs])
+        summaries[k]["com_height_error_quantiles_m"] = np.quantile(err, QUANTILES).tolist()
+    result = {"summaries": summaries, "preset": preset, "dt": base.dt, "seconds": seconds, "headings_deg": list(headings),
+              "estimator_kwargs": estimator_kwargs, "ukf_kwargs": ukf_kwargs}  # fmt: skip
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "rolling.json").write_text(json.dumps(result, indent=1))
+        (out / "rolling.md").write_text(rolling_report(result) + "\n")
+    env.close()
+    return result
+
+
+def rolling_report(result: dict[str, Any]) -> str:
+    s = result["summaries"]
+    lines = [f"(b) rolling: iLQR on the true state, preset {result['preset']}, dt {result['dt'] * 1e3:g} ms, "
+             f"{len(result['headings_deg'])} headings x {result['seconds']:g} s", "", format_table(s), ""]  # fmt: skip
+    lines += error_table(s)
+    lines += ["", "| filter | CoM height error quantiles .025 / .25 / .5 / .75 / .975 (mm) |", "|---|---|"]
+    for k, v in s.items():
+        lines.append(f"| {k.upper()} | " + " / ".join(f"{1e3 * q:+.1f}" for q in v["com_height_error_quantiles_m"]) + " |")
+    ratio = s["ukf"]["mean_abs_position_m"] / s["ekf"]["mean_abs_position_m"]
+    lines.append(f"\nUKF / EKF mean absolute node-position error while rolling: {ratio:.3f}")
+    return "\n".join(lines)
+
+
+CLOSED_LOOP_ROWS = ("ilqr", "ilqr_ekf", "ilqr_ukf", "pipeline")
+SENSOR_ENV = {"obs_mode": "sensors", "sensor_velocities": True}
+
+
+def closed_loop(preset: str, seconds: float, headings: tuple[float, ...], pipeline: Path, rows: tuple[str, ...],
+                out: Path | None, seed: int = 0, expert_kwargs: dict[str, Any] | None = None,
+                observer_kwargs: dict[str, Any] | None = None, name: str = "closed_loop") -> dict[str, Any]:  # fmt: skip
+    """Benchmark (c): ``training.evaluate`` on the held-out headings for each row of ``rows``;
+    ``expert_kwargs`` for every iLQR row, ``observer_kwargs`` for the filters of the EKF/UKF rows."""
+    from training import load_policy
+    from training.evaluate import evaluate
+
+    env_kwargs = {} if preset == "table_4_3" else {"preset": preset}
+    results = {}
+    for row in rows:
+        if row == "ilqr":
+            kw = dict(policy="expert:ilqr", env_kwargs=env_kwargs,
+                      expert_kwargs={"model": "point_mass", **(expert_kwargs or {})})  # fmt: skip
+        elif row in ("ilqr_ekf", "ilqr_ukf"):
+            kw = dict(policy="expert:ilqr", env_kwargs={**env_kwargs, **SENSOR_ENV}, sensor_noise=True,
+                      expert_kwargs={"model": "point_mass", **(expert_kwargs or {}), "observer": row.split("_")[1],
+                                     "observer_kwargs": dict(observer_kwargs or {})})  # fmt: skip
+        elif row == "pipeline":
+            p = load_policy(pipeline)
+            kw = dict(policy=p, env_kwargs={**p.env_kwargs, **env_kwargs}, sensor_noise=True)
+        else:
+            raise ValueError(f"row must be one of {CLOSED_LOOP_ROWS}, got {row!r}")
+        r = evaluate(env_id="Tensegrity/SixBar-v0", headings_deg=headings, seconds=seconds, square=False, seed=seed,
+                     name=row, progress=True, **kw)  # fmt: skip
+        results[row] = {"summary": r["summary"], "runs": r["runs"]}
+    result = {"rows": results, "preset": preset, "seconds": seconds, "headings_deg": list(headings), "seed": seed,
+              "pipeline": str(pipeline), "expert_kwargs": dict(expert_kwargs or {}),
+              "observer_kwargs": dict(observer_kwargs or {})}  # fmt: skip
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        from training.evaluate import _jsonable
+
+        (out / f"{name}.json").write_text(json.dumps(_jsonable(result), indent=1))
+        (out / f"{name}.md").write_text(closed_loop_report(result) + "\n")
+    return result
+
+
+def closed_loop_report(result: dict[str, Any]) -> str:
+    rows = result["rows"]
+    true_speed = rows["ilqr"]["summary"]["mean_speed_along_command_cm_s"] if "ilqr" in rows else float("nan")
+    lines = [f"(c) closed loop, preset {result['preset']}, {len(result['headings_deg'])} held-out headings x "
+             f"{result['seconds']:g} s, seeds {result['seed']}+i, Table 5.2 noise on what each filter sees, "
+             f"iLQR kwargs {json.dumps(result.get('expert_kwargs', {}))}", "",
+             "| controller | speed along command (cm/s) | of true-state iLQR | slowest episode (cm/s) | "
+             "mean abs heading error (deg) | rules kept | lowest CoM / rest | peak penetration (mm) |",
+             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for name, r in rows.items():
+        s, runs = r["summary"], r["runs"]
+        kept = sum(bool(x["passed"]) for x in runs)
+        speed = s["mean_speed_along_command_cm_s"]
+        lines.append(f"| {name} | {speed:.1f} | {100 * speed / true_speed:.0f} % | "
+                     f"{min(x['speed_along_command_cm_s'] for x in runs):.1f} | {s['mean_abs_heading_error_deg']:.1f} | "
+                     f"{kept}/{len(runs)} | {min(x['min_com_height_ratio'] for x in runs):.3f} | "
+                     f"{max(x['peak_penetration_mm'] for x in runs):.2f} |")  # fmt: skip
+    lines += ["", "Per episode (speed cm/s, rules):", "", "| heading (deg) | " + " | ".join(rows) + " |",
+              "|---|" + "---|" * len(rows)]  # fmt: skip
+    for i, h in enumerate(result["headings_deg"]):
+        cells = []
+        for r in rows.values():
+            x = r["runs"][i]
+            cells.append(f"{x['speed_along_command_cm_s']:.1f} {'pass' if x['passed'] else 'FAIL'} "
+                         f"({x['min_com_height_ratio']:.2f})")  # fmt: skip
+        lines.append(f"| {h:g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+PARTS = ("at-rest", "rolling", "closed-loop")
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], epilog=__doc__.split("\n\n", 1)[1],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    ap.add_argument("--seeds", type=int, default=5, help="episodes (start face and yaw, noise, perturbation)")
-    ap.add_argument("--steps", type=int, default=500, help="filter updates of 5 ms per episode (thesis: 500)")
+    ap.add_argument("--parts", nargs="+", choices=PARTS, default=list(PARTS),
+                    help="which benchmarks: at-rest (a, d), rolling (b), closed-loop (c); default all")
+    ap.add_argument("--seeds", type=int, default=5, help="(a) episodes (start face and yaw, noise, perturbation)")
+    ap.add_argument("--steps", type=int, default=500, help="(a) filter updates of 5 ms per episode (thesis: 500)")
+    ap.add_argument("--preset", default="table_4_3", help="(b, c) parameter preset (default table_4_3)")
+    ap.add_argument("--seconds", type=float, default=10.0, help="(b, c) seconds per heading episode")
+    ap.add_argument("--headings", type=float, nargs="+", default=None, metavar="DEG",
+                    help="(b, c) headings in degrees (default the 8 held-out headings 22.5 + 45 k)")
+    ap.add_argument("--rows", nargs="+", choices=CLOSED_LOOP_ROWS, default=list(CLOSED_LOOP_ROWS),
+                    help="(c) controllers: iLQR on the true state / EKF / UKF, the shipped pipeline")
+    ap.add_argument("--expert-kwargs", type=json.loads, default={},
+                    help="(c) JSON kwargs of every iLQR row, e.g. '{\"min_height_ratio\": 0.95}'")
+    ap.add_argument("--out-name", default="closed_loop", help="(c) file stem of the JSON and markdown results")
+    ap.add_argument("--pipeline", type=Path, default=Path(__file__).parents[1] / "pretrained" / "SixBar-v0" / "sensors",
+                    help="(c) the sensors-only pipeline folder (training.load_policy)")
     ap.add_argument("--ukf-scheme", choices=("thesis", "merwe"), default="thesis", help="UKF sigma points")
     ap.add_argument("--alpha", type=float, default=0.5, help="merwe sigma-point spread")
     ap.add_argument("--no-resample", action="store_true", help="UKF reuses the propagated sigma points (thesis 5.45)")
     ap.add_argument("--accel-std", type=float, default=None, help="process noise: model acceleration error (m/s^2)")
     ap.add_argument("--perturb", type=float, nargs=3, metavar=("POS", "VEL", "REST"),
                     default=[PERTURB["position"], PERTURB["velocity"], PERTURB["rest_length"]],
-                    help="initial-estimate error stds (m, m/s, m), also the initial covariance")
+                    help="(a) initial-estimate error stds (m, m/s, m), also the initial covariance")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "estimation")
     ap.add_argument("--no-plots", action="store_true")
     args = ap.parse_args(argv)
@@ -255,11 +419,20 @@ def main(argv: list[str] | None = None) -> None:
     if args.ukf_scheme == "merwe":
         ukf_kwargs["alpha"] = args.alpha
     est_kwargs = {} if args.accel_std is None else {"accel_std": args.accel_std}
-    perturb = dict(zip(("position", "velocity", "rest_length"), args.perturb))
-    result = at_rest(args.seeds, args.steps, args.out, not args.no_plots, ukf_kwargs, est_kwargs, perturb)
-    print(report(result))
-    if args.out is not None:
-        print(f"\nwrote {args.out}/summary.json, table.md" + ("" if args.no_plots else " and box plots"))
+    headings = tuple(args.headings) if args.headings else _headings()
+    if "at-rest" in args.parts:
+        perturb = dict(zip(("position", "velocity", "rest_length"), args.perturb))
+        result = at_rest(args.seeds, args.steps, args.out, not args.no_plots, ukf_kwargs, est_kwargs, perturb)
+        print(report(result))
+        if args.out is not None:
+            print(f"\nwrote {args.out}/summary.json, table.md" + ("" if args.no_plots else " and box plots"))
+    if "rolling" in args.parts:
+        result = rolling(args.preset, args.seconds, headings, args.out, est_kwargs, ukf_kwargs)
+        print(rolling_report(result))
+    if "closed-loop" in args.parts:
+        result = closed_loop(args.preset, args.seconds, headings, args.pipeline, tuple(args.rows), args.out,
+                             expert_kwargs=args.expert_kwargs, observer_kwargs=est_kwargs, name=args.out_name)
+        print(closed_loop_report(result))
 
 
 if __name__ == "__main__":

@@ -215,7 +215,9 @@ class StateEstimate(gym.Wrapper, RecordConstructorArgs):
     """
 
     def __init__(self, env: gym.Env, estimator: Any = "ukf", **estimator_kwargs: Any) -> None:
-        RecordConstructorArgs.__init__(self, estimator=estimator, **estimator_kwargs)
+        # an estimator object (casadi functions inside) cannot be deep-copied into the spec: its class name
+        recorded = estimator if isinstance(estimator, str) else type(estimator).__name__
+        RecordConstructorArgs.__init__(self, estimator=recorded, **estimator_kwargs)
         gym.Wrapper.__init__(self, env)
         base = _tensegrity(env, "StateEstimate")
         check_sensor_observation(env, "StateEstimate")

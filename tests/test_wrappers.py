@@ -1,4 +1,4 @@
-"""Tests of tensegrity_gym.wrappers: sensor noise, domain randomisation, discrete actions."""
+"""Tests of tensegrity_gym.wrappers: sensor noise, state estimation, domain randomisation, discrete actions."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import tensegrity_gym  # noqa: F401  (registers the envs)
-from tensegrity_gym.wrappers import DiscreteActions, DomainRandomization, SensorNoise
+from tensegrity_gym.wrappers import DiscreteActions, DomainRandomization, SensorNoise, StateEstimate
 
 N_SAMPLES = 3000
 REL_TOL = 0.15  # brief: std within ~15 % of the requested one
@@ -301,3 +301,64 @@ def test_sensor_noise_on_both_observations_noises_each_like_its_own_mode() -> No
     S = both.unwrapped.obs_layout("state")
     np.testing.assert_array_equal(obs["state"][S["node_positions"]], clean["state"][S["node_positions"]])
     assert not np.allclose(obs["state"][S["node_velocities"]], clean["state"][S["node_velocities"]])
+
+
+# --- StateEstimate ---------------------------------------------------------------------------------
+def sensor_env(**kwargs) -> gym.Env:
+    return make(obs_mode="sensors", sensor_velocities=True, **kwargs)
+
+
+def test_state_estimate_has_the_state_space_and_the_true_state_in_info() -> None:
+    env = StateEstimate(SensorNoise(sensor_env()), "ukf")
+    state_env = make(obs_mode="state")
+    assert env.observation_space == state_env.observation_space
+    assert env.state_layout == state_env.unwrapped.obs_layout("state")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        check_env(env, skip_render_check=True)
+    obs, info = env.reset(seed=3)
+    truth, _ = state_env.reset(seed=3)
+    assert env.observation_space.contains(obs) and obs.dtype == np.float64
+    np.testing.assert_array_equal(info["true_state"], truth)  # the same seeded start, from the simulator
+    L = env.state_layout
+    np.testing.assert_array_equal(obs[L["command"]], truth[L["command"]])
+    # the rest pose fitted to noisy rod vectors: node positions about the CoM within a few cm
+    assert np.abs(obs[L["node_positions"]] - truth[L["node_positions"]]).max() < 0.05
+    for _ in range(5):
+        obs, reward, terminated, truncated, step_info = env.step(np.zeros(env.action_space.shape, np.float32))
+        assert env.observation_space.contains(obs) and np.isfinite(obs).all()
+        assert set(step_info) == set(info) and step_info["true_state"].shape == obs.shape
+    assert env.estimator.steps == 5
+
+
+def test_state_estimate_is_deterministic_under_seeded_noise() -> None:
+    def rollout(seed: int) -> np.ndarray:
+        env = StateEstimate(SensorNoise(sensor_env()), "ekf")
+        obs, _ = env.reset(seed=seed)
+        out = [obs]
+        for k in range(4):
+            out.append(env.step(np.full(env.action_space.shape, 0.3 * (-1) ** k, np.float32))[0])
+        return np.array(out)
+
+    a, b = rollout(7), rollout(7)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, rollout(8))
+
+
+def test_state_estimate_takes_an_estimator_object_and_checks_its_input() -> None:
+    from tensegrity_gym.estimation import make_estimator
+
+    base = sensor_env()
+    est = make_estimator("ekf", base, accel_std=3.0)
+    env = StateEstimate(base, est)
+    assert env.estimator is est
+    with pytest.raises(ValueError, match="apply to an estimator given by name"):
+        StateEstimate(sensor_env(), est, accel_std=1.0)
+    with pytest.raises(ValueError, match="lacks"):
+        StateEstimate(sensor_env(), object())
+    with pytest.raises(ValueError, match="needs a sensor observation"):
+        StateEstimate(make(obs_mode="state"))
+    with pytest.raises(ValueError, match="sensor_velocities=True"):
+        StateEstimate(make(obs_mode="sensors"))
+    with pytest.raises(ValueError, match="expects the env's own sensor observation"):
+        StateEstimate(StateEstimate(sensor_env()))

@@ -50,3 +50,80 @@ def test_weights_dict_changes_only_the_named_weights_of_the_variant_default():
     assert six.cost.w == RollingWeights(velocity=0.4)
     loop = ILQRExpert(gym.make("Tensegrity/SixBarUnderactuated-v0"), weights={"velocity": 0.4})
     assert loop.cost.w == RollingWeights(velocity=0.4, shape=2.0)  # the variant's shape weight is kept
+
+
+# --- observer= : planning from a filter's estimate of the sensor observation ----------------------
+def _sensor_env(**kwargs):
+    from tensegrity_gym.wrappers import SensorNoise
+
+    return SensorNoise(gym.make("Tensegrity/SixBar-v0", obs_mode="sensors", sensor_velocities=True, **kwargs))
+
+
+@pytest.mark.parametrize("observer", ["ekf", "ukf"])
+def test_ilqr_with_observer_acts_on_the_estimate_and_restarts_it(observer):
+    env = _sensor_env(heading=0.5)
+    expert = experts.make("ilqr", env, observer=observer, horizon=3)
+    assert expert.estimator is not None and expert.estimator.name == observer
+    obs, _ = env.reset(seed=0)
+    for k in range(4):
+        action, state = expert.predict(obs)
+        assert state is None and action.dtype == np.float32 and env.action_space.contains(action)
+        assert np.isfinite(action).all() and expert.estimator.steps == k  # reset first, then updates
+        obs, *_ = env.step(action)
+    expert.predict(obs, episode_start=np.array([True]))
+    assert expert.estimator.steps == 0
+    expert.predict(obs)
+    expert.reset()
+    expert.predict(obs)
+    assert expert.estimator.steps == 0
+
+
+def test_observer_is_fed_the_applied_action():
+    from tensegrity_gym.estimation import make_estimator
+
+    env = _sensor_env()
+    est = make_estimator("ekf", env)
+    seen = []
+    update = est.update
+    est.update = lambda obs, action: seen.append(np.array(action)) or update(obs, action)
+    expert = ILQRExpert(env, horizon=3, observer=est)
+    obs, _ = env.reset(seed=1)
+    actions = []
+    for _ in range(3):
+        a, _ = expert.predict(obs)
+        actions.append(a)
+        obs, *_ = env.step(a)
+    np.testing.assert_array_equal(np.array(seen), np.array(actions[:2]))
+
+
+def test_observer_errors_say_what_to_do():
+    with pytest.raises(ValueError, match="needs a sensor observation"):
+        ILQRExpert(gym.make("Tensegrity/SixBar-v0"), observer="ukf")
+    with pytest.raises(ValueError, match="sensor_velocities=True"):
+        ILQRExpert(gym.make("Tensegrity/SixBar-v0", obs_mode="sensors"), observer="ukf")
+    with pytest.raises(ValueError, match="model='point_mass'"):
+        ILQRExpert(_sensor_env(), model="mujoco", observer="ekf")
+    with pytest.raises(ValueError, match="observer must be None"):
+        ILQRExpert(_sensor_env(), observer="kalman")
+    with pytest.raises(ValueError, match="lacks"):
+        ILQRExpert(_sensor_env(), observer=object())
+    with pytest.raises(ValueError, match="without an observer"):
+        ILQRExpert(_sensor_env(), observer_kwargs={"accel_std": 1.0})
+    from tensegrity_gym.wrappers import StateEstimate
+
+    with pytest.raises(ValueError, match="own sensor observation"):
+        ILQRExpert(StateEstimate(_sensor_env()), observer="ukf")
+    expert = ILQRExpert(_sensor_env(), horizon=3, observer="ekf")
+    with pytest.raises(ValueError, match="needs the observation"):
+        expert.predict()
+
+
+@pytest.mark.slow  # ~25 s: the LP's casadi solver setup
+def test_mpc_with_observer_gives_finite_actions():
+    env = _sensor_env(heading=0.5)
+    expert = experts.make("mpc", env, observer="ukf", horizon=3)
+    obs, _ = env.reset(seed=0)
+    for k in range(3):
+        action, _ = expert.predict(obs)
+        assert np.isfinite(action).all() and env.action_space.contains(action) and expert.source.estimator.steps == k
+        obs, *_ = env.step(action)

@@ -1,0 +1,85 @@
+"""training.load_policy's env stacks: make_env / wrap_env for every shipped policy, sensors pipelines."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+
+from tensegrity_gym.wrappers import SensorNoise, StateEstimate  # noqa: E402
+from training import load_policy  # noqa: E402
+from training.policies import EstimatedStatePolicy  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2] / "pretrained" / "SixBar-v0"
+
+
+def _stack(env) -> list[type]:
+    out = []
+    while hasattr(env, "env"):
+        out.append(type(env))
+        env = env.env
+    return out
+
+
+def test_sensors_pipeline_builds_noise_and_estimator_and_acts():
+    p = load_policy(ROOT / "sensors")
+    assert isinstance(p, EstimatedStatePolicy) and p.estimator == "ukf"
+    env = p.make_env(max_episode_steps=5)
+    layers = _stack(env)
+    assert layers[:2] == [StateEstimate, SensorNoise]
+    assert env.unwrapped.obs_mode == "sensors" and env.spec.max_episode_steps == 5
+    obs, info = env.reset(seed=0)
+    assert obs.shape == info["true_state"].shape == (env.unwrapped.obs_layout("state")["command"].stop,)
+    p.reset()
+    action, _ = p.predict(obs)
+    assert action.shape == env.action_space.shape and np.isfinite(action).all()
+    env.step(action)
+    quiet = p.make_env(sensor_noise=False)
+    assert SensorNoise not in _stack(quiet) and StateEstimate in _stack(quiet)
+
+
+@pytest.mark.parametrize("name, mode", [("bc", "sensors"), ("dagger_state", "state"), ("ppo", "state")])
+def test_every_shipped_policy_makes_the_env_it_expects(name, mode):
+    p = load_policy(ROOT / name)
+    env = p.make_env()
+    assert SensorNoise in _stack(env) and StateEstimate not in _stack(env)
+    assert env.unwrapped.obs_mode == mode
+    plain = p.make_env(sensor_noise=False, max_episode_steps=3)
+    assert SensorNoise not in _stack(plain) and plain.spec.max_episode_steps == 3
+    obs, _ = plain.reset(seed=0)
+    assert p.predict(obs)[0].shape == plain.action_space.shape
+    loud = p.make_env(sensor_noise={"node_velocity": 0.5})
+    assert loud.node_velocity_std == 0.5
+
+
+def test_pipeline_folder_errors(tmp_path):
+    cfg = {"kind": "state_estimate", "env_id": "Tensegrity/SixBar-v0",
+           "env_kwargs": {"obs_mode": "sensors", "sensor_velocities": True},
+           "base": str(ROOT / "dagger_state"), "estimator": "ukf"}  # fmt: skip
+    (tmp_path / "pipeline.json").write_text(json.dumps(cfg))
+    assert isinstance(load_policy(tmp_path), EstimatedStatePolicy)  # an absolute base path
+    for change, match in [({"estimator": "pf"}, "estimator must be"), ({"kind": "x"}, "unknown kind"),
+                          ({"base": str(ROOT / "bc")}, "must observe obs_mode='state'")]:  # fmt: skip
+        (tmp_path / "pipeline.json").write_text(json.dumps({**cfg, **change}))
+        with pytest.raises(ValueError, match=match):
+            load_policy(tmp_path)
+    (tmp_path / "pipeline.json").write_text(json.dumps({k: v for k, v in cfg.items() if k != "base"}))
+    with pytest.raises(ValueError, match="lacks base"):
+        load_policy(tmp_path)
+
+
+@pytest.mark.slow
+def test_sensors_pipeline_rolls_within_the_rules_on_noisy_sensors():
+    from tensegrity_gym.episode import run_episode
+
+    p = load_policy(ROOT / "sensors")
+    env = p.make_env(task="heading", heading=None, max_episode_steps=10**9)
+    rec = run_episode(env, p, seed=0, options={"heading": math.radians(22.5)}, max_steps=400)
+    s = rec.summary(env)
+    assert not rec.terminated and s["speed_along_command_m_s"] > 0.2
+    assert s["min_com_height_ratio"] >= 0.75 and s["peak_penetration_m"] <= 0.005
