@@ -4,14 +4,15 @@
     action, _ = expert.predict(obs)
 
 Experts: ``"ilqr"`` (receding-horizon iLQR, thesis sec. 4.7), ``"mpc"`` (linearised MPC as an
-LP, sec. 4.6), ``"gait"`` (the open-loop face-to-face gait, no model).
+LP, sec. 4.6), ``"minimax"`` (receding-horizon minimax iDG against an actuator disturbance,
+sec. 6.4), ``"gait"`` (the open-loop face-to-face gait, no model).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-EXPERTS = ("ilqr", "mpc", "gait")
+EXPERTS = ("ilqr", "mpc", "minimax", "gait")
 
 
 def make(name: str, env: Any, **kwargs: Any) -> Any:
@@ -33,6 +34,10 @@ def _make(name: str, env: Any, **kwargs: Any) -> Any:
         from .mpc import MPCExpert
 
         return MPCExpert(env, **kwargs)
+    if name == "minimax":
+        from .minimax import MinimaxExpert
+
+        return MinimaxExpert(env, **kwargs)
     if name == "gait":
         from tensegrity_gym.gaits import RollingGait
 

@@ -188,15 +188,14 @@ def shift(result: Result) -> np.ndarray:
     return np.concatenate([result.U[1:], result.U[-1:]], axis=0)
 
 
-def shift_jacobians(result: Result) -> tuple[np.ndarray, np.ndarray]:
+def shift_jacobians(result: Result) -> tuple[np.ndarray, ...]:
     """The result's Jacobians (A (T, ndx, ndx), B (T, ndx, nu)) shifted by one knot, last repeated,
-    for ``ILQR.solve(..., jacobians=...)``."""
+    for ``ILQR.solve(..., jacobians=...)``; a minimax result (:mod:`experts.minimax`) adds its
+    ``Bw`` (T, ndx, nw)."""
     if result.A is None or result.B is None:
         raise ValueError("the result carries no Jacobians (no backward pass was run)")
-    return (
-        np.concatenate([result.A[1:], result.A[-1:]], axis=0),
-        np.concatenate([result.B[1:], result.B[-1:]], axis=0),
-    )
+    jacobians = (result.A, result.B) + tuple(j for j in (getattr(result, "Bw", None),) if j is not None)
+    return tuple(np.concatenate([j[1:], j[-1:]], axis=0) for j in jacobians)
 
 
 def _free_set(x: np.ndarray, grad: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -290,17 +289,35 @@ def box_qp(
 
 @dataclass
 class _Trajectory:
-    """A rollout with everything the next backward pass needs (shapes for T knots)."""
+    """A rollout with everything the next backward pass needs (shapes for T knots).
+
+    ``Z`` holds the knot inputs: the nu controls, then (the minimax game of :mod:`experts.minimax`)
+    the nw disturbances; plain iLQR has nw = 0, so ``Z`` is ``U``. ``lo``/``hi`` and ``B`` cover
+    the same joint input."""
 
     X: np.ndarray  # (T+1, nx)
-    U: np.ndarray  # (T, nu)
-    lo: np.ndarray  # (T, nu) input bounds at X[t]
-    hi: np.ndarray  # (T, nu)
+    Z: np.ndarray  # (T, nu + nw)
+    lo: np.ndarray  # (T, nu + nw) input bounds at X[t]
+    hi: np.ndarray  # (T, nu + nw)
     stages: list[StageCost]
     terminal: tuple[float, np.ndarray, np.ndarray]
     cost: float  # total, input-change penalty included
     A: np.ndarray | None = None  # (T, ndx, ndx) Jacobians along it, once linearised
-    B: np.ndarray | None = None  # (T, ndx, nu)
+    B: np.ndarray | None = None  # (T, ndx, nu + nw)
+
+
+@dataclass
+class _Solution:
+    """What the shared iteration loop :meth:`ILQR._iterate` leaves for ``solve`` to report."""
+
+    traj: _Trajectory  # the last accepted trajectory
+    nominal: _Trajectory  # the one the last backward pass linearised
+    K: np.ndarray  # (T, nu + nw, nz) feedback of the last backward pass
+    k: np.ndarray  # (T, nu + nw)
+    history: list[float]
+    iterations: int
+    converged: bool
+    reg: float
 
 
 class ILQR:
@@ -321,7 +338,14 @@ class ILQR:
         constraints: ``"boxqp"`` (projected-Newton box QP per knot) or ``"clamp"`` (thesis 4.7.4 rule).
         input_change_weight: ``W`` of the sec. 4.7.3 penalty ``1/2 du' W du`` on ``u_t - u_{t-1}``
             (scalar, (nu,) or (nu, nu)); ``None`` for none.
+
+    A subclass may add a second player (:class:`experts.minimax.MinimaxIDG`): ``nw`` disturbance
+    inputs appended to the controls in every knot's input ``z = [u; w]``, through the hooks
+    ``_box``, ``_stage``, ``_step_model``, ``_linearise_knot``, ``_knot_policy``, ``_accept`` and
+    ``_gain``; plain iLQR has ``nw = 0`` and ``z = u``.
     """
+
+    nw = 0  # disturbance inputs (a second player); none in iLQR
 
     def __init__(
         self,
@@ -373,12 +397,54 @@ class ILQR:
                 the last ``fresh_knots`` knots are still linearised afresh. The line search runs on the
                 true dynamics, so stale Jacobians cost accuracy, never feasibility.
         """
-        T, nu = self.horizon, self.nu
-        U0 = np.zeros((T, nu)) if U_init is None else np.asarray(U_init, dtype=float)
-        if U0.shape != (T, nu):
-            raise ValueError(f"U_init must have shape ({T}, {nu}); got {U0.shape}")
+        n = self.ndx
+        sol = self._iterate(x0, self._plan("U_init", U_init, self.nu), u_prev, jacobians, fresh_knots)
+        traj, nominal = sol.traj, sol.nominal
+        return Result(
+            X=traj.X,
+            U=traj.Z,
+            K=sol.K[:, :, :n].copy(),
+            k=sol.k,
+            cost=traj.cost,
+            iterations=sol.iterations,
+            converged=sol.converged,
+            K_prev=None if self.W is None else sol.K[:, :, n:].copy(),
+            A=nominal.A,
+            B=nominal.B,
+            X_nominal=nominal.X,
+            U_nominal=nominal.Z,
+            cost_history=sol.history,
+            reg=sol.reg,
+        )
+
+    def rollout(self, x0: np.ndarray, U: np.ndarray, u_prev: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+        """Open-loop states (T+1, nx) and total cost of inputs ``U`` (T, nu) (clipped to the bounds)."""
+        traj = self._rollout(np.asarray(x0, dtype=float), np.asarray(U, dtype=float), u_prev)
+        if traj is None:
+            raise FloatingPointError("the rollout diverged")
+        return traj.X, traj.cost
+
+    # ----------------------------------------------------------------- private
+    def _plan(self, name: str, plan: np.ndarray | None, m: int) -> np.ndarray:
+        """A (T, m) initial plan, zeros by default; ValueError naming ``name`` on a wrong shape."""
+        T = self.horizon
+        P = np.zeros((T, m)) if plan is None else np.asarray(plan, dtype=float)
+        if P.shape != (T, m):
+            raise ValueError(f"{name} must have shape ({T}, {m}); got {P.shape}")
+        return P
+
+    def _iterate(
+        self,
+        x0: np.ndarray,
+        Z0: np.ndarray,
+        u_prev: np.ndarray | None,
+        jacobians: tuple[np.ndarray, ...] | None,
+        fresh_knots: int,
+    ) -> _Solution:
+        """The outer loop of Algorithm 1 (backward pass, regularisation, line search) from the joint
+        inputs ``Z0`` (T, nu + nw)."""
         u_prev = None if (self.W is None or u_prev is None) else np.asarray(u_prev, dtype=float)
-        traj = self._rollout(np.asarray(x0, dtype=float), U0, u_prev)
+        traj = self._rollout(np.asarray(x0, dtype=float), Z0, u_prev)
         if traj is None:
             raise FloatingPointError("the initial rollout diverged (non-finite state or cost)")
 
@@ -400,7 +466,7 @@ class ILQR:
             if back is None:
                 break
             K, k, dV1, dV2 = back
-            if -(dV1 + dV2) < self.tol * max(1.0, abs(traj.cost)):
+            if self._gain(dV1 + dV2) < self.tol * max(1.0, abs(traj.cost)):
                 converged = True
                 break
             new = self._line_search(traj, K, k, dV1, dV2, u_prev)
@@ -409,41 +475,22 @@ class ILQR:
                 if mu > self.reg_max:
                     break
                 continue
-            reduction = traj.cost - new.cost
+            change = new.cost - traj.cost
             traj = new
             history.append(traj.cost)
             mu = mu / self.reg_factor if mu / self.reg_factor >= self.reg_min else 0.0
-            if reduction < self.tol * max(1.0, abs(traj.cost)):
+            if self._gain(change) < self.tol * max(1.0, abs(traj.cost)):
                 converged = True
                 break
 
-        T, n, nz = self.horizon, self.ndx, self._n_aug
-        K, k = (back[0], back[1]) if back is not None else (np.zeros((T, nu, nz)), np.zeros((T, nu)))
-        return Result(
-            X=traj.X,
-            U=traj.U,
-            K=K[:, :, :n].copy(),
-            k=k,
-            cost=traj.cost,
-            iterations=iterations,
-            converged=converged,
-            K_prev=None if self.W is None else K[:, :, n:].copy(),
-            A=nominal.A,
-            B=nominal.B,
-            X_nominal=nominal.X,
-            U_nominal=nominal.U,
-            cost_history=history,
-            reg=mu,
-        )
+        T, mz, nz = self.horizon, self.nu + self.nw, self._n_aug
+        K, k = (back[0], back[1]) if back is not None else (np.zeros((T, mz, nz)), np.zeros((T, mz)))
+        return _Solution(traj, nominal, K, k, history, iterations, converged, mu)
 
-    def rollout(self, x0: np.ndarray, U: np.ndarray, u_prev: np.ndarray | None = None) -> tuple[np.ndarray, float]:
-        """Open-loop states (T+1, nx) and total cost of inputs ``U`` (T, nu) (clipped to the bounds)."""
-        traj = self._rollout(np.asarray(x0, dtype=float), np.asarray(U, dtype=float), u_prev)
-        if traj is None:
-            raise FloatingPointError("the rollout diverged")
-        return traj.X, traj.cost
+    def _gain(self, change: float) -> float:
+        """How much a (predicted or achieved) cost change improves the plan: the reduction ``-change``."""
+        return -change
 
-    # ----------------------------------------------------------------- private
     def _raise(self, mu: float) -> float:
         return max(mu * self.reg_factor, self.reg_min)
 
@@ -452,102 +499,122 @@ class ILQR:
         """Dimension of the (possibly augmented) tangent state the backward pass works in."""
         return self.ndx + (0 if self.W is None else self.nu)
 
+    # Knot hooks: the minimax game (experts.minimax) adds its disturbance player in each.
+    def _box(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds (nu + nw,) of a knot's input at state ``x``."""
+        return input_box(self.model, x, self.u_min, self.u_max)
+
+    def _stage(self, x: np.ndarray, z: np.ndarray, t: int) -> StageCost:
+        """Stage cost of knot ``t`` and its derivatives in the knot's joint input ``z``."""
+        return self.cost.stage(x, z, t)
+
+    def _step_model(self, x: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Next state from ``x`` under the joint input ``z``."""
+        return self.model.step(x, z)
+
+    def _linearise_knot(self, x: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``A`` (ndx, ndx) and ``d step / dz`` (ndx, nu + nw) at one knot."""
+        return self.model.jacobians(x, z)
+
     def _rollout(
         self,
         x0: np.ndarray,
-        U_bar: np.ndarray,
+        Z_bar: np.ndarray,
         u_prev: np.ndarray | None,
         policy: tuple[_Trajectory, np.ndarray, np.ndarray, float] | None = None,
     ) -> _Trajectory | None:
         """Simulate from ``x0``; with ``policy = (nominal, K, k, alpha)`` apply the forward-pass law
-        ``u = u_bar + alpha k + K [diff(x, x_bar); u_{t-1} - u_bar_{t-1}]``, clipped. None if it diverges."""
+        ``z = z_bar + alpha k + K [diff(x, x_bar); u_{t-1} - u_bar_{t-1}]``, clipped. None if it diverges."""
         T, nu, n = self.horizon, self.nu, self.ndx
-        model, cost = self.model, self.cost
+        mz = Z_bar.shape[1]
+        model = self.model
         X = np.empty((T + 1, self.nx))
-        U = np.empty((T, nu))
-        lo, hi = np.empty((T, nu)), np.empty((T, nu))
+        Z = np.empty((T, mz))
+        lo, hi = np.empty((T, mz)), np.empty((T, mz))
         stages: list[StageCost] = []
         X[0] = x0
         J = 0.0
         for t in range(T):
             x = X[t]
-            lo[t], hi[t] = input_box(model, x, self.u_min, self.u_max)
-            u = U_bar[t]
+            lo[t], hi[t] = self._box(x)
+            z = Z_bar[t]
             if policy is not None:
                 nom, K, k, alpha = policy
-                u = u + alpha * k[t] + K[t, :, :n] @ model.diff(x, nom.X[t])
+                z = z + alpha * k[t] + K[t, :, :n] @ model.diff(x, nom.X[t])
                 if self.W is not None and t > 0:
-                    u = u + K[t, :, n:] @ (U[t - 1] - nom.U[t - 1])
-            U[t] = np.clip(u, lo[t], hi[t])
-            s = cost.stage(x, U[t], t)
+                    z = z + K[t, :, n:] @ (Z[t - 1, :nu] - nom.Z[t - 1, :nu])
+            Z[t] = np.clip(z, lo[t], hi[t])
+            s = self._stage(x, Z[t], t)
             J += s.l
             if self.W is not None:
-                du = self._input_change(U, t, u_prev)
+                du = self._input_change(Z, t, u_prev)
                 J += 0.5 * du @ self.W @ du
             stages.append(s)
-            X[t + 1] = model.step(x, U[t])
+            X[t + 1] = self._step_model(x, Z[t])
             if not (np.isfinite(J) and np.all(np.isfinite(X[t + 1]))):
                 return None
-        term = cost.terminal(X[T])
+        term = self.cost.terminal(X[T])
         J += term[0]
         if not np.isfinite(J):
             return None
-        return _Trajectory(X, U, lo, hi, stages, term, float(J))
+        return _Trajectory(X, Z, lo, hi, stages, term, float(J))
 
-    def _input_change(self, U: np.ndarray, t: int, u_prev: np.ndarray | None) -> np.ndarray:
-        """``u_t - u_{t-1}`` (zero at t = 0 without ``u_prev``)."""
+    def _input_change(self, Z: np.ndarray, t: int, u_prev: np.ndarray | None) -> np.ndarray:
+        """``u_t - u_{t-1}`` of the controls in ``Z`` (zero at t = 0 without ``u_prev``)."""
+        nu = self.nu
         if t > 0:
-            return U[t] - U[t - 1]
-        return np.zeros(self.nu) if u_prev is None else U[0] - u_prev
+            return Z[t, :nu] - Z[t - 1, :nu]
+        return np.zeros(nu) if u_prev is None else Z[0, :nu] - u_prev
 
-    def _linearise(
-        self, traj: _Trajectory, reuse: tuple[np.ndarray, np.ndarray] | None, fresh_knots: int
-    ) -> None:
-        """Set ``traj.A`` (T, ndx, ndx) and ``traj.B`` (T, ndx, nu), reusing given Jacobians except for
-        the last ``fresh_knots`` knots."""
-        T = self.horizon
+    def _linearise(self, traj: _Trajectory, reuse: tuple[np.ndarray, ...] | None, fresh_knots: int) -> None:
+        """Set ``traj.A`` (T, ndx, ndx) and ``traj.B`` (T, ndx, nu + nw), reusing given Jacobians
+        (``(A, B)``, or ``(A, B, Bw)`` with a disturbance) except for the last ``fresh_knots`` knots."""
+        T, mz = self.horizon, self.nu + self.nw
         if reuse is not None:
-            A, B = (np.array(a, dtype=float) for a in reuse)
-            if A.shape != (T, self.ndx, self.ndx) or B.shape != (T, self.ndx, self.nu):
-                raise ValueError("reused jacobians must have shapes (T, ndx, ndx) and (T, ndx, nu)")
+            A = np.array(reuse[0], dtype=float)
+            B = np.concatenate([np.asarray(b, dtype=float) for b in reuse[1:]], axis=-1)
+            if A.shape != (T, self.ndx, self.ndx) or B.shape != (T, self.ndx, mz):
+                shapes = "(T, ndx, ndx) and (T, ndx, nu)" + (" and (T, ndx, nw)" if self.nw else "")
+                raise ValueError(f"reused jacobians must have shapes {shapes}")
             start = max(T - int(fresh_knots), 0)
         else:
-            A, B = np.empty((T, self.ndx, self.ndx)), np.empty((T, self.ndx, self.nu))
+            A, B = np.empty((T, self.ndx, self.ndx)), np.empty((T, self.ndx, mz))
             start = 0
         for t in range(start, T):
-            A[t], B[t] = self.model.jacobians(traj.X[t], traj.U[t])
+            A[t], B[t] = self._linearise_knot(traj.X[t], traj.Z[t])
         traj.A, traj.B = A, B
 
     def _dynamics_stack(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
-        """``F = [f_z f_u]`` (T, nz, nz+nu) in the backward pass's state z: z = x (nz = ndx), or with the
-        input-change penalty z = [x; u_{t-1}] (nz = ndx + nu), whose input part is carried by
+        """``F = [f_z f_u]`` (T, nz, nz + nu + nw) in the backward pass's state z: z = x (nz = ndx), or
+        with the input-change penalty z = [x; u_{t-1}] (nz = ndx + nu), whose input part is carried by
         ``u_{t-1} -> u_t`` (eq. 4.25's augmented Jacobians)."""
         T, n, m, nz = self.horizon, self.ndx, self.nu, self._n_aug
-        F = np.zeros((T, nz, nz + m))
+        F = np.zeros((T, nz, nz + B.shape[2]))
         F[:, :n, :n] = A
         F[:, :n, nz:] = B
         if self.W is not None:
-            F[:, n:, nz:] = np.eye(m)
+            F[:, n:, nz : nz + m] = np.eye(m)
         return F
 
     def _backward(
         self, traj: _Trajectory, u_prev: np.ndarray | None, mu: float
     ) -> tuple[np.ndarray, np.ndarray, float, float] | None:
-        """Backward pass (eqs. 4.7-4.16 with the box of sec. 4.7.4). Returns K (T, nu, nz), k (T, nu)
-        and the predicted-reduction terms ``sum k'Qu`` and ``sum 1/2 k'Quu k``; None if a ``Quu + mu I``
-        was not positive definite."""
+        """Backward pass (eqs. 4.7-4.16 with the box of sec. 4.7.4). Returns K (T, nu + nw, nz),
+        k (T, nu + nw) and the predicted-change terms ``sum k'Qu`` and ``sum 1/2 k'Quu k`` (``u`` here
+        is the knot's joint input); None if a knot policy found ``Quu + mu I`` not positive definite."""
         T, n, m, nz = self.horizon, self.ndx, self.nu, self._n_aug
         F = self._dynamics_stack(traj.A, traj.B)
+        mz = F.shape[2] - nz
         Vx, Vxx = np.zeros(nz), np.zeros((nz, nz))
         Vx[:n], Vxx[:n, :n] = traj.terminal[1], traj.terminal[2]
         W = self.W
+        iu = slice(nz, nz + m)  # the controls within [z; u (; w)]
         if W is not None:  # 1/2 (u_t - v_t)' W (u_t - v_t), v_t = u_{t-1}: gradient W (u_t - v_t) in u, minus in v
-            Wd = [W @ self._input_change(traj.U, t, u_prev) for t in range(T)]
-        K = np.zeros((T, m, nz))
-        k = np.zeros((T, m))
+            Wd = [W @ self._input_change(traj.Z, t, u_prev) for t in range(T)]
+        K = np.zeros((T, mz, nz))
+        k = np.zeros((T, mz))
         dV1 = dV2 = 0.0
-        eye = np.eye(m)
-        dlo, dhi = traj.lo - traj.U, traj.hi - traj.U
+        dlo, dhi = traj.lo - traj.Z, traj.hi - traj.Z
         for t in range(T - 1, -1, -1):
             Ft, st = F[t], traj.stages[t]
             H = Ft.T @ (Vxx @ Ft)  # [[Qxx, Qxu], [Qux, Quu]] less the cost terms  (4.8c-e, 4.14-4.16)
@@ -560,15 +627,15 @@ class ILQR:
             q[nz:] += st.lu
             if W is not None and (t > 0 or u_prev is not None):
                 H[n:nz, n:nz] += W
-                H[nz:, nz:] += W
-                H[nz:, n:nz] -= W
-                H[n:nz, nz:] -= W
+                H[iu, iu] += W
+                H[iu, n:nz] -= W
+                H[n:nz, iu] -= W
                 q[n:nz] -= Wd[t]
-                q[nz:] += Wd[t]
+                q[iu] += Wd[t]
             Qx, Qu = q[:nz], q[nz:]
             Qxx, Qux, Quu = H[:nz, :nz], H[nz:, :nz], 0.5 * (H[nz:, nz:] + H[nz:, nz:].T)
             warm = k[t + 1] if t + 1 < T else k[t]  # box-QP warm start: the next knot's k (Tassa 2014)
-            step = self._step_policy(Quu + mu * eye, Qu, Qux, dlo[t], dhi[t], warm)
+            step = self._knot_policy(Quu, Qu, Qux, dlo[t], dhi[t], warm, mu, t)
             if step is None:
                 return None
             kt, Kt = step
@@ -580,6 +647,21 @@ class ILQR:
             dV2 += 0.5 * kt @ Quu_k
             K[t], k[t] = Kt, kt
         return K, k, float(dV1), float(dV2)
+
+    def _knot_policy(
+        self,
+        Quu: np.ndarray,
+        Qu: np.ndarray,
+        Qux: np.ndarray,
+        dlo: np.ndarray,
+        dhi: np.ndarray,
+        k_warm: np.ndarray,
+        mu: float,
+        t: int,
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """Feed-forward k and feedback K of knot ``t`` from its unregularised input blocks: iLQR
+        minimises with ``Quu + mu I`` (:meth:`_step_policy`); None if that is not PD."""
+        return self._step_policy(Quu + mu * np.eye(Qu.shape[0]), Qu, Qux, dlo, dhi, k_warm)
 
     def _step_policy(
         self,
@@ -624,11 +706,14 @@ class ILQR:
     ) -> _Trajectory | None:
         """Backtracking line search of Algorithm 1 with the expected-reduction (Armijo-like) test."""
         for alpha in self.alphas:
-            new = self._rollout(nominal.X[0], nominal.U, u_prev, policy=(nominal, K, k, alpha))
+            new = self._rollout(nominal.X[0], nominal.Z, u_prev, policy=(nominal, K, k, alpha))
             if new is None:
                 continue
-            actual = nominal.cost - new.cost
-            expected = -(alpha * dV1 + alpha**2 * dV2)
-            if actual > 0.0 and (expected <= 0.0 or actual >= self.armijo * expected):
+            if self._accept(new.cost - nominal.cost, alpha * dV1 + alpha**2 * dV2):
                 return new
         return None
+
+    def _accept(self, change: float, predicted: float) -> bool:
+        """Algorithm 1's test: the cost fell by at least ``armijo`` times the predicted reduction."""
+        actual, expected = -change, -predicted
+        return actual > 0.0 and (expected <= 0.0 or actual >= self.armijo * expected)

@@ -30,7 +30,7 @@ class MujocoModel:
         self.nq, self.nv, self.na = m.nq, m.nv, m.na
         self.nx = m.nq + m.nv + m.na
         self.ndx = 2 * m.nv + m.na
-        self.nu = self.topology.n_motors
+        self.nu = self.nw = self.topology.n_motors  # nw: a disturbance on every motor (DynamicsModel)
         actuated = self.topology.actuated_cables
         self.actuated = actuated
         # ctrl = ctrl_map @ u: motor inputs (fractions of max speed) -> actuator controls (m/s).
@@ -60,16 +60,37 @@ class MujocoModel:
         return np.concatenate([dq, x[self.nq :] - x_ref[self.nq :]])
 
     # --- dynamics ---------------------------------------------------------------------------
-    def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def step(self, x: np.ndarray, u: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
+        """Next state; ``w`` (nu,) is added to the clipped input, as the env's actuator disturbance
+        (MuJoCo's ctrlrange then limits every cable to max cable speed)."""
         self._load(x)
-        self.data.ctrl[:] = self.ctrl_map @ np.clip(u, -1.0, 1.0)
+        self.data.ctrl[:] = self.ctrl_map @ self._motor(u, w)
         mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
         return self._state()
 
     def jacobians(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Chain of per-physics-step finite-difference Jacobians over one control step."""
+        A, Bc = self._chain(x, self.ctrl_map @ np.clip(u, -1.0, 1.0))
+        return A, Bc @ self.ctrl_map
+
+    def jacobians_uw(
+        self, x: np.ndarray, u: np.ndarray, w: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``A``, ``B`` and ``Bw = d step / dw`` (ndx, nu): ``Bw`` is the derivative in the motor input
+        ``clip(u) + w``, ``B`` the same with the columns of saturated inputs (``|u| > 1``) zeroed."""
+        A, Bc = self._chain(x, self.ctrl_map @ self._motor(u, w))
+        Bw = Bc @ self.ctrl_map
+        return A, Bw * (np.abs(np.asarray(u, dtype=float)) <= 1.0), Bw
+
+    @staticmethod
+    def _motor(u: np.ndarray, w: np.ndarray | None) -> np.ndarray:
+        m = np.clip(np.asarray(u, dtype=float), -1.0, 1.0)
+        return m if w is None else m + np.asarray(w, dtype=float)
+
+    def _chain(self, x: np.ndarray, ctrl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``A`` (ndx, ndx) and ``d step / d ctrl`` (ndx, model.nu) over one control step."""
         self._load(x)
-        self.data.ctrl[:] = self.ctrl_map @ np.clip(u, -1.0, 1.0)
+        self.data.ctrl[:] = ctrl
         n, nc = self.ndx, self.model.nu
         A = np.eye(n)
         Bc = np.zeros((n, nc))
@@ -80,7 +101,7 @@ class MujocoModel:
             A = a @ A
             Bc = a @ Bc + b
             mujoco.mj_step(self.model, self.data)
-        return A, Bc @ self.ctrl_map
+        return A, Bc
 
     def input_bounds(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Motor bounds in [-1, 1] that keep rest lengths sitting on a bound from moving past it."""

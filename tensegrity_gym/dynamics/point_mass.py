@@ -190,7 +190,7 @@ class PointMassModel:
 
         self.n_act = len(self.actuated)
         self.nx = self.ndx = 6 * self.n_points + self.n_act
-        self.nu = topology.n_motors
+        self.nu = self.nw = topology.n_motors  # nw: a disturbance on every motor (DynamicsModel)
         m = 3 * self.n_points
         self._p, self._v, self._r = slice(0, m), slice(m, 2 * m), slice(2 * m, self.nx)
 
@@ -238,10 +238,22 @@ class PointMassModel:
         return np.concatenate(p + v + [u.data.act]).astype(float)
 
     # --- dynamics -------------------------------------------------------------------------
-    def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """Next state (nx,) after ``dt`` from state (nx,) and input (nu,); or (T, nx) from (T, ...)."""
-        x_next, _ = self._advance(x, u, jacobians=False)
+    def step(self, x: np.ndarray, u: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
+        """Next state (nx,) after ``dt`` from state (nx,), input (nu,) and disturbance (nu,) (None:
+        zero; the motors run at ``clip(clip(u) + w, -1, 1)``, see :mod:`.base`); or (T, nx) from (T, ...)."""
+        x_next, _ = self._advance(x, u if w is None else _disturbed(u, w), jacobians=False)
         return x_next
+
+    def jacobians_uw(
+        self, x: np.ndarray, u: np.ndarray, w: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``A`` (ndx, ndx), ``B = d step / du`` and ``Bw = d step / dw`` (ndx, nu) at ``(x, u, w)``
+        (w None: zero); a leading T axis for stacks. Exact: ``Bw`` is the derivative in the motor
+        input ``u_eff = clip(u) + w`` (zero columns where ``|u_eff| > 1``), and ``B`` is ``Bw`` with
+        the columns of the inputs that ``clip(u)`` saturates (``|u| > 1``) zeroed."""
+        u = np.asarray(u, dtype=float)
+        _, a, bw = self.step_and_jacobians(x, _disturbed(u, np.zeros_like(u) if w is None else w))
+        return a, bw * (np.abs(u) <= 1.0)[..., None, :], bw
 
     def step_and_jacobians(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Next state (nx,), ``A`` (ndx, ndx), ``B`` (ndx, nu); with a leading T axis for stacks."""
@@ -537,6 +549,11 @@ class PointMassModel:
             "source": hashlib.sha256(Path(__file__).read_bytes()).hexdigest(),
         }  # fmt: skip
         return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:24]
+
+
+def _disturbed(u: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """The motor input ``clip(u, -1, 1) + w`` of a disturbed step (the model clips it once more)."""
+    return np.clip(np.asarray(u, dtype=float), -1.0, 1.0) + np.asarray(w, dtype=float)
 
 
 def _ones(keep: np.ndarray | None, other: np.ndarray) -> np.ndarray:
