@@ -6,6 +6,7 @@ discrete actions.
 | :class:`SensorNoise` | Gaussian measurement noise on the observation | Table 5.2 |
 | :class:`StateEstimate` | sensor observation -> EKF/UKF estimate in the ``obs_mode="state"`` layout | ch. 5 |
 | :class:`DomainRandomization` | rod masses, cable stiffness, friction rescaled | sec. 6 (IL data: mass +-10 %) |
+| :class:`ActuatorDisturbance` | random or adversarial disturbance on every motor's cable speed | sec. 6.4 (10 %) |
 | :class:`DiscreteActions` | ``MultiDiscrete([3] * n_motors)``, {-1, 0, +1} per motor | sec. 6 (IL action set) |
 
 All of them wrap any env whose ``unwrapped`` is a :class:`~tensegrity_gym.envs.tensegrity.TensegrityEnv`
@@ -31,13 +32,19 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import RecordConstructorArgs
 
-__all__ = ["DiscreteActions", "DomainRandomization", "SensorNoise", "StateEstimate", "check_sensor_observation"]
+__all__ = [
+    "ActuatorDisturbance", "DiscreteActions", "DomainRandomization", "SensorNoise", "StateEstimate",
+    "check_sensor_observation",
+]  # fmt: skip
 TRUE_STATE_INFO_KEY = "true_state"
 
 # Spawn keys that keep the wrappers' streams apart from each other and from the env's.
 _NOISE_KEY = 0x5E5
 _DR_KEY = 0xD0
 DR_INFO_KEY = "domain_randomization"
+_DISTURBANCE_KEY = 0xAD
+DISTURBANCE_INFO_KEY = "actuator_disturbance"
+DISTURBANCE_MODES = ("white", "smooth")
 
 
 def _tensegrity(env: gym.Env, wrapper: str) -> Any:
@@ -390,6 +397,97 @@ class DomainRandomization(gym.Wrapper, RecordConstructorArgs):
 
     def close(self) -> None:
         self.restore_nominal()
+        super().close()
+
+
+class ActuatorDisturbance(gym.Wrapper, RecordConstructorArgs):
+    """A disturbance ``w`` on every motor's rest-length velocity (thesis sec. 6.4: up to 10 % of max cable speed).
+
+    Before every step the wrapper sets ``w`` (n_motors,) with the env's ``set_actuator_disturbance``:
+    the motors run at ``clip(action, -1, 1) + w`` fractions of ``max_cable_speed``, and MuJoCo still
+    limits every cable to ``max_cable_speed``. Every ``w_i`` lies in ``[-magnitude, magnitude]``.
+
+    ``mode``:
+
+    - ``"white"`` (default): ``w_i ~ U(-magnitude, magnitude)``, independent per motor and step.
+    - ``"smooth"``: slowly varying, an Ornstein-Uhlenbeck process per motor with time constant
+      ``time_constant`` (s): ``z <- a z + sqrt(1 - a^2) N(0, 1)``, ``a = exp(-dt / time_constant)``,
+      started from its stationary N(0, 1) at every reset (correlation ``exp(-|t - s| / time_constant)``);
+      ``w = magnitude * clip(z / 2, -1, 1)`` (standard deviation ``magnitude / 2``, clipped at 2 sigma).
+    - a callable ``(env, obs) -> w`` (adversarial, e.g. the minimax adversary's own worst case
+      ``experts.minimax.MinimaxExpert.adversary()``): called before each step with the wrapped env and
+      the observation this wrapper returned last; a scalar or (n_motors,), clipped to the bound.
+
+    ``info["actuator_disturbance"]`` (n_motors,) at every step: the disturbance applied during that
+    step; at reset zeros (none has acted yet). The random modes draw from the wrapper's own seeded
+    stream (module docstring), so a seeded reset reproduces them.
+
+    Args:
+        env: env with a TensegrityEnv underneath.
+        magnitude: the bound, a fraction of ``max_cable_speed`` in [0, 1]; default 0.1 (thesis: 10 %).
+        mode: ``"white"``, ``"smooth"`` or a callable (above).
+        time_constant: the ``"smooth"`` mode's correlation time (s), > 0; default 1.0.
+    """
+
+    def __init__(self, env: gym.Env, magnitude: float = 0.1, mode: Any = "white", time_constant: float = 1.0) -> None:
+        RecordConstructorArgs.__init__(self, magnitude=magnitude, mode=mode, time_constant=time_constant)
+        gym.Wrapper.__init__(self, env)
+        m = float(magnitude) if isinstance(magnitude, int | float | np.number) else math.nan
+        if not (math.isfinite(m) and 0.0 <= m <= 1.0):
+            raise ValueError(f"magnitude must be a fraction of max_cable_speed in [0, 1], got {magnitude!r}")
+        if not (callable(mode) or (isinstance(mode, str) and mode in DISTURBANCE_MODES)):
+            raise ValueError(f"mode must be one of {list(DISTURBANCE_MODES)} or a callable (env, obs) -> w, got {mode!r}")
+        tau = float(time_constant) if isinstance(time_constant, int | float | np.number) else math.nan
+        if not (math.isfinite(tau) and tau > 0.0):
+            raise ValueError(f"time_constant must be a finite time > 0 (s), got {time_constant!r}")
+        self._base = _tensegrity(env, "ActuatorDisturbance")
+        self.magnitude, self.mode, self.time_constant = m, mode, tau
+        self.n_motors = int(self._base.topology.n_motors)
+        self._decay = math.exp(-float(self._base.dt) / tau)
+        self._rng: np.random.Generator | None = None
+        self._z = np.zeros(self.n_motors)  # the smooth mode's OU state
+        self._obs: Any = None
+        self.disturbance = np.zeros(self.n_motors)  # applied in the last step
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        """Reset the env with no disturbance, (re)seed the stream (as the other wrappers), restart the OU state."""
+        self._base.set_actuator_disturbance(None)
+        obs, info = self.env.reset(seed=seed, options=options)
+        if seed is not None or self._rng is None:
+            self._rng = _derive_rng(self.env, seed, _DISTURBANCE_KEY)
+        if self.mode == "smooth":
+            self._z = self._rng.standard_normal(self.n_motors)
+        self._obs = obs
+        self.disturbance = np.zeros(self.n_motors)
+        info[DISTURBANCE_INFO_KEY] = self.disturbance.copy()
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        if self._rng is None:
+            self._rng = _derive_rng(self.env, None, _DISTURBANCE_KEY)
+        self.disturbance = self._draw()
+        self._base.set_actuator_disturbance(self.disturbance)
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._obs = obs
+        info[DISTURBANCE_INFO_KEY] = self.disturbance.copy()
+        return obs, reward, terminated, truncated, info
+
+    def _draw(self) -> np.ndarray:
+        """The disturbance (n_motors,) for the coming step, within the bound."""
+        m, n = self.magnitude, self.n_motors
+        if self.mode == "white":
+            return self._rng.uniform(-m, m, n)
+        if self.mode == "smooth":
+            a = self._decay
+            self._z = a * self._z + math.sqrt(1.0 - a * a) * self._rng.standard_normal(n)
+            return m * np.clip(self._z / 2.0, -1.0, 1.0)
+        w = np.asarray(self.mode(self.env, self._obs), dtype=np.float64)
+        if w.ndim > 1 or (w.ndim == 1 and w.shape != (n,)) or not np.isfinite(w).all():
+            raise ValueError(f"the mode callable must return a finite scalar or ({n},) disturbance, got {w!r}")
+        return np.clip(np.broadcast_to(w, (n,)), -m, m).astype(np.float64)
+
+    def close(self) -> None:
+        self._base.set_actuator_disturbance(None)
         super().close()
 
 

@@ -11,7 +11,14 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import tensegrity_gym  # noqa: F401  (registers the envs)
-from tensegrity_gym.wrappers import DiscreteActions, DomainRandomization, SensorNoise, StateEstimate
+from tensegrity_gym.wrappers import (
+    DISTURBANCE_INFO_KEY,
+    ActuatorDisturbance,
+    DiscreteActions,
+    DomainRandomization,
+    SensorNoise,
+    StateEstimate,
+)
 
 N_SAMPLES = 3000
 REL_TOL = 0.15  # brief: std within ~15 % of the requested one
@@ -362,3 +369,84 @@ def test_state_estimate_takes_an_estimator_object_and_checks_its_input() -> None
         StateEstimate(make(obs_mode="sensors"))
     with pytest.raises(ValueError, match="expects the env's own sensor observation"):
         StateEstimate(StateEstimate(sensor_env()))
+
+
+# --- ActuatorDisturbance ----------------------------------------------------------------------
+def disturbances(w: ActuatorDisturbance, n_steps: int, seed: int = 0) -> np.ndarray:
+    w.reset(seed=seed)
+    zero = np.zeros(w.action_space.shape)
+    return np.stack([w.step(zero)[4][DISTURBANCE_INFO_KEY] for _ in range(n_steps)])
+
+
+def test_actuator_disturbance_white_and_smooth_statistics() -> None:
+    white = disturbances(ActuatorDisturbance(make(), magnitude=0.1), 300)  # (300, 24)
+    assert white.shape == (300, 24) and np.abs(white).max() <= 0.1
+    assert abs(white.std() - 0.1 / math.sqrt(3)) < 0.004 and abs(white.mean()) < 0.003
+    lag1 = np.mean([np.corrcoef(white[:-1, i], white[1:, i])[0, 1] for i in range(24)])
+    assert abs(lag1) < 0.05
+    smooth = disturbances(ActuatorDisturbance(make(), magnitude=0.1, mode="smooth", time_constant=0.5), 300)
+    assert np.abs(smooth).max() <= 0.1 and np.abs(smooth).max() > 0.05
+    lag1 = np.mean([np.corrcoef(smooth[:-1, i], smooth[1:, i])[0, 1] for i in range(24)])
+    assert lag1 > 0.9  # exp(-0.01 / 0.5) = 0.98 before the clip
+    assert np.abs(np.diff(smooth, axis=0)).max() < 0.1 * 0.5  # slowly varying
+
+
+def test_actuator_disturbance_is_applied_and_recorded() -> None:
+    env = make()
+    w = ActuatorDisturbance(env, magnitude=0.1, mode=lambda env, obs: np.r_[0.5, -0.05, np.zeros(22)])
+    _, info = w.reset(seed=0)
+    np.testing.assert_array_equal(info[DISTURBANCE_INFO_KEY], np.zeros(24))
+    base = env.unwrapped
+    act0 = base.data.act.copy()
+    info = w.step(np.zeros(24))[4]
+    expected = np.r_[0.1, -0.05, np.zeros(22)]  # clipped to the bound
+    np.testing.assert_allclose(info[DISTURBANCE_INFO_KEY], expected)
+    np.testing.assert_allclose(base.actuator_disturbance, expected)
+    vmax, dt = base.params.max_cable_speed, base.dt
+    np.testing.assert_allclose((base.data.act - act0)[:2], expected[:2] * vmax * dt, rtol=1e-6)
+    np.testing.assert_allclose((base.data.act - act0)[2:], 0.0, atol=1e-12)
+    seen = []
+    w2 = ActuatorDisturbance(make(), mode=lambda env, obs: seen.append(obs.copy()) or 0.02)
+    obs0, _ = w2.reset(seed=1)
+    obs1 = w2.step(np.zeros(24))[0]
+    np.testing.assert_allclose(w2.step(np.zeros(24))[4][DISTURBANCE_INFO_KEY], 0.02)
+    np.testing.assert_array_equal(seen[0], obs0)  # the callable sees the observation the agent saw
+    np.testing.assert_array_equal(seen[1], obs1)
+    w.close()
+    np.testing.assert_array_equal(base.actuator_disturbance, 0.0)
+
+
+def test_actuator_disturbance_seeded_and_env_untouched() -> None:
+    a = disturbances(ActuatorDisturbance(make(), mode="smooth"), 20, seed=5)
+    b = disturbances(ActuatorDisturbance(make(), mode="smooth"), 20, seed=5)
+    c = disturbances(ActuatorDisturbance(make(), mode="smooth"), 20, seed=6)
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a, c)
+    plain, wrapped = make(), ActuatorDisturbance(make(), magnitude=0.0)
+    np.testing.assert_array_equal(plain.reset(seed=3)[0], wrapped.reset(seed=3)[0])  # env's own draws
+    act = np.full(24, 0.3)
+    np.testing.assert_array_equal(plain.step(act)[0], wrapped.step(act)[0])  # magnitude 0: no effect
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"magnitude": -0.1}, "magnitude must be a fraction"),
+        ({"magnitude": 1.5}, "magnitude must be a fraction"),
+        ({"magnitude": math.nan}, "magnitude must be a fraction"),
+        ({"magnitude": "big"}, "magnitude must be a fraction"),
+        ({"mode": "pink"}, "mode must be one of"),
+        ({"mode": 3}, "mode must be one of"),
+        ({"mode": "smooth", "time_constant": 0.0}, "time_constant must be"),
+    ],
+)
+def test_actuator_disturbance_bad_args(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        ActuatorDisturbance(make(), **kwargs)
+
+
+def test_actuator_disturbance_bad_callable_output() -> None:
+    w = ActuatorDisturbance(make(), mode=lambda env, obs: np.zeros(3))
+    w.reset(seed=0)
+    with pytest.raises(ValueError, match="mode callable must return"):
+        w.step(np.zeros(24))
