@@ -74,7 +74,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .ilqr import ILQR, ArrayLike, Cost, Result, StageCost, box_qp, shift
+from .ilqr import ILQR, ArrayLike, Cost, Result, StageCost, _pd_inverse, box_qp
 from .receding_horizon import ILQRExpert
 
 __all__ = ["MinimaxIDG", "GameResult", "QwwNotNegativeDefinite", "MinimaxExpert", "shift_disturbance"]
@@ -244,49 +244,64 @@ class MinimaxIDG(ILQR):
     ) -> tuple[np.ndarray, np.ndarray] | None:
         """Saddle step of one knot, min over the ``u`` box of max over the ``w`` box (module docstring);
         k (nu + nw,), K (nu + nw, nz); None if ``Su + mu I`` is not PD on the free controls."""
-        m, nw = self.nu, self.nw
+        m, nw, nz = self.nu, self.nw, Qzx.shape[1]
         Quu, Quw, Qww = Qzz[:m, :m], Qzz[:m, m:], Qzz[m:, m:]
         Qu, Qw, Qux, Qwx = Qz[:m], Qz[m:], Qzx[:m], Qzx[m:]
-        lo_w, hi_w = dlo[m:], dhi[m:]
-        movable = np.flatnonzero(hi_w > lo_w)
-        kw = np.clip(np.zeros(nw), lo_w, hi_w)  # a disturbance with a zero-width box sits on it
+        lo_u, hi_u, lo_w, hi_w, warm_u = dlo[:m], dhi[:m], dlo[m:], dhi[m:], k_warm[:m]
+        movable = hi_w > lo_w
         eye = np.eye(m)
-        if movable.size == 0:  # no adversary at this knot: exactly iLQR's step (w fixed)
-            step = self._step_policy(Quu + mu * eye, Qu + Quw @ kw, Qux, dlo[:m], dhi[:m], k_warm[:m])
+        if not movable.any():  # no adversary at this knot: exactly iLQR's step, w held on its box
+            kw = np.clip(np.zeros(nw), lo_w, hi_w)
+            step = self._step_policy(Quu + mu * eye, Qu + Quw @ kw, Qux, lo_u, hi_u, warm_u)
             if step is None:
                 return None
-            return np.concatenate([step[0], kw]), np.concatenate([step[1], np.zeros((nw, Qzx.shape[1]))])
-        Nmm = -Qww[np.ix_(movable, movable)]  # the adversary maximises: -Qww must be PD
-        try:
-            np.linalg.cholesky(Nmm)
-        except np.linalg.LinAlgError:
-            raise QwwNotNegativeDefinite(t, self.gamma, self._gamma_needed(Qww[np.ix_(movable, movable)])) from None
-        free = np.zeros(nw, dtype=bool)
-        free[movable] = True
-        kw[movable] = np.clip(k_warm[m:][movable], lo_w[movable], hi_w[movable])
+            return np.concatenate([step[0], kw]), np.concatenate([step[1], np.zeros((nw, nz))])
+        mov = np.flatnonzero(movable)
+        every = mov.size == nw
+        Nmm = -Qww if every else -Qww[np.ix_(mov, mov)]  # the adversary maximises: -Qww must be PD
+        Nmm_inv = _pd_inverse(Nmm)
+        if Nmm_inv is None:
+            raise QwwNotNegativeDefinite(t, self.gamma, self._gamma_needed(-Nmm))
+        # Clamped set: start from the warm start (the next knot's step) where it sits on a bound.
+        kw = np.clip(k_warm[m:], lo_w, hi_w)
+        free = movable & (kw > lo_w) & (kw < hi_w)
         for passes in range(1, self.active_set_passes + 1):
-            f, c = np.flatnonzero(free), np.flatnonzero(~free)
-            Ninv = np.linalg.inv(-Qww[np.ix_(f, f)]) if f.size else np.zeros((0, 0))
-            S = Quw[:, f] @ Ninv  # (m, |f|): dw_f = Ninv (Qw_f + Qwu_f du + Qww_fc w_c + Qwx_f dx)
-            rw = Qw[f] + Qww[np.ix_(f, c)] @ kw[c]
-            Su = Quu + S @ Quw[:, f].T  # Quu - Quw Qww^-1 Qwu (6.19's inverse)
-            step = self._step_policy(Su + mu * eye, Qu + Quw[:, c] @ kw[c] + S @ rw, Qux + S @ Qwx[f],
-                                     dlo[:m], dhi[:m], k_warm[:m])  # fmt: skip
+            if free.all():  # the usual case: no disturbance on its bound
+                Ninv, S, rw, QwuF, QwxF = Nmm_inv, Quw @ Nmm_inv, Qw, Quw.T, Qwx
+                gu, Hux = Qu + S @ Qw, Qux + S @ Qwx
+            else:
+                f, c = np.flatnonzero(free), np.flatnonzero(~free)
+                Ninv = _pd_inverse(-Qww[np.ix_(f, f)]) if f.size else np.zeros((0, 0))  # PD: a block of Nmm
+                QwuF, QwxF = Quw[:, f].T, Qwx[f]
+                S = QwuF.T @ Ninv  # (m, |f|): dw_f = Ninv (Qw_f + Qww_fc w_c + Qwu_f du + Qwx_f dx)
+                rw = Qw[f] + Qww[np.ix_(f, c)] @ kw[c]
+                gu, Hux = Qu + Quw[:, c] @ kw[c] + S @ rw, Qux + S @ QwxF
+            Su = Quu + S @ QwuF  # Quu - Quw Qww^-1 Qwu: 6.19's inverse
+            step = self._step_policy(Su + mu * eye, gu, Hux, lo_u, hi_u, warm_u)
             if step is None:
                 return None
             ku, Ku = step
-            # The adversary's best response to du = ku in its box: min 1/2 dw'(-Qww)dw - (Qw + Qwu ku)'dw.
+            kw_f = Ninv @ (rw + QwuF @ ku)  # the adversary's response (6.17) on the free disturbances
+            trial = kw.copy()
+            trial[free] = kw_f
+            # Consistent clamped sets: free disturbances inside the box, clamped ones pushing outward.
+            grad = Qw + Quw.T @ ku + Qww @ trial  # d/dw of the local model (the adversary ascends it)
+            clamped = movable & ~free
+            consistent = (
+                np.all(kw_f >= lo_w[free]) and np.all(kw_f <= hi_w[free])
+                and np.all(grad[clamped & (trial >= hi_w)] >= 0.0) and np.all(grad[clamped & (trial <= lo_w)] <= 0.0)
+            )  # fmt: skip
+            if consistent or passes == self.active_set_passes:
+                break  # (out of passes: the last self-consistent elimination)
+            # The adversary's best response to du = ku in its box decides the next clamped set.
             g = -(Qw + Quw.T @ ku)
-            w_m, free_m, _, _ = box_qp(Nmm, g[movable], lo_w[movable], hi_w[movable], x0=kw[movable])
-            new_free = np.zeros(nw, dtype=bool)
-            new_free[movable] = free_m
-            if np.array_equal(new_free, free) or passes == self.active_set_passes:
-                break  # (out of passes: keep the last self-consistent elimination)
-            free = new_free
-            kw[movable] = w_m
-        Kw = np.zeros((nw, Qzx.shape[1]))
-        kw[f] = Ninv @ (rw + Quw[:, f].T @ ku)  # 6.17 / 6.26 on the free disturbances
-        Kw[f] = Ninv @ (Qwx[f] + Quw[:, f].T @ Ku)
+            w_m, free_m, _, _ = box_qp(Nmm, g[mov], lo_w[mov], hi_w[mov], x0=trial[mov])
+            free = np.zeros(nw, dtype=bool)
+            free[mov] = free_m
+            kw[mov] = w_m
+        kw = trial
+        Kw = np.zeros((nw, nz))
+        Kw[free] = Ninv @ (QwxF + QwuF @ Ku)
         return np.concatenate([ku, kw]), np.concatenate([Ku, Kw])
 
     def _gamma_needed(self, Qww: np.ndarray) -> float:
@@ -313,7 +328,9 @@ def check_bound(disturbance_bound: Any) -> float:
     except (TypeError, ValueError):
         b = math.nan
     if not (math.isfinite(b) and 0.0 <= b <= 1.0):
-        raise ValueError(f"disturbance_bound must be a fraction of max cable speed in [0, 1], got {disturbance_bound!r}")
+        raise ValueError(
+            f"disturbance_bound must be a fraction of max cable speed in [0, 1], got {disturbance_bound!r}"
+        )
     return b
 
 

@@ -436,7 +436,9 @@ class ActuatorDisturbance(gym.Wrapper, RecordConstructorArgs):
         if not (math.isfinite(m) and 0.0 <= m <= 1.0):
             raise ValueError(f"magnitude must be a fraction of max_cable_speed in [0, 1], got {magnitude!r}")
         if not (callable(mode) or (isinstance(mode, str) and mode in DISTURBANCE_MODES)):
-            raise ValueError(f"mode must be one of {list(DISTURBANCE_MODES)} or a callable (env, obs) -> w, got {mode!r}")
+            raise ValueError(
+                f"mode must be one of {list(DISTURBANCE_MODES)} or a callable (env, obs) -> w, got {mode!r}"
+            )
         tau = float(time_constant) if isinstance(time_constant, int | float | np.number) else math.nan
         if not (math.isfinite(tau) and tau > 0.0):
             raise ValueError(f"time_constant must be a finite time > 0 (s), got {time_constant!r}")
