@@ -25,6 +25,7 @@ for _id, _kwargs in ENV_IDS.items():
         register(
             id=_id,
             entry_point="tensegrity_gym.envs.tensegrity:TensegrityEnv",
+            vector_entry_point="tensegrity_gym.vector:TensegrityVectorEnv",
             max_episode_steps=1000,
             kwargs=_kwargs,
         )

@@ -1,0 +1,189 @@
+"""TensegrityVectorEnv against Gymnasium's SyncVectorEnv over the single env: the same trajectories, bit for bit."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import tensegrity_gym  # noqa: F401
+from tensegrity_gym.vector import TensegrityVectorEnv
+
+SIXBAR = "Tensegrity/SixBar-v0"
+# Short episodes and a strict health range: truncations and terminations (and autoresets) within 150 steps.
+FAST = {"max_episode_steps": 30, "healthy_com_height_range": (0.99, 1.003)}
+ROUGH = {"terrain": "rough", "healthy_com_height_range": (0.99, 1.012)}
+
+
+def make_pair(env_id: str, n: int, mode: AutoresetMode = AutoresetMode.NEXT_STEP, **kwargs):
+    native = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", autoreset_mode=mode, **kwargs)
+    sync = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode},
+                        **kwargs)  # fmt: skip
+    return native, sync
+
+
+def assert_same(a, b, where: str) -> None:
+    if isinstance(a, dict):
+        assert set(a) == set(b), where
+        for k in a:
+            assert_same(a[k], b[k], f"{where}[{k}]")
+    elif isinstance(a, tuple):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same(x, y, f"{where}[{i}]")
+    elif isinstance(a, np.ndarray) and a.dtype == object:
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert (x is None) == (y is None), f"{where}[{i}]"
+            if x is not None:
+                assert_same(x, y, f"{where}[{i}]")
+    else:
+        a, b = np.asarray(a), np.asarray(b)
+        assert a.dtype == b.dtype and a.shape == b.shape, f"{where}: {a.dtype}{a.shape} vs {b.dtype}{b.shape}"
+        assert np.array_equal(a, b), f"{where}: max diff {np.max(np.abs(a.astype(float) - b.astype(float)))}"
+
+
+def run_both(native, sync, steps: int, seed: int = 0, hook=None) -> tuple[int, int, int]:
+    """Step both with the same random actions; (terminations, truncations, divergences) seen."""
+    assert_same(native.reset(seed=seed), sync.reset(seed=seed), "reset")
+    rng = np.random.default_rng(seed)
+    ends = [0, 0, 0]
+    for t in range(steps):
+        if hook is not None:
+            hook(t)
+        a = rng.uniform(-1.2, 1.2, native.action_space.shape).astype(np.float32)  # some out of range: clipped
+        out_n, out_s = native.step(a), sync.step(a)
+        for name, x, y in zip(("obs", "reward", "terminated", "truncated", "info"), out_n, out_s, strict=True):
+            assert_same(x, y, f"step {t} {name}")
+        ends[0] += int(out_n[2].sum())
+        ends[1] += int(out_n[3].sum())
+        ends[2] += int(out_n[4]["diverged"].sum())
+    return ends[0], ends[1], ends[2]
+
+
+@pytest.mark.parametrize(
+    ("env_id", "kwargs"),
+    [
+        (SIXBAR, {}),
+        ("Tensegrity/SixBarPaired-v0", {"obs_mode": "sensors", "sensor_velocities": True, "heading_correction": 0.02}),
+        ("Tensegrity/CenterPayload-v0", {"obs_mode": "both", "reset_noise_scale": 0.01}),
+        ("Tensegrity/SixBarUnderactuated-v0", {"task": "waypoints", "waypoints": [[0.3, 0.0], [0.3, 0.3]],
+                                               "forward_speed_cap": 0.1, **ROUGH}),  # fmt: skip
+    ],
+    ids=["sixbar", "paired-sensors-correction", "payload-both-noise", "underactuated-waypoints-rough"],
+)
+def test_same_trajectories_as_single_envs(env_id, kwargs):
+    native, sync = make_pair(env_id, 3, **{**FAST, **kwargs})
+    terminations, truncations, _ = run_both(native, sync, 150)
+    assert terminations > 0 and truncations > 0  # both kinds of episode end, and the autoresets after them
+    native.close(), sync.close()
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.SAME_STEP, AutoresetMode.DISABLED])
+def test_other_autoreset_modes(mode):
+    native, sync = make_pair(SIXBAR, 2, mode, **FAST)
+    assert native.metadata["autoreset_mode"] is mode
+    if mode is AutoresetMode.SAME_STEP:
+        assert sum(run_both(native, sync, 130)) > 0
+        return
+    assert_same(native.reset(seed=1), sync.reset(seed=1), "reset")
+    rng, ended = np.random.default_rng(1), 0
+    for t in range(130):
+        a = rng.uniform(-1, 1, native.action_space.shape)
+        out_n, out_s = native.step(a), sync.step(a)
+        assert_same(out_n, out_s, f"step {t}")
+        done = out_n[2] | out_n[3]
+        if done.any():
+            ended += 1
+            assert_same(native.reset(options={"reset_mask": done}), sync.reset(options={"reset_mask": done}), "mask")
+    assert ended > 0
+
+
+def test_divergence_faults_and_disturbance_as_single_envs():
+    native, sync = make_pair(SIXBAR, 3, max_episode_steps=200)
+
+    def hook(t):
+        if t == 5:  # cable 0 snaps, motor 2 sticks, every motor gets a disturbance
+            for v in (native, sync):
+                v.call("set_faults", stuck=[2], snapped=[0])
+                v.call("set_actuator_disturbance", np.full(24, 0.1))
+        if t == 20:
+            for d in (native.envs[1].data, sync.envs[1].unwrapped.data):
+                d.qvel[:] = np.nan  # a blow-up: flagged, last finite observation, then autoreset
+    assert run_both(native, sync, 40, hook=hook)[2] == 1
+
+
+def test_threads_give_the_same_results():
+    out = []
+    for threads in (1, 3):
+        env = TensegrityVectorEnv(num_envs=5, num_threads=threads, max_episode_steps=30)
+        obs, _ = env.reset(seed=4)
+        rng, trace = np.random.default_rng(0), [obs]
+        for _ in range(40):
+            trace += env.step(rng.uniform(-1, 1, env.action_space.shape))[:4]
+        out.append(trace)
+        env.close()
+    for a, b in zip(*out, strict=True):
+        assert np.array_equal(a, b)
+
+
+def test_vector_env_checks():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # make_vec warns about a missing or wrong autoreset_mode
+        env = gym.make_vec(SIXBAR, num_envs=4, vectorization_mode="vector_entry_point", max_episode_steps=20)
+    assert isinstance(env.metadata["autoreset_mode"], AutoresetMode) and env.num_envs == 4
+    assert env.single_action_space == gym.spaces.Box(-1, 1, (24,), np.float32)
+    obs, info = env.reset(seed=0)
+    assert obs in env.observation_space and env.observation_space.shape == (4, 98)
+    assert all(info[f"_{k}"].all() for k in info if not k.startswith("_"))
+    again, _ = env.reset(seed=0)
+    assert np.array_equal(obs, again)  # seeded resets are deterministic
+    assert not np.array_equal(obs[0], obs[1])  # ... and every env has its own seed
+    env.action_space.seed(0)
+    first = env.step(env.action_space.sample())
+    snapshot = [np.copy(x) for x in first[:4]]
+    env.step(env.action_space.sample())
+    for x, y in zip(first[:4], snapshot, strict=True):
+        assert np.array_equal(x, y)  # returned arrays are not reused by the next step
+    stats = gym.wrappers.vector.RecordEpisodeStatistics(env)
+    stats.reset(seed=0)
+    lengths = []
+    for _ in range(25):
+        *_, info = stats.step(stats.action_space.sample())
+        if "episode" in info:
+            lengths += info["episode"]["l"][info["_episode"]].tolist()
+    assert lengths == [20] * 4  # the 20-step episodes of the 4 envs, recorded by Gymnasium's wrapper
+    stats.close()
+    assert env.closed
+
+
+@pytest.mark.parametrize(
+    ("action", "match"),
+    [(np.zeros((2, 23)), "shape"), (np.full((2, 24), np.nan), "finite"), (np.full((2, 24), "a"), "real numbers"),
+     (np.zeros(24), "shape")],  # fmt: skip
+)
+def test_bad_actions_raise(action, match):
+    env = TensegrityVectorEnv(num_envs=2)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        env.step(action)
+    env.close()
+
+
+def test_bad_arguments_raise():
+    with pytest.raises(ValueError, match="num_envs"):
+        TensegrityVectorEnv(num_envs=0)
+    with pytest.raises(ValueError, match="unknown env kwarg"):
+        TensegrityVectorEnv(num_envs=1, colour="red")
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        TensegrityVectorEnv(num_envs=1, autoreset_mode="sometimes")
+    env = TensegrityVectorEnv(num_envs=2)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros((2, 24)))
+    with pytest.raises(ValueError, match="seed"):
+        env.reset(seed=[1, 2, 3])
+    with pytest.raises(ValueError, match="reset option"):
+        env.reset(options={"colour": 1})
+    env.close()
