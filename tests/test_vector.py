@@ -187,3 +187,26 @@ def test_bad_arguments_raise():
     with pytest.raises(ValueError, match="reset option"):
         env.reset(options={"colour": 1})
     env.close()
+
+
+def test_sb3_adapter_matches_dummy_vec_env():
+    pytest.importorskip("stable_baselines3")
+    from training.vec import make_train_env
+
+    native, dummy = (make_train_env(SIXBAR, 3, 5, vec, FAST) for vec in ("native", "dummy"))
+    assert np.array_equal(native.reset(), dummy.reset())
+    rng, episodes = np.random.default_rng(0), 0
+    for t in range(70):
+        action = rng.uniform(-1, 1, (3, 24))
+        (obs_n, rew_n, done_n, infos_n), (obs_d, rew_d, done_d, infos_d) = native.step(action), dummy.step(action)
+        assert np.array_equal(obs_n, obs_d) and np.array_equal(rew_n, rew_d) and np.array_equal(done_n, done_d), t
+        for info_n, info_d in zip(infos_n, infos_d, strict=True):
+            assert set(info_n) == set(info_d), t
+            for k in set(info_n) - {"episode"}:
+                assert np.array_equal(info_n[k], info_d[k]), (t, k)
+            if "episode" in info_n:  # VecMonitor keeps float32 returns, Monitor rounds to 6 digits
+                episodes += 1
+                assert info_n["episode"]["l"] == info_d["episode"]["l"]
+                assert info_n["episode"]["r"] == pytest.approx(info_d["episode"]["r"], abs=1e-5)
+    assert episodes > 0
+    native.close(), dummy.close()

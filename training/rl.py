@@ -39,6 +39,7 @@ EVAL_HEADINGS = (math.pi / 4, 3 * math.pi / 4, -3 * math.pi / 4, -math.pi / 4)
 # --- hyper-parameters --------------------------------------------------------------------------
 
 # Keys that this script handles itself (same meaning as in rl-zoo3) ...
+VEC_KINDS = ("native", "subproc", "dummy")  # --vec: training envs built by training.vec.make_train_env
 ZOO_KEYS = {"n_timesteps", "policy", "n_envs", "normalize", "policy_kwargs", "env_kwargs"}
 # ... and keys passed on to the algorithm's constructor.
 ALGO_KEYS = {
@@ -231,7 +232,11 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="total training timesteps (10 ms env steps summed over all envs; default the YAML's "
                         "n_timesteps)")  # fmt: skip
     p.add_argument("--n-envs", type=_positive_int, default=None,
-                   help="parallel training envs, SubprocVecEnv when > 1 (default the YAML's n_envs)")
+                   help="parallel training envs (default the YAML's n_envs)")
+    p.add_argument("--vec", choices=VEC_KINDS, default=None,
+                   help="training envs: native (the batched TensegrityVectorEnv, C threads), subproc "
+                        "(SubprocVecEnv) or dummy (DummyVecEnv) (default native; subproc, or dummy for one env, "
+                        "with --residual-on, whose wrapper the native env cannot take)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="seed of the model and the envs (default 0)")
     p.add_argument("--out", default=None, help="run folder (default outputs/rl/ALGO_ENV_seedSEED)")
     p.add_argument("--eval-freq", type=int, default=50_000,
@@ -301,7 +306,9 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
     from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from .vec import make_train_env
 
     out = Path(args.out or f"outputs/rl/{args.algo}_{args.env.split('/')[-1]}_seed{args.seed}")
     out.mkdir(parents=True, exist_ok=True)
@@ -311,8 +318,8 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
     build = functools.partial(make_env, args.env, residual)
 
     # Training envs draw a random heading every episode; the eval env cycles through held-out ones.
-    env = make_vec_env(build, n_envs=n_envs, seed=args.seed, env_kwargs=env_kwargs,
-                       vec_env_cls=SubprocVecEnv if n_envs > 1 else DummyVecEnv)  # fmt: skip
+    vec = args.vec or ("native" if residual is None else "subproc" if n_envs > 1 else "dummy")
+    env = make_train_env(args.env, n_envs, args.seed, vec, env_kwargs, make_env=build)
     eval_kwargs = {**env_kwargs, **({"max_episode_steps": args.eval_max_steps} if args.eval_max_steps else {})}
     eval_env = make_vec_env(build, n_envs=1, seed=args.seed + 10_000,
                             env_kwargs=eval_kwargs, wrapper_class=HeadingCycle)  # fmt: skip
@@ -322,7 +329,7 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
         eval_env = VecNormalize(eval_env, **{**norm, "training": False, "norm_reward": False})
 
     info = {"env_id": args.env, "env_kwargs": env_kwargs, "algo": args.algo, "seed": args.seed,
-            "hyperparams": hp, "command": command}  # fmt: skip
+            "hyperparams": hp, "command": command, "vec": vec}  # fmt: skip
     if residual is not None:
         from .residual import BASE_FOLDER
 
@@ -509,6 +516,8 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: list[st
         hp = resolve_config(args)
         if args.privileged_critic and args.init_from_bc is None:
             raise ValueError("--privileged-critic works with --init-from-bc PATH only")
+        if args.vec == "native" and args.residual_on is not None:
+            raise ValueError("--vec native cannot take --residual-on (a wrapper of the single env): use subproc or dummy")
         if args.residual_on is not None:
             hp = residual_hyperparams(hp, args)
         if args.init_from_bc is not None:

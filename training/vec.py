@@ -1,0 +1,116 @@
+"""Stable-Baselines3 ``VecEnv`` over the native batched env, and the ``--vec`` choice of ``train-rl``.
+
+:class:`NativeVecEnv` runs a :class:`tensegrity_gym.vector.TensegrityVectorEnv` in its same-step autoreset
+mode and speaks SB3's API: ``step`` returns the reset observation of a finished env and puts the final one
+in ``info["terminal_observation"]``, with ``info["TimeLimit.truncated"]`` as SB3's own vector envs do; each
+env's info dict has the single env's keys. Wrap it in ``VecMonitor`` for episode statistics.
+
+    from training.vec import make_train_env
+    env = make_train_env("Tensegrity/SixBar-v0", n_envs=8, seed=0, vec="native")  # or "subproc", "dummy"
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
+
+from .rl import VEC_KINDS
+
+
+
+class NativeVecEnv(VecEnv):
+    """SB3 ``VecEnv`` over ``gym.make_vec(env_id, n_envs, vectorization_mode="vector_entry_point")``."""
+
+    def __init__(self, env_id: str, n_envs: int, **env_kwargs: Any) -> None:
+        import tensegrity_gym  # noqa: F401  (registers the ids)
+
+        self.venv = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point",
+                                 autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs)  # fmt: skip
+        self.envs = self.venv.unwrapped.envs  # the single envs (for get_attr / env_method)
+        super().__init__(n_envs, self.venv.single_observation_space, self.venv.single_action_space)
+        self._actions: np.ndarray | None = None
+        self.render_mode = self.venv.render_mode
+
+    def reset(self):
+        seeds = None if all(s is None for s in self._seeds) else list(self._seeds)
+        options = self._options[0] if self._options and all(o == self._options[0] for o in self._options) else None
+        if any(self._options) and options is None:
+            raise ValueError("NativeVecEnv takes the same reset options for every env")
+        obs, info = self.venv.reset(seed=seeds, options=options or None)
+        self.reset_infos = self._split(info, None, np.zeros(self.num_envs, dtype=bool))
+        self._reset_seeds()
+        self._reset_options()
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, reward, terminated, truncated, info = self.venv.step(self._actions)
+        done = terminated | truncated
+        infos = self._split(info, info.get("final_info"), done)
+        for i, env_info in enumerate(infos):
+            env_info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+            if done[i]:
+                env_info["terminal_observation"] = info["final_obs"][i]
+        return obs, reward.astype(np.float32), done, infos
+
+    def _split(self, info: dict[str, Any], final: dict[str, Any] | None, done: np.ndarray) -> list[dict[str, Any]]:
+        """Per-env info dicts: a finished env's from ``final`` (its last step), the others' from ``info``."""
+        keys = [k for k in info if not k.startswith("_") and k not in ("final_obs", "final_info")]
+        return [{k: (final if done[i] else info)[k][i] for k in keys} for i in range(self.num_envs)]
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        return [getattr(self.envs[i], attr_name) for i in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        for i in self._get_indices(indices):
+            setattr(self.envs[i], attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:  # fmt: skip
+        indices = list(self._get_indices(indices))
+        return list(self.venv.unwrapped.call(method_name, *method_args, indices=indices, **method_kwargs))
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]  # the single envs are bare
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        frames = self.venv.render()
+        return list(frames) if frames is not None else [None] * self.num_envs
+
+
+def gym_make(env_id: str, **kwargs: Any) -> gym.Env:
+    """``gym.make`` after registering the tensegrity envs (picklable: for subprocesses)."""
+    import tensegrity_gym  # noqa: F401
+
+    return gym.make(env_id, **kwargs)
+
+
+def make_train_env(env_id: str, n_envs: int, seed: int, vec: str = "native", env_kwargs: dict[str, Any] | None = None,
+                   make_env: Callable[..., gym.Env] | None = None) -> VecEnv:  # fmt: skip
+    """Training envs for SB3 with episode statistics (``Monitor`` / ``VecMonitor``), env i seeded ``seed + i``:
+    the native batched env (``vec="native"``), or ``make_env()`` (default :func:`gym_make` of ``env_id``) in
+    ``SubprocVecEnv`` (``"subproc"``) or ``DummyVecEnv`` (``"dummy"``)."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    if vec not in VEC_KINDS:
+        raise ValueError(f"vec must be one of {list(VEC_KINDS)}, got {vec!r}")
+    env_kwargs = dict(env_kwargs or {})
+    if vec == "native":
+        env: VecEnv = VecMonitor(NativeVecEnv(env_id, n_envs, **env_kwargs))
+        env.seed(seed)
+        return env
+    build = make_env if make_env is not None else functools.partial(gym_make, env_id)
+    cls = SubprocVecEnv if vec == "subproc" else DummyVecEnv
+    return make_vec_env(build, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=cls)
