@@ -24,9 +24,11 @@ SMALL = {
 EXTRA = [
     ("tensegrity-gym generate", ["--seconds", "0.3"]),
     ("tensegrity-gym evaluate", ["--headings", "22.5", "--seconds", "0.3", "--no-square", "--no-progress-bar"]),
-    ("tensegrity-gym train-rl", ["-n", "256", "--eval-freq", "0", "--no-progress-bar"]),  # last -n wins
+    ("tensegrity-gym train-rl", ["-n", "256", "--eval-freq", "0", "--no-progress-bar",
+                                 "-params", "n_steps:128", "batch_size:64", "n_epochs:1"]),  # last -n wins
     ("tensegrity-gym demo", ["--seconds", "0.3"]),
-    ("python -m rl_zoo3.train", ["-n", "256", "--eval-freq", "-1"]),
+    ("python -m rl_zoo3.train", ["-n", "256", "--eval-freq", "-1", "-params", "n_envs:1", "n_steps:128",
+                                 "batch_size:64", "n_epochs:1"]),
 ]
 
 
