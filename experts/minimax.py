@@ -340,7 +340,9 @@ class MinimaxExpert(ILQRExpert):
 
     Args:
         env: a ``Tensegrity/*`` env.
-        gamma: price of the disturbance (> 0; larger = less cautious; ``math.inf`` = iLQR).
+        gamma: price of the disturbance (> 0; larger = less cautious; ``math.inf`` = iLQR). Default 0.1:
+            on SixBar-v0 (presets table_4_3, table_5_1) the critical value is about 0.01 at rest, and
+            10 s rolls at 0.1 stay within the rules under a 10 % disturbance (``benchmarks/robust.py``).
         disturbance_bound: the adversary's authority, a fraction of max cable speed in [0, 1]
             (thesis: 0.1).
         observer: ``None`` (true state), ``"ekf"``, ``"ukf"`` or an estimator (as the iLQR expert).
@@ -354,7 +356,7 @@ class MinimaxExpert(ILQRExpert):
     def __init__(
         self,
         env: Any,
-        gamma: float = 1.0,
+        gamma: float = 0.1,
         disturbance_bound: float = 0.1,
         observer: Any = None,
         **kwargs: Any,
