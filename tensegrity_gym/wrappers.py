@@ -7,6 +7,7 @@ discrete actions.
 | :class:`StateEstimate` | sensor observation -> EKF/UKF estimate in the ``obs_mode="state"`` layout | ch. 5 |
 | :class:`DomainRandomization` | rod masses, cable stiffness, friction rescaled | sec. 6 (IL data: mass +-10 %) |
 | :class:`ActuatorDisturbance` | random or adversarial disturbance on every motor's cable speed | sec. 6.4 (10 %) |
+| :class:`ActuatorFaults` | stuck and slow motors, snapped cables, from a given step on | ch. 1 (broken actuators) |
 | :class:`DiscreteActions` | ``MultiDiscrete([3] * n_motors)``, {-1, 0, +1} per motor | sec. 6 (IL action set) |
 
 All of them wrap any env whose ``unwrapped`` is a :class:`~tensegrity_gym.envs.tensegrity.TensegrityEnv`
@@ -33,7 +34,7 @@ from gymnasium import spaces
 from gymnasium.utils import RecordConstructorArgs
 
 __all__ = [
-    "ActuatorDisturbance", "DiscreteActions", "DomainRandomization", "SensorNoise", "StateEstimate",
+    "ActuatorDisturbance", "ActuatorFaults", "DiscreteActions", "DomainRandomization", "SensorNoise", "StateEstimate",
     "check_sensor_observation",
 ]  # fmt: skip
 TRUE_STATE_INFO_KEY = "true_state"
@@ -45,6 +46,8 @@ DR_INFO_KEY = "domain_randomization"
 _DISTURBANCE_KEY = 0xAD
 DISTURBANCE_INFO_KEY = "actuator_disturbance"
 DISTURBANCE_MODES = ("white", "smooth")
+_FAULT_KEY = 0xFA
+FAULT_INFO_KEY = "faults"
 
 
 def _tensegrity(env: gym.Env, wrapper: str) -> Any:
@@ -490,6 +493,97 @@ class ActuatorDisturbance(gym.Wrapper, RecordConstructorArgs):
 
     def close(self) -> None:
         self._base.set_actuator_disturbance(None)
+        super().close()
+
+
+class ActuatorFaults(gym.Wrapper, RecordConstructorArgs):
+    """Broken hardware (thesis ch. 1: rolling "can continue even in the presence of broken actuators").
+
+    Faults, with 0-based indices as in arrays: ``stuck`` motors no longer move (their cables hold
+    their rest lengths), ``slow`` motors run at a fraction of their speed, ``snapped`` cables carry
+    no tension. They act from control step ``at_step`` of every episode on (0: from the first
+    step; the reset observation is the intact robot at rest). ``random_k`` draws new faults at
+    every reset from the wrapper's seeded stream (module docstring), on top of the listed ones:
+    an int is that many stuck motors, a dict ``{"stuck": k, "snapped": m}`` that many of each.
+
+    ``info["faults"]`` at reset and every step: the faults acting now, ``{"stuck": [...], "slow":
+    {...}, "snapped": [...]}`` (empty before ``at_step``). Experts read them from
+    ``env.unwrapped.faults`` (the env's ``set_faults``), which this wrapper sets.
+
+    Args:
+        env: env with a TensegrityEnv underneath.
+        stuck: motor indices in [0, n_motors).
+        slow: ``{motor index: speed fraction in [0, 1]}``.
+        snapped: cable indices in [0, n_cables), over all cables.
+        at_step: first control step (>= 0) with the faults.
+        random_k: faults drawn per episode (above), or ``None``.
+    """
+
+    def __init__(self, env: gym.Env, stuck: Any = (), slow: dict[int, float] | None = None, snapped: Any = (),
+                 at_step: int = 0, random_k: int | dict[str, int] | None = None) -> None:  # fmt: skip
+        RecordConstructorArgs.__init__(self, stuck=stuck, slow=slow, snapped=snapped, at_step=at_step, random_k=random_k)
+        gym.Wrapper.__init__(self, env)
+        self._base = _tensegrity(env, "ActuatorFaults")
+        topo = self._base.topology
+        self.n_motors, self.n_cables = int(topo.n_motors), int(topo.n_cables)
+        if isinstance(at_step, bool) or not isinstance(at_step, int | np.integer) or at_step < 0:
+            raise ValueError(f"at_step must be an integer >= 0, got {at_step!r}")
+        if random_k is None or isinstance(random_k, dict):
+            draws = dict(random_k or {})
+        elif isinstance(random_k, int | np.integer) and not isinstance(random_k, bool):
+            draws = {"stuck": random_k}
+        else:
+            raise ValueError(f"random_k must be None, an int or a dict {{'stuck': k, 'snapped': m}}, got {random_k!r}")
+        limits = {"stuck": self.n_motors, "snapped": self.n_cables}
+        for kind, k in draws.items():
+            if kind not in limits:
+                raise ValueError(f"random_k keys must be 'stuck' or 'snapped', got {kind!r}")
+            if isinstance(k, bool) or not isinstance(k, int | np.integer) or not 0 <= k <= limits[kind]:
+                raise ValueError(f"random_k[{kind!r}] must be an integer in [0, {limits[kind]}], got {k!r}")
+        self.stuck, self.slow, self.snapped = list(stuck), dict(slow or {}), list(snapped)
+        self._base.set_faults(self.stuck, self.slow, self.snapped)  # validates the indices (ValueError)
+        self._base.set_faults()
+        self.at_step, self.draws = int(at_step), {k: int(v) for k, v in draws.items()}
+        self._rng: np.random.Generator | None = None
+        self._episode_faults: tuple[list[int], dict[int, float], list[int]] = (self.stuck, self.slow, self.snapped)
+        self._steps = 0
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        """Reset the intact robot, draw this episode's faults, apply them now if ``at_step`` is 0."""
+        self._base.set_faults()
+        obs, info = self.env.reset(seed=seed, options=options)
+        if seed is not None or self._rng is None:
+            self._rng = _derive_rng(self.env, seed, _FAULT_KEY)
+        stuck, snapped = set(self.stuck), set(self.snapped)
+        if self.draws.get("stuck"):
+            free = sorted(set(range(self.n_motors)) - stuck)
+            stuck |= set(self._rng.choice(free, min(self.draws["stuck"], len(free)), replace=False).tolist())
+        if self.draws.get("snapped"):
+            free = sorted(set(range(self.n_cables)) - snapped)
+            snapped |= set(self._rng.choice(free, min(self.draws["snapped"], len(free)), replace=False).tolist())
+        self._episode_faults = (sorted(stuck), self.slow, sorted(snapped))
+        self._steps = 0
+        if self.at_step == 0:
+            self._base.set_faults(*self._episode_faults)
+        info[FAULT_INFO_KEY] = self._base.faults
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        if self._steps == self.at_step and self.at_step > 0:
+            self._base.set_faults(*self._episode_faults)
+        self._steps += 1
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info[FAULT_INFO_KEY] = self._base.faults
+        return obs, reward, terminated, truncated, info
+
+    @property
+    def episode_faults(self) -> dict[str, Any]:
+        """This episode's faults (acting or scheduled for ``at_step``)."""
+        stuck, slow, snapped = self._episode_faults
+        return {"stuck": list(stuck), "slow": dict(slow), "snapped": list(snapped)}
+
+    def close(self) -> None:
+        self._base.set_faults()
         super().close()
 
 

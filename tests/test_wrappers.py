@@ -450,3 +450,55 @@ def test_actuator_disturbance_bad_callable_output() -> None:
     w.reset(seed=0)
     with pytest.raises(ValueError, match="mode callable must return"):
         w.step(np.zeros(24))
+
+
+def test_actuator_faults_act_from_at_step_and_are_recorded():
+    from tensegrity_gym.wrappers import ActuatorFaults
+
+    env = ActuatorFaults(gym.make("Tensegrity/SixBar-v0"), stuck=[0], slow={1: 0.5}, snapped=[5], at_step=2)
+    _, info = env.reset(seed=0)
+    assert info["faults"] == {"stuck": [], "slow": {}, "snapped": []}
+    u = env.unwrapped
+    for _ in range(2):
+        _, _, _, _, info = env.step(np.ones(24))
+    assert info["faults"]["stuck"] == []  # steps 0 and 1 intact
+    act = u.data.act.copy()
+    _, _, _, _, info = env.step(np.ones(24))
+    assert info["faults"] == {"stuck": [0], "slow": {1: 0.5}, "snapped": [5]}
+    moved = (u.data.act - act) / (u.params.max_cable_speed * u.dt)
+    np.testing.assert_allclose(moved[:3], [0.0, 0.5, 1.0], atol=1e-9)
+    assert info["cable_tensions"][5] == 0.0
+    _, info = env.reset(seed=1)  # intact again until at_step
+    assert u.faults["snapped"] == [] and info["faults"]["snapped"] == []
+
+
+def test_actuator_faults_random_draws_are_seeded():
+    from tensegrity_gym.wrappers import ActuatorFaults
+
+    env = ActuatorFaults(gym.make("Tensegrity/SixBar-v0"), random_k={"stuck": 4, "snapped": 1})
+    _, a = env.reset(seed=3)
+    _, b = env.reset(seed=3)
+    _, c = env.reset(seed=4)
+    assert a["faults"] == b["faults"] and len(a["faults"]["stuck"]) == 4 and len(a["faults"]["snapped"]) == 1
+    assert a["faults"] != c["faults"]
+    _, info = ActuatorFaults(gym.make("Tensegrity/SixBar-v0"), random_k=2).reset(seed=0)
+    assert len(info["faults"]["stuck"]) == 2 and info["faults"]["snapped"] == []
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"stuck": [24]}, r"stuck indices must be integers in \[0, 23\]"),
+        ({"snapped": [-1]}, r"snapped indices must be integers in \[0, 23\]"),
+        ({"slow": {0: 2.0}}, r"slow\[0\] must be a speed fraction"),
+        ({"at_step": -1}, "at_step must be an integer >= 0"),
+        ({"random_k": {"broken": 1}}, "random_k keys must be 'stuck' or 'snapped'"),
+        ({"random_k": {"stuck": 30}}, r"random_k\['stuck'\] must be an integer in \[0, 24\]"),
+        ({"random_k": 1.5}, "random_k must be None, an int or a dict"),
+    ],
+)
+def test_actuator_faults_bad_arguments(kwargs, match):
+    from tensegrity_gym.wrappers import ActuatorFaults
+
+    with pytest.raises(ValueError, match=match):
+        ActuatorFaults(gym.make("Tensegrity/SixBar-v0"), **kwargs)
