@@ -5,12 +5,18 @@ Prints one table measured in this run (each rate the best of three runs): env st
 overhead over raw MuJoCo, the ratio to Ant-v5, and batched throughput with
 ``gym.make_vec(..., vectorization_mode="async")`` and ``mujoco.rollout``.
 
-    python benchmarks/throughput.py [--steps 5000] [--workers 2]
+Then the native batched env (``TensegrityVectorEnv``, ``vectorization_mode="vector_entry_point"``) at
+N = 1 ... 64 beside the single env and async workers, measured in the same run (ratios to the single
+env), and SB3 PPO wall time on the native env vs ``SubprocVecEnv`` at the same N.
+
+    python benchmarks/throughput.py [--steps 5000] [--workers 2] [--num-envs 1,2,4,8,16,32,64]
+                                    [--ppo-steps 8192] [--ppo-envs 8] [--skip-table]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import gymnasium as gym
@@ -76,6 +82,42 @@ def vector_rate(env_id: str, steps: int, workers: int) -> float:
     return rate
 
 
+def native_rate(env_id: str, steps: int, num_envs: int) -> float:
+    """Env steps/s of the native vector env with N envs (random actions, next-step autoreset)."""
+    envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point")
+    envs.reset(seed=0)
+    batches = max(1, steps // num_envs)
+    actions = np.random.default_rng(0).uniform(-1, 1, (batches, *envs.action_space.shape)).astype(np.float32)
+    for a in actions[: max(1, 200 // num_envs)]:  # warm-up
+        envs.step(a)
+    best = 0.0
+    for _ in range(REPEATS):
+        start = time.perf_counter()
+        for a in actions:
+            envs.step(a)
+        best = max(best, batches * num_envs / (time.perf_counter() - start))
+    envs.close()
+    return best
+
+
+def ppo_wall_time(env_id: str, vec: str, n_envs: int, steps: int) -> float:
+    """Seconds of ``PPO.learn(steps)`` (CPU, 1 torch thread, n_steps 256, 1 epoch) on ``make_train_env(vec)``."""
+    from stable_baselines3 import PPO
+
+    import torch
+
+    from training.vec import make_train_env
+
+    env = make_train_env(env_id, n_envs, 0, vec)
+    torch.set_num_threads(1)  # as make_train_env does for native: the same torch settings for both
+    model = PPO("MlpPolicy", env, n_steps=256, batch_size=256, n_epochs=1, device="cpu", seed=0, verbose=0)
+    start = time.perf_counter()
+    model.learn(steps)
+    elapsed = time.perf_counter() - start
+    env.close()
+    return elapsed
+
+
 def rollout_rate(env_id: str, steps: int, workers: int) -> float:
     """``mujoco.rollout`` of ``workers`` trajectories in threads, env-step equivalents per second."""
     env = gym.make(env_id)
@@ -95,27 +137,62 @@ def rollout_rate(env_id: str, steps: int, workers: int) -> float:
     return workers * n / u.frame_skip / elapsed
 
 
+def _int_list(text: str) -> list[int]:
+    return [int(x) for x in text.split(",") if x]
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=5000, help="env steps per measurement (default 5000)")
     parser.add_argument("--workers", type=int, default=2, help="async workers / rollout threads (default 2)")
+    parser.add_argument("--env", default="Tensegrity/SixBar-v0", help="env of the native-env and PPO sections")
+    parser.add_argument("--num-envs", type=_int_list, default=[1, 2, 4, 8, 16, 32, 64],
+                        help="native vector env sizes, comma-separated (default 1,2,4,8,16,32,64)")
+    parser.add_argument("--ppo-steps", type=int, default=8192, help="PPO timesteps per run, 0 to skip (default 8192)")
+    parser.add_argument("--ppo-envs", type=int, default=8, help="envs of the PPO comparison (default 8)")
+    parser.add_argument("--skip-table", action="store_true", help="skip the per-env table (Ant-v5, raw, rollout)")
     args = parser.parse_args(argv)
 
-    ant = env_rate("Ant-v5", args.steps)
-    print(f"Gymnasium Ant-v5: {ant:,.0f} env steps/s (frame_skip 5)\n")
-    header = f"| env | env steps/s | raw mj_step (same substeps) | env overhead | × Ant-v5 | async ×{args.workers} | rollout ×{args.workers} |"
-    print(header)
-    print("|" + "---|" * 7)
-    for env_id in tensegrity_gym.ENV_IDS:
-        env = env_rate(env_id, args.steps)
-        raw = raw_rate(env_id, args.steps)
-        vec = vector_rate(env_id, args.steps, args.workers)
-        roll = rollout_rate(env_id, args.steps, args.workers)
-        print(
-            f"| {env_id} | {env:,.0f} | {raw:,.0f} | {raw / env - 1:+.0%} | {env / ant:.2f} | {vec:,.0f} | {roll:,.0f} |",
-            flush=True,
-        )
-    print("\nenv overhead = time per env step / time of frame_skip raw mj_step calls - 1")
+    if not args.skip_table:
+        ant = env_rate("Ant-v5", args.steps)
+        print(f"Gymnasium Ant-v5: {ant:,.0f} env steps/s (frame_skip 5)\n")
+        header = (f"| env | env steps/s | raw mj_step (same substeps) | env overhead | × Ant-v5 "
+                  f"| async ×{args.workers} | rollout ×{args.workers} |")  # fmt: skip
+        print(header)
+        print("|" + "---|" * 7)
+        for env_id in tensegrity_gym.ENV_IDS:
+            env = env_rate(env_id, args.steps)
+            raw = raw_rate(env_id, args.steps)
+            vec = vector_rate(env_id, args.steps, args.workers)
+            roll = rollout_rate(env_id, args.steps, args.workers)
+            print(f"| {env_id} | {env:,.0f} | {raw:,.0f} | {raw / env - 1:+.0%} | {env / ant:.2f} | {vec:,.0f} "
+                  f"| {roll:,.0f} |", flush=True)  # fmt: skip
+        print("\nenv overhead = time per env step / time of frame_skip raw mj_step calls - 1\n")
+
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    print(f"{args.env}, {cpus} CPUs: native vector env (C threads) beside the single env, same run\n")
+    print("| envs | steps/s | × single env |")
+    print("|---|---|---|")
+    single = env_rate(args.env, args.steps)
+    print(f"| single env | {single:,.0f} | 1.00 |", flush=True)
+    rate = vector_rate(args.env, args.steps, args.workers)
+    print(f"| async ×{args.workers} | {rate:,.0f} | {rate / single:.2f} |", flush=True)
+    for n in args.num_envs:
+        rate = native_rate(args.env, args.steps, n)
+        print(f"| native ×{n} | {rate:,.0f} | {rate / single:.2f} |", flush=True)
+    again = env_rate(args.env, args.steps)  # the machine is shared: the baseline again, after the sweep
+    print(f"| single env (again) | {again:,.0f} | {again / single:.2f} |", flush=True)
+
+    if args.ppo_steps > 0:
+        n = args.ppo_envs
+        print(f"\nSB3 PPO, {args.ppo_steps} timesteps, {n} envs, CPU, 1 torch thread (n_steps 256, 1 epoch): "
+              "wall time\n")
+        native = ppo_wall_time(args.env, "native", n, args.ppo_steps)
+        subproc = ppo_wall_time(args.env, "subproc", n, args.ppo_steps)
+        print("| vec | wall s | timesteps/s |\n|---|---|---|")
+        print(f"| native | {native:.1f} | {args.ppo_steps / native:,.0f} |")
+        print(f"| subproc | {subproc:.1f} | {args.ppo_steps / subproc:,.0f} |")
+        print(f"\nnative is {subproc / native:.2f}× faster in wall time")
 
 
 if __name__ == "__main__":

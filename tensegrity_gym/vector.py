@@ -313,8 +313,10 @@ class TensegrityVectorEnv(VectorEnv):
         if a.shape != shape:
             raise ValueError(f"actions must have shape {shape}, got {a.shape}")
         a = a.astype(np.float64)  # a copy: clipped in place
-        if not np.isfinite(a).all():
-            raise ValueError(f"actions must be finite, got non-finite values in rows {np.flatnonzero(~np.isfinite(a).all(axis=1)).tolist()}")
+        finite = np.isfinite(a).all(axis=1)
+        if not finite.all():
+            raise ValueError(f"actions must be finite, got non-finite values in rows {np.flatnonzero(~finite).tolist()}"
+                             )  # fmt: skip
         return a
 
     def _run_physics(self, rows: np.ndarray, ctrl: np.ndarray, penetration: np.ndarray) -> None:

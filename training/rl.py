@@ -517,7 +517,7 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: list[st
         if args.privileged_critic and args.init_from_bc is None:
             raise ValueError("--privileged-critic works with --init-from-bc PATH only")
         if args.vec == "native" and args.residual_on is not None:
-            raise ValueError("--vec native cannot take --residual-on (a wrapper of the single env): use subproc or dummy")
+            raise ValueError("--vec native cannot take --residual-on (it wraps the single env): use subproc or dummy")
         if args.residual_on is not None:
             hp = residual_hyperparams(hp, args)
         if args.init_from_bc is not None:

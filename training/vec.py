@@ -100,7 +100,8 @@ def gym_make(env_id: str, **kwargs: Any) -> gym.Env:
 def make_train_env(env_id: str, n_envs: int, seed: int, vec: str = "native", env_kwargs: dict[str, Any] | None = None,
                    make_env: Callable[..., gym.Env] | None = None) -> VecEnv:  # fmt: skip
     """Training envs for SB3 with episode statistics (``Monitor`` / ``VecMonitor``), env i seeded ``seed + i``:
-    the native batched env (``vec="native"``), or ``make_env()`` (default :func:`gym_make` of ``env_id``) in
+    the native batched env (``vec="native"``; sets ``torch.set_num_threads(1)``, see below), or
+    ``make_env()`` (default :func:`gym_make` of ``env_id``) in
     ``SubprocVecEnv`` (``"subproc"``) or ``DummyVecEnv`` (``"dummy"``)."""
     from stable_baselines3.common.env_util import make_vec_env
 
@@ -108,6 +109,12 @@ def make_train_env(env_id: str, n_envs: int, seed: int, vec: str = "native", env
         raise ValueError(f"vec must be one of {list(VEC_KINDS)}, got {vec!r}")
     env_kwargs = dict(env_kwargs or {})
     if vec == "native":
+        import torch
+
+        # PyTorch's intra-op (OpenMP) workers spin after every op and starve the env's stepping threads:
+        # measured on 2 cores, PPO on 8 native envs took 10.5 s for 2048 steps with them, 1.3 s without.
+        # SB3's small MLPs gain nothing from them.
+        torch.set_num_threads(1)
         env: VecEnv = VecMonitor(NativeVecEnv(env_id, n_envs, **env_kwargs))
         env.seed(seed)
         return env
