@@ -6,6 +6,13 @@
 Experts: ``"ilqr"`` (receding-horizon iLQR, thesis sec. 4.7), ``"mpc"`` (linearised MPC as an
 LP, sec. 4.6), ``"minimax"`` (receding-horizon minimax iDG against an actuator disturbance,
 sec. 6.4), ``"gait"`` (the open-loop face-to-face gait, no model).
+
+``"ilqr"`` and ``"mpc"`` read the true simulator state, or with ``observer="ekf"|"ukf"`` (or an
+estimator object) a filter's estimate of the sensor observation passed to ``predict``
+(:mod:`experts.observer`)::
+
+    env = SensorNoise(gym.make("Tensegrity/SixBar-v0", obs_mode="sensors", sensor_velocities=True))
+    expert = experts.make("ilqr", env, observer="ukf")
 """
 
 from __future__ import annotations
