@@ -266,7 +266,7 @@ class StateEstimate(gym.Wrapper, RecordConstructorArgs):
 
     def true_state(self) -> np.ndarray:
         """The env's true state observation (``obs_mode="state"`` layout), from the simulator."""
-        return np.asarray(self._base._state_obs(), dtype=np.float64).copy()
+        return np.asarray(self._base.state_observation(), dtype=np.float64).copy()
 
     def _estimate(self) -> np.ndarray:
         return np.asarray(self.estimator.state_observation(), dtype=np.float64)

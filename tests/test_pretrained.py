@@ -19,6 +19,7 @@ from training import load_policy  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1] / "pretrained" / "SixBar-v0"
 SHIPPED = ["bc", "dagger_state", "ppo"]
+PIPELINES = ["sensors"]  # estimator + a shipped policy (pipeline.json), built by make_env
 
 
 @pytest.fixture(params=SHIPPED)
@@ -35,6 +36,29 @@ def test_shipped_folders_are_small_and_documented():
         folder = ROOT / name
         assert (folder / "README.md").is_file() and (folder / "env.json").is_file()
         assert sum(f.stat().st_size for f in folder.rglob("*") if f.is_file()) < 5e6
+
+
+def test_shipped_pipeline_folders_name_their_base_and_are_documented():
+    import json
+
+    for name in PIPELINES:
+        folder = ROOT / name
+        config = json.loads((folder / "pipeline.json").read_text())
+        assert (folder / "README.md").is_file() and (folder / config["base"]).resolve().is_dir()
+
+
+@pytest.mark.parametrize("name", PIPELINES)
+def test_sensors_only_pipeline_rolls_from_noisy_sensors(name):
+    pytest.importorskip("stable_baselines3")
+    pytest.importorskip("casadi")
+    p = load_policy(ROOT / name)
+    env = p.make_env(sensor_noise=True, heading=math.radians(30.0))
+    obs, info = env.reset(seed=1)
+    assert obs.shape == env.observation_space.shape and "true_state" in info  # the estimate, and the truth beside it
+    rec = run_episode(env, p, seed=1, max_steps=200)
+    s = rec.summary(env)
+    assert s["speed_along_command_m_s"] > 0.15, s
+    assert s["peak_penetration_m"] <= 0.005 and not rec.diverged
 
 
 def test_shipped_policy_rolls_along_a_commanded_heading(policy):

@@ -556,8 +556,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         if self._obs_mode == "sensors":
             return self._sensor_obs()
         if self._obs_mode == "both":
-            return {"state": self._state_obs(), "sensors": self._sensor_obs()}
-        return self._state_obs()
+            return {"state": self.state_observation(), "sensors": self._sensor_obs()}
+        return self.state_observation()
 
     def _sensor_obs(self) -> np.ndarray:
         parts = [self.physics.rod_vectors().ravel(), self._act - self._neutral_rest]
@@ -566,7 +566,9 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         parts.append(self._command)
         return np.concatenate(parts)
 
-    def _state_obs(self) -> np.ndarray:
+    def state_observation(self) -> np.ndarray:
+        """The ``obs_mode="state"`` observation of the current state, whatever the env's ``obs_mode``
+        (the privileged truth beside an estimate, e.g. ``StateEstimate``'s ``info["true_state"]``)."""
         com = self._com
         parts = [(self.physics.node_positions() - com).ravel(), self.physics.node_velocity_data]
         if self.physics.payload is not None:
