@@ -60,6 +60,7 @@ import numpy as np
 
 from tensegrity_gym.dynamics.limits import input_bounds as motor_input_bounds
 
+from .faults import FaultPlan
 from .observer import StateSource
 from .receding_horizon import _BLAS, make_model
 
@@ -478,6 +479,9 @@ class MPCExpert:
         observer, observer_kwargs: ``None`` (the true state), ``"ekf"``, ``"ukf"`` or an estimator
             object: plan from the estimate of the observation passed to :meth:`predict`
             (:mod:`experts.observer`; point-mass model, sensor observation with velocities).
+        fault_aware: re-plan for the env's current faults (:mod:`experts.faults`: the model, a
+            stuck motor's first-input bounds fixed at 0, the minimum CoM height from the damaged
+            robot's rest height); False: blind.
     """
 
     def __init__(
@@ -500,6 +504,7 @@ class MPCExpert:
         solver_options: dict[str, Any] | None = None,
         observer: Any = None,
         observer_kwargs: dict[str, Any] | None = None,
+        fault_aware: bool = True,
     ) -> None:
         self.env = env
         u = env.unwrapped
@@ -536,6 +541,9 @@ class MPCExpert:
             features=features, n_features=n_features, solver_options=solver_options,
         )  # fmt: skip
         self.source = StateSource(env, self.model, observer, observer_kwargs, who="MPCExpert")
+        nu = self.model.nu
+        self.fault_plan = FaultPlan(env, self.model, -np.ones(nu), np.ones(nu), min_height_ratio, aware=fault_aware)
+        self._intact_rate = self.rate.copy()
         self.reset()
 
     def _input_bounds(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -545,7 +553,8 @@ class MPCExpert:
         if hasattr(self.model, "input_bounds"):
             mlo, mhi = self.model.input_bounds(x)
             lo, hi = np.maximum(lo, mlo), np.minimum(hi, mhi)
-        return lo, hi
+        plan = self.fault_plan  # stuck motors: [0, 0]
+        return np.maximum(lo, plan.u_min), np.minimum(hi, plan.u_max)
 
     def _slip_features(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Horizontal velocities (2 n_contacts,) m/s of the lowest points, their Jacobian
@@ -575,6 +584,9 @@ class MPCExpert:
         if episode_start is not None and np.any(episode_start):
             self.reset()
         start = time.perf_counter()
+        if self.fault_plan.sync():  # the model follows; the height and the motor rates here
+            self.min_height = self.fault_plan.min_height
+            self.rate = self._intact_rate * self.fault_plan.model_motor_scale()
         x = self.source.state(observation)
         self.mpc.min_height = self.min_height
         if self.snap:

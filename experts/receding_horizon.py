@@ -4,6 +4,12 @@ By default the expert reads the env's privileged simulator state and its current
 acts on the true state (the observation passed to :meth:`ILQRExpert.predict` is ignored); with
 ``observer="ekf"``/``"ukf"`` (or an estimator object) it plans from a filter's estimate of what
 the observation says (:mod:`experts.observer`).
+
+Fault-aware by default: at every :meth:`ILQRExpert.predict` it reads the env's faults
+(``env.unwrapped.faults``, e.g. from :class:`~tensegrity_gym.wrappers.ActuatorFaults`) and, when they
+change, re-plans for the broken robot -- stuck motors' bounds fixed at 0, slow motors' ``B``
+scaled, snapped cables removed from the model, the minimum CoM height taken from the damaged
+robot's own rest height (:mod:`experts.faults`); ``fault_aware=False`` plans for the intact robot.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from threadpoolctl import ThreadpoolController
 from tensegrity_gym.dynamics.mujoco_model import MujocoModel
 
 from .costs import RollingCost, RollingWeights
+from .faults import FaultPlan
 from .ilqr import ILQR, shift, shift_jacobians
 from .observer import StateSource
 
@@ -69,6 +76,8 @@ class ILQRExpert:
             the estimate of the observation passed to :meth:`predict` (:mod:`experts.observer`;
             needs ``model="point_mass"`` and a sensor observation with ``sensor_velocities=True``).
         observer_kwargs: for :func:`tensegrity_gym.estimation.make_estimator` (e.g. ``accel_std``).
+        fault_aware: re-plan for the env's current faults (module docstring; ``self.fault_plan``
+            holds what is modelled and ``fault_plan.rebuilds`` counts the changes); False: blind.
     """
 
     def __init__(
@@ -84,6 +93,7 @@ class ILQRExpert:
         model_kwargs: dict[str, Any] | None = None,
         observer: Any = None,
         observer_kwargs: dict[str, Any] | None = None,
+        fault_aware: bool = True,
     ) -> None:
         u = env.unwrapped
         defaults = VARIANT_DEFAULTS.get(u.topology.name, {})
@@ -100,6 +110,8 @@ class ILQRExpert:
         self.solver = ILQR(self.model, self.cost, horizon, max_iter=iterations, input_change_weight=input_change_weight)
         self.reuse_jacobians = reuse_jacobians
         self.source = StateSource(env, self.model, observer, observer_kwargs, who="ILQRExpert")
+        self.fault_plan = FaultPlan(env, self.model, self.solver.u_min, self.solver.u_max, min_height_ratio,
+                                    aware=fault_aware)  # fmt: skip
         self.reset()
 
     @property
@@ -122,6 +134,8 @@ class ILQRExpert:
         if episode_start is not None and np.any(episode_start):
             self.reset()
         u = self.env.unwrapped
+        if self.fault_plan.sync():
+            self._replan_for_faults()
         x = self.source.state(observation)
         self.cost.command = u.command
         start = time.perf_counter()
@@ -135,6 +149,15 @@ class ILQRExpert:
         action = action.astype(np.float32)
         self.source.applied(action)
         return action, None
+
+    def _replan_for_faults(self) -> None:
+        """The faults changed: the solver's box and the cost's height follow them; the warm start
+        keeps its inputs (stuck ones zeroed), its Jacobians (of the old model) are dropped."""
+        plan = self.fault_plan
+        self.solver.u_min[:], self.solver.u_max[:] = plan.u_min, plan.u_max
+        self.cost.min_height = plan.min_height
+        self.plan = np.clip(self.plan, plan.u_min, plan.u_max)
+        self.result = None
 
 
 def _with_weights(base: RollingWeights, changes: dict[str, float]) -> RollingWeights:

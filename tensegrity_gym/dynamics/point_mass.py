@@ -58,6 +58,11 @@ casadi, compiled with the machine's C compiler (``$CC``, gcc, cc or clang; flags
 ``$TENSEGRITY_GYM_CACHE``), keyed by topology, parameters, contact options, casadi version and
 this file (``dt``, ``integrator`` and ``substeps`` do not enter the compiled code). Without a
 working compiler casadi's interpreter evaluates the same functions, with a warning.
+
+**Faults** (:meth:`PointMassModel.set_faults`, the env's ``set_faults``): a per-cable tension scale
+is a runtime input of the compiled functions (1 intact, 0 snapped: the cable's tension is
+``scale * softPlus(...)``), so a snapped cable costs no new compile; stuck and slow motors scale
+their columns of the rate map (``B`` and the rest-length rates), a stuck motor's to zero.
 """
 
 from __future__ import annotations
@@ -174,6 +179,11 @@ class PointMassModel:
         lo, hi = rest_length_bounds(topology, params)
         self.rest_low, self.rest_high = lo[self.actuated], hi[self.actuated]  # (A,) m
         self.rate_map = topology.actuation[self.actuated] * params.max_cable_speed  # (A, nu) m/s
+        self._intact_rate_map = self.rate_map.copy()
+        # (C,) tension scale of every cable, a runtime input of the compiled functions (set_faults);
+        # the evaluation buffers point at this array, so it is only ever changed in place.
+        self.cable_scale = np.ones(len(self.cable_ends))
+        self.motor_scale = np.ones(topology.n_motors)
 
         node_mass = params.rod_mass / 2
         if contact_stiffness is None:
@@ -236,6 +246,36 @@ class PointMassModel:
             adr = u.model.jnt_dofadr[u.model.body_jntadr[ph.payload]]
             v.append(u.data.qvel[adr : adr + 3])  # free joint: linear velocity, world frame
         return np.concatenate(p + v + [u.data.act]).astype(float)
+
+    # --- faults ---------------------------------------------------------------------------
+    def set_faults(self, stuck=(), slow: dict[int, float] | None = None, snapped=()) -> None:
+        """Model a broken robot, as the env's ``set_faults`` (0-based indices; replaces earlier faults):
+        ``stuck`` motors do not move, ``slow`` ``{motor: fraction}`` run at that fraction of their
+        speed (their columns of ``B`` scale with it), ``snapped`` cables (over all cables) carry no
+        tension. ``set_faults()`` repairs everything. No recompilation: see the module docstring."""
+        scale = np.ones(self.nu)
+        for i, fraction in dict(slow or {}).items():
+            if not (0 <= int(i) < self.nu and 0.0 <= float(fraction) <= 1.0):
+                raise ValueError(f"slow must map motors in [0, {self.nu - 1}] to fractions in [0, 1], got {slow!r}")
+            scale[int(i)] = float(fraction)
+        cables = np.zeros(len(self.cable_ends), dtype=bool)
+        for name, indices, n in (("stuck", stuck, self.nu), ("snapped", snapped, len(cables))):
+            for i in indices:
+                if isinstance(i, bool) or not isinstance(i, int | np.integer) or not 0 <= i < n:
+                    raise ValueError(f"{name} indices must be integers in [0, {n - 1}], got {i!r}")
+        scale[list(stuck)] = 0.0
+        cables[list(snapped)] = True
+        self.motor_scale[:] = scale
+        self.rate_map = self._intact_rate_map * scale
+        self.cable_scale[:] = np.where(cables, 0.0, 1.0)  # in place: the buffers point at it
+
+    @property
+    def faults(self) -> dict[str, Any]:
+        """The modelled faults, as the env's ``faults``: ``{"stuck", "slow", "snapped"}``."""
+        s = self.motor_scale
+        return {"stuck": np.flatnonzero(s == 0).tolist(),
+                "slow": {int(i): float(s[i]) for i in np.flatnonzero((s > 0) & (s < 1))},
+                "snapped": np.flatnonzero(self.cable_scale == 0).tolist()}  # fmt: skip
 
     # --- dynamics -------------------------------------------------------------------------
     def step(self, x: np.ndarray, u: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
@@ -325,7 +365,12 @@ class PointMassModel:
         """The control step as a symbolic casadi Function ``(x, u) -> x_next`` (for casadi
         optimisers; same arithmetic as :meth:`step`, evaluated by casadi's interpreter)."""
         x, u = ca.SX.sym("x", self.nx), ca.SX.sym("u", self.nu)
-        sym = self._symbolic()["accel"]  # compiled externals take no SX arguments
+        accel = self._symbolic()["accel"]  # compiled externals take no SX arguments
+        scale = ca.DM(self.cable_scale)
+
+        def sym(xs):
+            return accel(xs, scale)
+
         h, m = self.dt / self.substeps, 3 * self.n_points
         p, v, r = x[:m], x[m : 2 * m], x[2 * m :]
         uc = ca.if_else(u > 1, 1, ca.if_else(u < -1, -1, u))
@@ -470,10 +515,11 @@ class PointMassModel:
         key = (name, n_knots)
         if key not in self._buffers:
             f = self._functions[name]
-            f = f if n_knots == 1 else f.map(n_knots)
+            f = f if n_knots == 1 else f.map(f"{name}_{n_knots}", "serial", n_knots, [1], [])  # one cable_scale
             buf, run = f.buffer()
             arrays = [np.zeros((n_knots, self.nx))]
             buf.set_arg(0, memoryview(arrays[0].reshape(-1)))
+            buf.set_arg(1, memoryview(self.cable_scale))
             for i in range(f.n_out()):
                 out = np.zeros(f.nnz_out(i))
                 buf.set_res(i, memoryview(out))
@@ -487,25 +533,27 @@ class PointMassModel:
         return [arrays[1].copy()] + [o.copy() if name != "accel_jac" else o for o in arrays[2:]]
 
     def _symbolic(self) -> dict[str, ca.Function]:
-        """accel(x) -> a (3P,), accel_jac(x) -> (a, (d a / d x)^T dense), tensions(x) -> (C,)."""
+        """accel(x, s) -> a (3P,), accel_jac(x, s) -> (a, (d a / d x)^T dense), tensions(x, s) -> (C,),
+        with ``s`` (C,) the cables' tension scales (``cable_scale``: 1 intact, 0 snapped)."""
         x = ca.SX.sym("x", self.nx)
+        scale = ca.SX.sym("cable_scale", len(self.cable_ends))
         m = 3 * self.n_points
         p = ca.reshape(x[:m], 3, self.n_points)
         v = ca.reshape(x[m : 2 * m], 3, self.n_points)
         rest = ca.SX(self.neutral_rest)
         for k, c in enumerate(self.actuated):
             rest[int(c)] = x[2 * m + k]
-        tensions, acc = self._forces_and_accel(p, v, rest)
+        tensions, acc = self._forces_and_accel(p, v, rest, scale)
         a = ca.reshape(acc, m, 1)
         return {
-            "accel": ca.Function("accel", [x], [a]),
-            "accel_jac": ca.Function("accel_jac", [x], [a, ca.densify(ca.jacobian(a, x)).T]),
-            "tensions": ca.Function("tensions", [x], [tensions]),
+            "accel": ca.Function("accel", [x, scale], [a]),
+            "accel_jac": ca.Function("accel_jac", [x, scale], [a, ca.densify(ca.jacobian(a, x)).T]),
+            "tensions": ca.Function("tensions", [x, scale], [tensions]),
         }
 
-    def _forces_and_accel(self, p: ca.SX, v: ca.SX, rest: ca.SX) -> tuple[ca.SX, ca.SX]:
+    def _forces_and_accel(self, p: ca.SX, v: ca.SX, rest: ca.SX, scale: ca.SX) -> tuple[ca.SX, ca.SX]:
         """Cable tensions (C,) N and constrained accelerations (3, P) m/s^2 at positions and
-        velocities (3, P) with all rest lengths (C,)."""
+        velocities (3, P) with all rest lengths (C,) and tension scales (C,)."""
         beta, npt = self.smoothing, self.n_points
         force = [ca.SX.zeros(3) for _ in range(npt)]
         tensions = []
@@ -515,7 +563,7 @@ class PointMassModel:
             e = d / s
             k = float(self.stiffness[c])
             stretch = s - self.cable_offset[c] - rest[c]
-            t = soft_plus(k * stretch + self.params.cable_damping * ca.dot(e, v[:, j] - v[:, i]), k * beta)
+            t = scale[c] * soft_plus(k * stretch + self.params.cable_damping * ca.dot(e, v[:, j] - v[:, i]), k * beta)
             tensions.append(t)
             force[i] += t * e
             force[j] -= t * e
