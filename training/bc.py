@@ -278,13 +278,17 @@ def load_bc_policy(path: str | Path) -> BCPolicy:
     file = path / "policy.pt" if path.is_dir() else path
     if not file.is_file():
         raise FileNotFoundError(f"no BC policy at {file}")
-    blob = torch.load(file, map_location="cpu", weights_only=False)
-    layout = {k: slice(a, b) for k, (a, b) in blob["layout"].items()}
-    history = int(blob.get("history", 1))
-    frame = layout["command"].stop
-    return BCPolicy(blob["weights"], np.array(blob["mean"]), np.array(blob["std"]), layout, blob["activation"],
-                    blob["action_mode"], blob["n_motors"], blob["env_id"], blob["env_kwargs"], blob["algo"],
-                    history=history, frame_size=frame)  # fmt: skip
+    try:
+        blob = torch.load(file, map_location="cpu", weights_only=False)
+        layout = {k: slice(a, b) for k, (a, b) in blob["layout"].items()}
+        history = int(blob.get("history", 1))
+        frame = layout["command"].stop
+        return BCPolicy(blob["weights"], np.array(blob["mean"]), np.array(blob["std"]), layout, blob["activation"],
+                        blob["action_mode"], blob["n_motors"], blob["env_id"], blob["env_kwargs"], blob["algo"],
+                        history=history, frame_size=frame)  # fmt: skip
+    except Exception as exc:  # noqa: BLE001 - torch, pickle, zip and missing-key errors alike: name the file
+        raise ValueError(f"{file} is not a readable BC/DAgger policy (corrupted, truncated or from another tool?): "
+                         f"{type(exc).__name__}: {exc}") from exc  # fmt: skip
 
 
 # --- training ---------------------------------------------------------------------------------------

@@ -204,7 +204,13 @@ def _load(path: Path, device: str) -> Any:
     if path.name == "policy.pt" or (path / "policy.pt").is_file():
         from .bc import load_bc_policy
 
-        return load_bc_policy(path)
+        policy = load_bc_policy(path)
+        info_file = (path.parent if path.name == "policy.pt" else path) / "env.json"
+        if info_file.is_file():  # the folder's env.json is what users read and edit: it wins over policy.pt's copy
+            info = _read_env_json(info_file)
+            policy.env_id, policy.env_kwargs = info["env_id"], dict(info["env_kwargs"])
+        _check_env_id(policy.env_id, info_file if info_file.is_file() else path)
+        return policy
     from stable_baselines3 import PPO, SAC
 
     folder = path.parent if path.suffix == ".zip" else path
@@ -215,25 +221,54 @@ def _load(path: Path, device: str) -> Any:
     for f in (model_file, info_file):
         if not f.is_file():
             raise FileNotFoundError(f"{folder} is not a training.rl run folder: {f.name} is missing")
-    try:
-        info = json.loads(info_file.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{info_file} is not valid JSON: {exc}") from exc
-    missing = [k for k in ("env_id", "env_kwargs", "algo") if k not in info]
-    if missing:
-        raise ValueError(f"{info_file} lacks {', '.join(missing)}")
+    info = _read_env_json(info_file, ("env_id", "env_kwargs", "algo"))
+    _check_env_id(info["env_id"], info_file)
     algos = {"ppo": PPO, "sac": SAC}
     if info["algo"] not in algos:
         raise ValueError(f"{info_file}: unknown algo {info['algo']!r} (known: {', '.join(algos)})")
-    model = algos[info["algo"]].load(model_file, device=device)
+    try:
+        model = algos[info["algo"]].load(model_file, device=device)
+    except Exception as exc:  # noqa: BLE001 - zip, pickle and torch errors alike: name the file
+        raise ValueError(f"{model_file} is not a readable {info['algo'].upper()} model (corrupted or truncated?): "
+                         f"{type(exc).__name__}: {exc}") from exc  # fmt: skip
     vec_normalize = None
     if norm_file.is_file():
-        with norm_file.open("rb") as fh:
-            vec_normalize = pickle.load(fh)  # statistics only: VecNormalize.__setstate__ leaves venv None
-        vec_normalize.training = False
+        try:
+            with norm_file.open("rb") as fh:
+                vec_normalize = pickle.load(fh)  # statistics only: VecNormalize.__setstate__ leaves venv None
+            vec_normalize.training = False
+        except Exception as exc:  # noqa: BLE001 - any unpickling error: name the file
+            raise ValueError(f"{norm_file} is not readable VecNormalize statistics (corrupted or truncated?): "
+                             f"{type(exc).__name__}: {exc}") from exc  # fmt: skip
     policy = Policy(model, info["env_id"], info["env_kwargs"], info["algo"], vec_normalize)
     if "residual" in info:  # a correction on top of the base policy kept in the run folder (training.residual)
         from .residual import ResidualPolicy
 
         return ResidualPolicy(policy, load_policy(folder / info["residual"]["base"], device), info["residual"]["scale"])
     return policy
+
+
+def _read_env_json(file: Path, keys: tuple[str, ...] = ("env_id", "env_kwargs")) -> dict[str, Any]:
+    """The JSON object in ``file`` with ``keys``, or ``ValueError`` naming the file."""
+    try:
+        info = json.loads(file.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{file} is not valid JSON: {exc}") from exc
+    if not isinstance(info, dict):
+        raise ValueError(f"{file} must hold a JSON object, got {type(info).__name__}")
+    missing = [k for k in keys if k not in info]
+    if missing:
+        raise ValueError(f"{file} lacks {', '.join(missing)}")
+    if not isinstance(info["env_kwargs"], dict):
+        raise ValueError(f"{file}: env_kwargs must be a JSON object, got {info['env_kwargs']!r}")
+    return info
+
+
+def _check_env_id(env_id: Any, source: Path) -> None:
+    """``ValueError`` naming ``source`` if ``env_id`` is not a registered env (checked at load, not at make)."""
+    import gymnasium as gym
+
+    import tensegrity_gym
+
+    if env_id not in gym.registry:
+        raise ValueError(f"{source}: unknown env id {env_id!r}; tensegrity-gym registers {sorted(tensegrity_gym.ENV_IDS)}")

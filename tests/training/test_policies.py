@@ -83,3 +83,43 @@ def test_sensors_pipeline_rolls_within_the_rules_on_noisy_sensors():
     s = rec.summary(env)
     assert not rec.terminated and s["speed_along_command_m_s"] > 0.2
     assert s["min_com_height_ratio"] >= 0.75 and s["peak_penetration_m"] <= 0.005
+
+
+def _copy_shipped(name: str, tmp_path: Path) -> Path:
+    import shutil
+
+    folder = tmp_path / name
+    shutil.copytree(ROOT / name, folder)
+    return folder
+
+
+@pytest.mark.parametrize("name, file", [("bc", "policy.pt"), ("ppo", "model.zip"), ("ppo", "vecnormalize.pkl")])
+def test_a_corrupted_policy_file_is_named_in_the_error(tmp_path, name, file):
+    if name == "ppo":
+        pytest.importorskip("stable_baselines3")
+    folder = _copy_shipped(name, tmp_path)
+    if not (folder / file).is_file():
+        pytest.skip(f"the shipped {name} has no {file}")
+    data = (folder / file).read_bytes()
+    (folder / file).write_bytes(data[: len(data) // 2])  # truncated, as by an interrupted copy
+    with pytest.raises(ValueError, match=rf"{file} is not (a )?readable"):
+        load_policy(folder)
+
+
+def test_a_bc_folders_env_json_is_read(tmp_path):
+    folder = _copy_shipped("bc", tmp_path)
+    info = json.loads((folder / "env.json").read_text())
+    info["env_kwargs"] = {**info["env_kwargs"], "terrain": "incline"}
+    (folder / "env.json").write_text(json.dumps(info))
+    assert load_policy(folder).env_kwargs["terrain"] == "incline"
+
+
+@pytest.mark.parametrize("name", ["bc", "ppo"])
+def test_an_unknown_env_id_fails_at_load_naming_it(tmp_path, name):
+    if name == "ppo":
+        pytest.importorskip("stable_baselines3")
+    folder = _copy_shipped(name, tmp_path)
+    info = json.loads((folder / "env.json").read_text())
+    (folder / "env.json").write_text(json.dumps({**info, "env_id": "Tensegrity/SevenBar-v0"}))
+    with pytest.raises(ValueError, match=r"env.json: unknown env id 'Tensegrity/SevenBar-v0'"):
+        load_policy(folder)
