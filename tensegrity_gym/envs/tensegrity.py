@@ -94,6 +94,7 @@ MAX_SPEED = 50.0  # m/s: a body with a linear velocity component above this is t
 # Width of the band above the lower health limit in which low_com_cost_weight ramps from 0 to full,
 # as a fraction of the settled rest height (0.75 -> 0.85 x rest by default).
 LOW_COM_BAND = 0.10
+RESET_CLEARANCE = 1e-3  # m: the deepest a rough-terrain reset may start inside the ground
 
 
 class TensegrityEnv(MujocoEnv, utils.EzPickle):
@@ -342,12 +343,21 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
             a = math.radians(self.terrain.incline_deg)
             tilt = np.array([[math.cos(a), 0.0, -math.sin(a)], [0.0, 1.0, 0.0], [math.sin(a), 0.0, math.cos(a)]])
             return transform_free_bodies(self.model, qpos, tilt, np.zeros(3), np.zeros(3))
-        # Rough: lift the resting robot just clear of the highest ground below its nodes.
+        # Rough: lift the resting robot clear of the highest ground below its nodes, then by the
+        # deepest contact MuJoCo still finds (a capsule's side can dip into a bump between nodes),
+        # so the reset pose touches the surface within RESET_CLEARANCE and sits in no bump.
         self.data.qpos[:] = qpos
         mujoco.mj_kinematics(self.model, self.data)
         nodes = self.physics.node_positions()
-        lift = max(self.terrain.height_at(x, y) - z for x, y, z in nodes) + 2e-3
-        return transform_free_bodies(self.model, qpos, np.eye(3), np.zeros(3), np.array([0.0, 0.0, max(lift, 0.0)]))
+        lift = max(max(self.terrain.height_at(x, y) - z for x, y, z in nodes), 0.0)
+        for _ in range(10):
+            self.data.qpos[:] = transform_free_bodies(self.model, qpos, np.eye(3), np.zeros(3), np.array([0.0, 0.0, lift]))
+            mujoco.mj_forward(self.model, self.data)
+            depth = self.physics.ground_penetration()
+            if depth <= 0.5 * RESET_CLEARANCE:
+                break
+            lift += depth + 0.5 * RESET_CLEARANCE
+        return self.data.qpos.copy()
 
     def _add_reset_noise(self) -> None:
         s = self._reset_noise_scale

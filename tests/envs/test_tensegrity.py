@@ -332,6 +332,18 @@ def test_terrains_reset_on_the_ground(terrain):
     assert info["com_height"] == pytest.approx(env.unwrapped.rest_com_height, rel=0.1)
 
 
+@pytest.mark.parametrize("rough_height", [0.03, 0.08])
+def test_rough_resets_start_on_the_surface_not_in_it(env_id, rough_height):
+    env = gym.make(env_id, terrain="rough", rough_height=rough_height)
+    for seed in range(6):
+        _, info = env.reset(seed=seed)
+        assert info["ground_penetration"] <= 1e-3  # was up to 4.9 mm (8.7 mm for the centre payload)
+        # ... and on it, not hovering: the lowest node site (a capsule end, ~7 mm above its contact
+        # point at rest on flat ground) is within 15 mm of the ground below it.
+        u = env.unwrapped
+        assert min(z - u.terrain.height_at(x, y) for x, y, z in u.physics.node_positions()) < 0.015
+
+
 def test_rough_height_matches_ray_cast():
     env = gym.make(SIXBAR, terrain="rough", rough_height=0.05)
     env.reset(seed=0)
