@@ -72,8 +72,14 @@ def test_fault_aware_expert_holds_stuck_motors_and_models_the_snapped_cable(name
     x = expert.model.state_from_env(env)
     assert expert.model.cable_tensions(x)[SNAPPED] == 0.0
     rest = damaged_rest_height(env, SNAPPED)
-    height = expert.cost.min_height if name == "ilqr" else expert.min_height
-    assert height == pytest.approx(plan.ratio * rest) and rest < env.unwrapped.rest_com_height
+    if name == "ilqr":  # a snapped cable: the stiffer height term of SNAPPED_COST
+        from experts.receding_horizon import SNAPPED_COST
+
+        assert expert.cost.min_height == pytest.approx(SNAPPED_COST["min_height_ratio"] * rest)
+        assert expert.cost.w.height == SNAPPED_COST["height"]
+    else:
+        assert expert.min_height == pytest.approx(plan.ratio * rest)
+    assert rest < env.unwrapped.rest_com_height
 
 
 def test_blind_expert_is_todays_expert():
@@ -111,3 +117,5 @@ def test_faults_starting_mid_episode_trigger_one_rebuild():
     expert.predict(obs)
     assert expert.fault_plan.rebuilds == 2 and expert.model.faults["snapped"] == []
     assert np.all(expert.solver.u_min == -1.0)
+    assert expert.cost.min_height == pytest.approx(0.9 * env.unwrapped.rest_com_height)
+    assert expert.cost.w.height == 2000.0  # the intact cost is back

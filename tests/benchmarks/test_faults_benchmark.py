@@ -1,0 +1,37 @@
+"""benchmarks/faults.py: grid rows, a short acceptance-style run with resume, and the table."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+from pathlib import Path
+
+FAULTS = Path(__file__).resolve().parents[2] / "benchmarks" / "faults.py"
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("faults_benchmark", FAULTS)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_rows_are_two_sweeps_or_the_cross_product():
+    b = _module()
+    assert b.rows([0, 1, 4], [0, 1], cross=False) == [(0, 0), (1, 0), (4, 0), (0, 1)]
+    assert len(b.rows([0, 1, 4], [0, 1], cross=True)) == 6
+
+
+def test_short_run_writes_rows_resumes_and_tabulates(tmp_path):
+    b = _module()
+    argv = ["--variants", "Tensegrity/SixBar-v0", "--controllers", "ilqr_aware", "--stuck", "0", "2",
+            "--snapped", "1", "--headings", "22.5", "--seconds", "0.05", "--out", str(tmp_path)]
+    assert b.main(argv) == 0
+    runs = list(csv.DictReader((tmp_path / "runs.csv").open()))
+    assert [(r["n_stuck"], r["n_snapped"]) for r in runs] == [("0", "0"), ("2", "0"), ("0", "1")]
+    assert len(eval(runs[1]["stuck"])) == 2 and len(eval(runs[2]["snapped"])) == 1
+    assert float(runs[2]["damaged_rest_height_m"]) < float(runs[0]["damaged_rest_height_m"])
+    assert b.main([*argv, "--resume"]) == 0  # nothing new to run
+    assert len(list(csv.DictReader((tmp_path / "runs.csv").open()))) == 3
+    table = (tmp_path / "table.md").read_text()
+    assert "| SixBar-v0 | ilqr_aware | 2 | 0 | 1 |" in table and "100 %" in table
