@@ -203,16 +203,29 @@ def _init_worker(config: GenerationConfig, actor_path: str | None, beta: float) 
                    actor=actor, beta=beta)  # fmt: skip
 
 
-def _run_one(job: tuple[int, str]) -> tuple[int, float]:
-    index, folder = job
+def _record_one(index: int) -> dict[str, np.ndarray]:
+    """Episode ``index`` of this worker's config (``_init_worker`` first)."""
     w = _WORKER
-    start = time.perf_counter()
-    data = record_episode(w["env"], w["expert"], w["config"].seed + index, actor=w["actor"], beta=w["beta"])
-    path = episode_path(Path(folder), index)
+    return record_episode(w["env"], w["expert"], w["config"].seed + index, actor=w["actor"], beta=w["beta"])
+
+
+def write_episode(folder: Path, index: int, data: dict[str, np.ndarray]) -> Path:
+    """Write episode ``index`` to ``folder`` atomically: a killed writer never leaves a partial episode behind."""
+    path = episode_path(folder, index)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
     np.savez_compressed(tmp, **data)
-    os.replace(tmp, path)  # atomic: a killed worker never leaves a partial episode behind
+    os.replace(tmp, path)
+    return path
+
+
+def _run_one(job: tuple[int, str]) -> tuple[int, float]:
+    index, folder = job
+    start = time.perf_counter()
+    write_episode(Path(folder), index, _record_one(index))
     return index, time.perf_counter() - start
+
+
+BACKENDS = ("multiprocessing", "ray")
 
 
 def collect_episodes(
@@ -223,13 +236,21 @@ def collect_episodes(
     actor_path: str | None = None,
     beta: float = 0.0,
     progress: bool = True,
+    backend: str = "multiprocessing",
+    address: str | None = None,
 ) -> list[float]:
     """Record episodes ``indices`` of ``config`` into ``folder`` (one ``.npz`` each); wall time per episode (s).
 
-    Episodes already in ``folder`` are skipped. ``workers > 1`` runs a process pool (spawned).
+    Episodes already in ``folder`` are skipped. ``backend="multiprocessing"``: ``workers > 1`` runs a
+    process pool (spawned). ``backend="ray"``: ``workers`` Ray actors on the cluster at ``address``
+    (None: a local Ray instance; see :mod:`experts.distributed`), the same files.
     """
     if not (isinstance(workers, int) and workers >= 1):
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if address is not None and backend != "ray":
+        raise ValueError("address is for backend='ray' (--backend ray)")
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     todo = [i for i in indices if not episode_path(folder, i).exists()]
@@ -237,7 +258,13 @@ def collect_episodes(
     bar = tqdm(total=len(todo), desc=f"episodes ({workers} worker{'s' if workers > 1 else ''})", unit="ep",
                disable=not progress)  # fmt: skip
     jobs = [(i, str(folder)) for i in todo]
-    if workers == 1 or len(todo) <= 1:
+    if backend == "ray":
+        from experts.distributed import collect_ray
+
+        for seconds in collect_ray(config, folder, todo, workers, actor_path=actor_path, beta=beta, address=address):
+            times.append(seconds)
+            bar.update()
+    elif workers == 1 or len(todo) <= 1:
         _init_worker(config, actor_path, beta)
         try:
             for job in jobs:
@@ -271,12 +298,24 @@ def dataset_exists(dataset_id: str) -> bool:
     return Path(get_dataset_path(dataset_id)).exists()
 
 
-def generate(config: GenerationConfig, workers: int = 1, resume: bool = False, progress: bool = True) -> dict[str, Any]:
+def generate(
+    config: GenerationConfig, workers: int = 1, resume: bool = False, progress: bool = True,
+    backend: str = "multiprocessing", address: str | None = None,
+) -> dict[str, Any]:  # fmt: skip
     """Generate the dataset of ``config`` (see the module docstring); returns a report dict.
 
+    ``backend`` and ``address`` choose where the episodes are recorded (:func:`collect_episodes`).
     Raises ``ValueError`` if the dataset already exists, if an interrupted run exists and
     ``resume`` is False, or if ``resume`` finds a run with a different configuration.
     """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if address is not None and backend != "ray":
+        raise ValueError("--address is for --backend ray")
+    if backend == "ray":
+        from experts.distributed import require_ray
+
+        require_ray()
     if dataset_exists(config.dataset_id):
         raise ValueError(f"Minari dataset {config.dataset_id!r} already exists; pick another id or version, "
                          f"or delete it with `minari delete {config.dataset_id}`")  # fmt: skip
@@ -289,10 +328,12 @@ def generate(config: GenerationConfig, workers: int = 1, resume: bool = False, p
         experts.make(config.expert, env, **config.expert_kwargs)
     stage = staging_dir(config.dataset_id)
     with _exclusive(stage):
-        return _generate_staged(config, stage, workers, resume, progress)
+        return _generate_staged(config, stage, workers, resume, progress, backend, address)
 
 
-def _generate_staged(config: GenerationConfig, stage: Path, workers: int, resume: bool, progress: bool) -> dict[str, Any]:
+def _generate_staged(
+    config: GenerationConfig, stage: Path, workers: int, resume: bool, progress: bool, backend: str, address: str | None
+) -> dict[str, Any]:
     config_file = stage / "config.json"
     if config_file.exists():
         if not resume:
@@ -307,13 +348,14 @@ def _generate_staged(config: GenerationConfig, stage: Path, workers: int, resume
         _write_json_atomic(config_file, config.to_json())
     done_before = sum(episode_path(stage, i).exists() for i in range(config.episodes))
     start = time.perf_counter()
-    times = collect_episodes(config, stage, range(config.episodes), workers=workers, progress=progress)
+    times = collect_episodes(config, stage, range(config.episodes), workers=workers, progress=progress,
+                             backend=backend, address=address)  # fmt: skip
     wall = time.perf_counter() - start
     build_dataset(config, stage)
     shutil.rmtree(stage)
     return {"dataset_id": config.dataset_id, "episodes": config.episodes, "resumed_with": done_before,
             "generated": len(times), "wall_time_s": wall, "episode_time_s": float(np.mean(times)) if times else 0.0,
-            "workers": workers}  # fmt: skip
+            "workers": workers, "backend": backend}  # fmt: skip
 
 
 class DatasetLocked(ValueError):
@@ -573,7 +615,14 @@ def build_parser(parser: Any = None) -> Any:
                    help="lateral drift (m) that triggers a corrective heading; 0 disables (default 0.05)")  # fmt: skip
     p.add_argument("--obs-noise", action="store_true",
                    help="store observations with the thesis Table 5.2 sensor noise (default noise-free)")
-    p.add_argument("--workers", type=int, default=1, help="parallel episode-recording processes (default 1)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="parallel episode-recording processes, or Ray actors with --backend ray (default 1)")
+    p.add_argument("--backend", default="multiprocessing", choices=BACKENDS,
+                   help="where the workers run: local processes, or Ray actors on a cluster (needs the 'cluster' extra, "
+                        "pip install 'tensegrity-gym[cluster]') (default multiprocessing)")
+    p.add_argument("--address", default=None, metavar="auto|HOST:PORT",
+                   help="with --backend ray: the Ray cluster to join, 'auto' for the one started on this machine by "
+                        "`ray start --head`, or HOST:PORT of its head node (default: a private local Ray instance)")
     p.add_argument("--resume", action="store_true",
                    help="finish an interrupted generation of this dataset id, keeping its finished episodes (the other "
                         "options must match the interrupted run's)")  # fmt: skip
@@ -581,6 +630,8 @@ def build_parser(parser: Any = None) -> Any:
 
 
 def run(args: Any, parser: Any) -> int:
+    from experts.distributed import WorkersLost
+
     try:
         env_kwargs, expert_kwargs = json.loads(args.env_kwargs), json.loads(args.expert_kwargs)
         for name, value in (("--env-kwargs", env_kwargs), ("--expert-kwargs", expert_kwargs)):
@@ -596,9 +647,14 @@ def run(args: Any, parser: Any) -> int:
         )  # fmt: skip
         if not args.workers >= 1:
             raise ValueError(f"--workers must be >= 1, got {args.workers}")
-        report = generate(config, workers=args.workers, resume=args.resume)
+        report = generate(config, workers=args.workers, resume=args.resume, backend=args.backend, address=args.address)
     except (ValueError, json.JSONDecodeError) as exc:
         parser.error(str(exc))
+    except WorkersLost as exc:  # the finished episodes are kept for --resume
+        import sys
+
+        print(f"tensegrity-gym generate: {exc}", file=sys.stderr)
+        return 1
     print(json.dumps(report, indent=2))
     print(f"load it with minari.load_dataset({config.dataset_id!r})")
     return 0
