@@ -292,8 +292,8 @@ def plot_figures(traces: Path, out: Path, preset: str, disturbances: list[str],
         ax.legend()
         ax.grid(alpha=0.3)
         files.append(_save(fig, out / "fig6_6_misstep.png"))
-    fig, axes = plt.subplots(1, len(disturbances), figsize=(4.2 * len(disturbances), 4), squeeze=False)
-    for ax, d in zip(axes[0], disturbances):
+    fig, axes = plt.subplots(len(disturbances), 1, figsize=(8, 2.6 * len(disturbances) + 0.6), squeeze=False)
+    for ax, d in zip(axes[:, 0], disturbances):
         for c in TABLE_CONTROLLERS:
             tr = load_trace(traces, preset, heading, c, d)
             if tr is not None:
@@ -303,7 +303,7 @@ def plot_figures(traces: Path, out: Path, preset: str, disturbances: list[str],
         ax.set(xlabel="x (m)", ylabel="y (m)", title=f"disturbance: {d}", aspect="equal")
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=8)
-    fig.suptitle(f"Fig. 6.7 style: CoM tracks, command +x, {preset}, Table 5.2 noise on the UKF rows")
+    fig.suptitle(f"Fig. 6.7 style: CoM tracks, command +x, {preset}\n(Table 5.2 noise on the UKF rows)")
     files.append(_save(fig, out / "fig6_7_tracks.png"))
     for c, name, fig_no in (("ilqr_ukf", "fig6_9_rest_ilqr_ukf.png", "6.9"),
                             ("minimax_ukf", "fig6_10_rest_minimax_ukf.png", "6.10")):  # fmt: skip
@@ -314,7 +314,7 @@ def plot_figures(traces: Path, out: Path, preset: str, disturbances: list[str],
         t = np.arange(len(tr["rest"])) * float(tr["dt"])
         ax.plot(t, tr["rest"], lw=0.9)
         ax.set(xlabel="time (s)", ylabel="rest length (m)",
-               title=f"Fig. {fig_no} style: actuated rest lengths, {LABELS[c]}, {dist} disturbance")  # fmt: skip
+               title=f"Fig. {fig_no}: rest lengths, {LABELS[c]}, {dist} disturbance")  # fmt: skip
         ax.grid(alpha=0.3)
         files.append(_save(fig, out / name))
     return files
