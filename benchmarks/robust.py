@@ -16,7 +16,9 @@ default the thesis's Fig. 6.7 setting (roll in +x, 0 deg) then the 8 held-out he
   is its own ``w*`` (the plan it has just made, on its own state or estimate); for an iLQR controller
   it is the ``w*`` of a shadow minimax expert (same ``--gamma``, ``--bound``) planned at every step on
   the true state. The shadow adversary plays against the minimax plan, not against iLQR's (the
-  cheap construction; an iLQR-specific best response is not built).
+  cheap construction; an iLQR-specific best response is not built). ``shadow``: the shadow
+  minimax expert's ``w*`` for every controller (for iLQR the same as ``adversarial``; for a minimax
+  controller the like-for-like adversary of the iLQR rows).
 
 Columns: speed along the command, lateral deviation (the final CoM offset across the command),
 heading error, the rules of ``training.evaluate`` (CoM >= 0.75 x rest height, penetration <= 5 mm,
@@ -55,7 +57,7 @@ from training.evaluate import DEFAULT_HEADINGS_DEG, MAX_PENETRATION_M, MIN_COM_H
 
 CONTROLLERS = ("ilqr", "ilqr_ukf", "minimax_ukf", "minimax")
 TABLE_CONTROLLERS = ("ilqr", "ilqr_ukf", "minimax_ukf")  # the thesis's Fig. 6.7 rows (a), (b), (c)
-DISTURBANCES = ("none", "random", "smooth", "adversarial")
+DISTURBANCES = ("none", "random", "smooth", "adversarial", "shadow")
 FIG_6_7_HEADING = 0.0  # roll in +x
 HEADINGS = (FIG_6_7_HEADING, *DEFAULT_HEADINGS_DEG)
 SENSOR_ENV = {"obs_mode": "sensors", "sensor_velocities": True}
@@ -83,8 +85,8 @@ def build(controller: str, disturbance: str, preset: str, heading_deg: float, ar
     expert = experts.make(name, env, **(minimax_kw if name == "minimax" else {}), observer=observer or None)
     if disturbance in ("random", "smooth"):
         env = ActuatorDisturbance(env, args.magnitude, mode="white" if disturbance == "random" else "smooth")
-    elif disturbance == "adversarial":  # the minimax adversary's w*: the controller's own plan, or a shadow's
-        if name == "minimax":
+    elif disturbance in ("adversarial", "shadow"):  # a minimax adversary's w*: the controller's own, or a shadow's
+        if name == "minimax" and disturbance == "adversarial":
             adversary = expert.adversary()
         else:
             shadow_kw = {"gamma": args.gamma, "disturbance_bound": args.bound}
