@@ -312,10 +312,12 @@ def generate(
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if address is not None and backend != "ray":
         raise ValueError("--address is for --backend ray")
+    session: contextlib.AbstractContextManager[Any] = contextlib.nullcontext()
     if backend == "ray":
-        from experts.distributed import require_ray
+        from experts.distributed import connected, require_ray
 
         require_ray()
+        session = connected(address, workers)  # joined before anything is staged; the run reuses it
     if dataset_exists(config.dataset_id):
         raise ValueError(f"Minari dataset {config.dataset_id!r} already exists; pick another id or version, "
                          f"or delete it with `minari delete {config.dataset_id}`")  # fmt: skip
@@ -327,7 +329,7 @@ def generate(
     with make_env(config) as env:
         experts.make(config.expert, env, **config.expert_kwargs)
     stage = staging_dir(config.dataset_id)
-    with _exclusive(stage):
+    with _exclusive(stage), session:
         return _generate_staged(config, stage, workers, resume, progress, backend, address)
 
 

@@ -53,7 +53,13 @@ def connected(address: str | None, workers: int) -> Iterator[Any]:
     if address is None:
         ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, configure_logging=False)
     else:
-        ray.init(address=address, log_to_driver=False, configure_logging=False)
+        try:
+            ray.init(address=address, log_to_driver=False, configure_logging=False)
+        except (ConnectionError, RuntimeError) as exc:  # ray raises ConnectionError for a refused token too
+            raise ValueError(f"cannot join the Ray cluster at {address!r}: {str(exc).strip().splitlines()[-1]}. "
+                             "Is it started (`ray start --head`)? A cluster with token authentication (Ray's "
+                             "default) also needs RAY_AUTH_MODE=token and its token (~/.ray/auth_token or "
+                             "RAY_AUTH_TOKEN) here") from exc  # fmt: skip
     try:
         yield ray
     finally:

@@ -17,15 +17,7 @@ minari = pytest.importorskip("minari")
 from experts import datasets, distributed  # noqa: E402
 from experts.datasets import GenerationConfig, collect_episodes, generate, staging_dir  # noqa: E402
 
-GAIT = {"expert": "gait", "expert_kwargs": {}}
-
-
-@pytest.fixture(autouse=True)
-def private_roots(tmp_path, monkeypatch):
-    """Datasets and staging folders under tmp_path (the gait expert compiles nothing)."""
-    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
-    monkeypatch.setenv("TENSEGRITY_GYM_CACHE", str(tmp_path / "cache"))
-    return tmp_path
+from test_datasets import GAIT, private_roots  # noqa: E402,F401  (datasets and staging under tmp_path)
 
 
 @pytest.fixture(scope="module")
