@@ -594,9 +594,14 @@ class PointMassModel:
             "contact": [self.contact_stiffness, self.contact_damping, self.friction_damping, self.smoothing,
                         self.constraint_bandwidth],
             "casadi": ca.__version__, "flags": COMPILE_FLAGS,
-            "source": hashlib.sha256(Path(__file__).read_bytes()).hexdigest(),
+            "source": _SOURCE_HASH,
         }  # fmt: skip
         return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:24]
+
+
+# The code this process runs, hashed once at import: a long-running process must not file the
+# functions of its (older) in-memory code under the key of a newer file on disk.
+_SOURCE_HASH = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
 
 
 def _disturbed(u: np.ndarray, w: np.ndarray) -> np.ndarray:
