@@ -2,20 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-from pathlib import Path
 
 import pytest
 
-ROBUST = Path(__file__).resolve().parents[2] / "benchmarks" / "robust.py"
+from benchmark_scripts import load_benchmark
 
 
 def _robust_module():
-    spec = importlib.util.spec_from_file_location("robust", ROBUST)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("robust")
 
 
 @pytest.fixture(scope="module")
