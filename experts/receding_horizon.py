@@ -41,8 +41,9 @@ VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
     "six_bar_underactuated": {"weights": RollingWeights(shape=2.0), "horizon": 20, "min_height_ratio": 0.95},
 }
 # Cost while a cable is snapped (fault-aware experts): min CoM height as a fraction of the damaged
-# robot's own rest height, and the height weight. From 10 s runs at the held-out headings the
-# intact cost (0.9, 2000) failed: 1.0 and 8000 kept 31-39 cm/s above 0.83 x rest.
+# robot's own rest height, and the height weight. At the 8 held-out headings (SixBar-v0, one random
+# cable) the intact cost (0.9, 2000) kept 3 of 8 episodes above 0.75 x that rest height; this one
+# 8 of 8 at 40.6 cm/s (benchmarks/faults.md).
 SNAPPED_COST: dict[str, float] = {"min_height_ratio": 1.0, "height": 8000.0}
 # Small dense products (~100 x 100) run 3-15x slower with a threaded BLAS on a busy machine.
 _BLAS = ThreadpoolController()
