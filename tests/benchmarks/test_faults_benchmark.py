@@ -3,17 +3,12 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
-from pathlib import Path
 
-FAULTS = Path(__file__).resolve().parents[2] / "benchmarks" / "faults.py"
+from benchmark_scripts import load_benchmark
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("faults_benchmark", FAULTS)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("faults")
 
 
 def test_rows_are_two_sweeps_or_the_cross_product():
