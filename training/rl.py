@@ -306,7 +306,7 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
     from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import VecNormalize
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from .vec import make_train_env
 
@@ -323,6 +323,9 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
     eval_kwargs = {**env_kwargs, **({"max_episode_steps": args.eval_max_steps} if args.eval_max_steps else {})}
     eval_env = make_vec_env(build, n_envs=1, seed=args.seed + 10_000,
                             env_kwargs=eval_kwargs, wrapper_class=HeadingCycle)  # fmt: skip
+    # EvalCallback syncs VecNormalize statistics down both wrapper chains in step: the eval env
+    # must have at least the training env's VecEnvWrappers (native training adds a VecMonitor).
+    eval_env = VecMonitor(eval_env)
     norm = normalize_kwargs(hp)
     if norm is not None:  # the eval env uses the training statistics (EvalCallback syncs them), raw rewards
         env = VecNormalize(env, **norm)
