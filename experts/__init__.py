@@ -7,7 +7,9 @@ Experts: ``"ilqr"`` (receding-horizon iLQR, thesis sec. 4.7), ``"mpc"`` (lineari
 LP, sec. 4.6), ``"minimax"`` (receding-horizon minimax iDG against an actuator disturbance,
 sec. 6.4), ``"gait"`` (the open-loop face-to-face gait, no model).
 
-``"ilqr"`` and ``"mpc"`` read the true simulator state, or with ``observer="ekf"|"ukf"`` (or an
+``"ilqr"`` and ``"mpc"`` are fault-aware: under :class:`~tensegrity_gym.wrappers.ActuatorFaults` they
+re-plan with the env's current faults (:mod:`experts.faults`; ``fault_aware=False`` plans blind).
+They read the true simulator state, or with ``observer="ekf"|"ukf"`` (or an
 estimator object) a filter's estimate of the sensor observation passed to ``predict``
 (:mod:`experts.observer`)::
 
