@@ -3,6 +3,7 @@ as written where they are cheap and with small budgets (episodes, seconds, steps
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
 import shlex
@@ -118,7 +119,8 @@ def test_rl_commands(tmp_path):
     pytest.importorskip("stable_baselines3")
     for command in _commands("tensegrity-gym train-rl"):
         _run(_cheap(command, tmp_path), tmp_path)
-    pytest.importorskip("rl_zoo3")
+    if importlib.util.find_spec("rl_zoo3") is None:  # not imported here: rl_zoo3 patches gymnasium's TimeLimit
+        pytest.skip("rl_zoo3 is not installed (pip install -e '.[rl]')")
     for command in _commands("python -m rl_zoo3.train"):
         _run(_cheap(command, tmp_path), tmp_path)
 
