@@ -17,7 +17,8 @@ from .limits import input_bounds
 
 
 class MujocoModel:
-    """Discrete-time model over one env control step, on a private copy of the env's MuJoCo model."""
+    """Discrete-time model over one env control step: the env's own ``MjModel`` (shared, so it sees
+    domain randomisation and faults exactly as the env does: no model mismatch) and a private ``MjData``."""
 
     def __init__(self, env: gym.Env, fd_eps: float = 1e-6, centered: bool = False) -> None:
         u = env.unwrapped
