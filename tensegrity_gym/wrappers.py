@@ -541,8 +541,7 @@ class ActuatorFaults(gym.Wrapper, RecordConstructorArgs):
             if isinstance(k, bool) or not isinstance(k, int | np.integer) or not 0 <= k <= limits[kind]:
                 raise ValueError(f"random_k[{kind!r}] must be an integer in [0, {limits[kind]}], got {k!r}")
         self.stuck, self.slow, self.snapped = list(stuck), dict(slow or {}), list(snapped)
-        self._base.set_faults(self.stuck, self.slow, self.snapped)  # validates the indices (ValueError)
-        self._base.set_faults()
+        self._base.check_faults(self.stuck, self.slow, self.snapped)  # ValueError naming a bad index
         self.at_step, self.draws = int(at_step), {k: int(v) for k, v in draws.items()}
         self._rng: np.random.Generator | None = None
         self._episode_faults: tuple[list[int], dict[int, float], list[int]] = (self.stuck, self.slow, self.snapped)

@@ -456,6 +456,23 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         Faults persist across resets until the next call (``set_faults()`` repairs everything); the
         ``ActuatorFaults`` wrapper draws and schedules them per episode.
         """
+        faults = self.check_faults(stuck, slow, snapped)
+        scale = np.ones(self.topology.n_motors)
+        for i, fraction in faults["slow"].items():
+            scale[i] = fraction
+        scale[faults["stuck"]] = 0.0
+        self._motor_scale[:] = scale
+        self._motor_faults = bool((scale != 1.0).any())
+        forcerange = self._forcerange.copy()
+        forcerange[faults["snapped"]] = 0.0  # a force range of [0, 0]: the cable can pull no more
+        self.model.actuator_forcerange[:] = forcerange
+        self.physics.refresh()
+        self._faults = faults
+
+    def check_faults(self, stuck: Sequence[int] = (), slow: dict[int, float] | None = None,
+                     snapped: Sequence[int] = ()) -> dict[str, Any]:  # fmt: skip
+        """The faults of :meth:`set_faults` validated and normalised (sorted int lists, float fractions),
+        without applying them; ``ValueError`` naming the bad index or fraction."""
         n_motors, n_cables = self.topology.n_motors, self.topology.n_cables
         slow = dict(slow or {})
         for name, indices, n in (("stuck", list(stuck), n_motors), ("slow", list(slow), n_motors),
@@ -466,18 +483,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         for i, fraction in slow.items():
             if isinstance(fraction, bool) or not isinstance(fraction, int | float | np.number) or not 0 <= fraction <= 1:
                 raise ValueError(f"slow[{i}] must be a speed fraction in [0, 1], got {fraction!r}")
-        scale = np.ones(n_motors)
-        for i, fraction in slow.items():
-            scale[i] = float(fraction)
-        scale[list(stuck)] = 0.0
-        self._motor_scale[:] = scale
-        self._motor_faults = bool((scale != 1.0).any())
-        forcerange = self._forcerange.copy()
-        forcerange[list(snapped)] = 0.0  # a force range of [0, 0]: the cable can pull no more
-        self.model.actuator_forcerange[:] = forcerange
-        self.physics.refresh()
-        self._faults = {"stuck": sorted(int(i) for i in stuck), "slow": {int(i): float(f) for i, f in slow.items()},
-                        "snapped": sorted(int(i) for i in snapped)}  # fmt: skip
+        return {"stuck": sorted(int(i) for i in stuck), "slow": {int(i): float(f) for i, f in slow.items()},
+                "snapped": sorted(int(i) for i in snapped)}  # fmt: skip
 
     @property
     def command(self) -> np.ndarray:
