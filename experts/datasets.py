@@ -58,6 +58,9 @@ class GenerationConfig:
         rod_mass: half-width of the rod-mass randomisation (fraction, 0 disables).
         heading_correction: lateral drift (m) that triggers a corrective heading (None: off).
         obs_noise: store observations with the thesis's Table 5.2 sensor noise (``SensorNoise``).
+        disturbance: bound of a random disturbance on every motor's rest-length velocity, a
+            fraction of ``max_cable_speed`` in [0, 1] (``ActuatorDisturbance``; 0 disables).
+        disturbance_mode: its ``ActuatorDisturbance`` mode, ``"white"`` or ``"smooth"``.
     """
 
     dataset_id: str
@@ -71,6 +74,8 @@ class GenerationConfig:
     rod_mass: float = 0.10
     heading_correction: float | None = 0.05
     obs_noise: bool = False
+    disturbance: float = 0.0
+    disturbance_mode: str = "white"
 
     def __post_init__(self) -> None:
         import tensegrity_gym
@@ -86,6 +91,10 @@ class GenerationConfig:
             raise ValueError(f"seconds must be > 0, got {self.seconds!r}")
         if not 0 <= self.rod_mass < 1:
             raise ValueError(f"rod_mass must be a fraction in [0, 1), got {self.rod_mass!r}")
+        if not (isinstance(self.disturbance, int | float) and 0 <= self.disturbance <= 1):
+            raise ValueError(f"disturbance must be a fraction of max_cable_speed in [0, 1], got {self.disturbance!r}")
+        if self.disturbance_mode not in ("white", "smooth"):
+            raise ValueError(f"disturbance_mode must be 'white' or 'smooth', got {self.disturbance_mode!r}")
         _check_dataset_id(self.dataset_id)
 
     @property
@@ -111,9 +120,9 @@ def _check_dataset_id(dataset_id: str) -> None:
 
 
 def make_env(config: GenerationConfig) -> gym.Env:
-    """The generation env: ``obs_mode="both"``, corrective headings, rod-mass randomisation, noise."""
+    """The generation env: ``obs_mode="both"``, corrective headings, rod-mass randomisation, noise, disturbance."""
     import tensegrity_gym  # noqa: F401  (registers the envs)
-    from tensegrity_gym.wrappers import DomainRandomization, SensorNoise
+    from tensegrity_gym.wrappers import ActuatorDisturbance, DomainRandomization, SensorNoise
 
     env = gym.make(config.env_id, max_episode_steps=config.max_steps, obs_mode="both",
                    heading_correction=config.heading_correction, **config.env_kwargs)  # fmt: skip
@@ -121,6 +130,8 @@ def make_env(config: GenerationConfig) -> gym.Env:
         env = DomainRandomization(env, rod_mass=config.rod_mass)
     if config.obs_noise:
         env = SensorNoise(env)
+    if config.disturbance > 0:
+        env = ActuatorDisturbance(env, magnitude=config.disturbance, mode=config.disturbance_mode)
     return env
 
 
@@ -600,10 +611,11 @@ def build_parser(parser: Any = None) -> Any:
                    help="environment to record (default Tensegrity/SixBar-v0)")  # fmt: skip
     p.add_argument("--env-kwargs", default="{}",
                    help="JSON object of extra env kwargs, e.g. '{\"preset\": \"table_4_2\"}' (default {})")
-    p.add_argument("--expert", default="ilqr", choices=["ilqr", "mpc", "gait"],
-                   help="expert controller: receding-horizon iLQR, MPC, or the open-loop gait (default ilqr)")
+    p.add_argument("--expert", default="ilqr", choices=["ilqr", "mpc", "minimax", "gait"],
+                   help="expert controller: receding-horizon iLQR, MPC, minimax iDG (robust to the actuator "
+                        "disturbance), or the open-loop gait (default ilqr)")  # fmt: skip
     p.add_argument("--model", default="point_mass", choices=["point_mass", "mujoco"],
-                   help="dynamics model of the ilqr/mpc expert; ignored by gait (default point_mass)")
+                   help="dynamics model of the ilqr/mpc/minimax expert; ignored by gait (default point_mass)")
     p.add_argument("--expert-kwargs", default="{}",
                    help="JSON object of extra expert settings, e.g. '{\"min_height_ratio\": 0.95}' "
                         "(default {})")  # fmt: skip
@@ -617,6 +629,12 @@ def build_parser(parser: Any = None) -> Any:
                    help="lateral drift (m) that triggers a corrective heading; 0 disables (default 0.05)")  # fmt: skip
     p.add_argument("--obs-noise", action="store_true",
                    help="store observations with the thesis Table 5.2 sensor noise (default noise-free)")
+    p.add_argument("--disturbance", type=float, default=0.0,
+                   help="random disturbance on every motor's rest-length velocity during recording, a fraction of "
+                        "max_cable_speed in [0, 1] (thesis sec. 6.4: 0.1); 0 disables (default 0)")  # fmt: skip
+    p.add_argument("--disturbance-mode", default="white", choices=["white", "smooth"],
+                   help="the disturbance: white (independent per step) or smooth (Ornstein-Uhlenbeck, 1 s) "
+                        "(default white)")  # fmt: skip
     p.add_argument("--workers", type=int, default=1,
                    help="parallel episode-recording processes, or Ray actors with --backend ray (default 1)")
     p.add_argument("--backend", default="multiprocessing", choices=BACKENDS,
@@ -646,6 +664,7 @@ def run(args: Any, parser: Any) -> int:
             expert_kwargs=expert_kwargs, episodes=args.episodes,
             seconds=args.seconds, seed=args.seed, rod_mass=args.rod_mass,
             heading_correction=args.heading_correction or None, obs_noise=args.obs_noise,
+            disturbance=args.disturbance, disturbance_mode=args.disturbance_mode,
         )  # fmt: skip
         if not args.workers >= 1:
             raise ValueError(f"--workers must be >= 1, got {args.workers}")

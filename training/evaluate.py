@@ -117,20 +117,22 @@ def _replay_waypoints(com: np.ndarray, waypoints: np.ndarray, radius: float) -> 
     return reached
 
 
-def _make_env(env_id: str, env_kwargs: dict[str, Any], policy: Any = None, sensor_noise: bool = False):
+def _make_env(env_id: str, env_kwargs: dict[str, Any], policy: Any = None, sensor_noise: bool = False,
+              disturbance: float = 0.0, disturbance_mode: str = "white"):  # fmt: skip
     import gymnasium as gym
 
     import tensegrity_gym  # noqa: F401  (registers the envs)
+    from tensegrity_gym.wrappers import ActuatorDisturbance, SensorNoise
 
     kwargs = {k: v for k, v in env_kwargs.items() if k != "max_episode_steps"}
     # The episode length is set through run_episode(max_steps=...): no TimeLimit cut before it.
     env = gym.make(env_id, max_episode_steps=10**9, **kwargs)
     if hasattr(policy, "wrap_env"):  # a loaded policy: its noise and estimator stack
-        return policy.wrap_env(env, sensor_noise)
-    if sensor_noise:
-        from tensegrity_gym.wrappers import SensorNoise
-
-        return SensorNoise(env)
+        env = policy.wrap_env(env, sensor_noise)
+    elif sensor_noise:
+        env = SensorNoise(env)
+    if disturbance > 0:  # on top: it acts on the motors, whatever the policy observes
+        env = ActuatorDisturbance(env, magnitude=disturbance, mode=disturbance_mode)
     return env
 
 
@@ -150,6 +152,8 @@ def evaluate(
     name: str | None = None,
     progress: bool = False,
     sensor_noise: bool = False,
+    disturbance: float = 0.0,
+    disturbance_mode: str = "white",
 ) -> dict[str, Any]:
     """Roll ``policy`` on each heading of ``headings_deg`` and (if ``square``) on the square route.
 
@@ -165,6 +169,9 @@ def evaluate(
         out: if given, write ``runs.csv``, ``summary.json`` and the plots there.
         sensor_noise: Table 5.2 ``SensorNoise`` on the observation (through ``policy.wrap_env``
             if the policy has one, e.g. a sensors pipeline's noise and estimator); default off.
+        disturbance, disturbance_mode: an ``ActuatorDisturbance`` of this bound (fraction of
+            ``max_cable_speed``, in [0, 1]; 0: none) and mode (``"white"``/``"smooth"``) on the motors,
+            seeded with each episode.
 
     Returns:
         ``{"config", "summary", "runs"}``: ``runs`` has one dict per episode (the row of
@@ -181,6 +188,11 @@ def evaluate(
         raise ValueError(f"seconds and square_seconds must be positive, got {seconds}, {square_seconds}")
     if not len(headings_deg) and not square:
         raise ValueError("nothing to evaluate: no headings and no square route")
+    if not (math.isfinite(disturbance) and 0 <= disturbance <= 1):
+        raise ValueError(f"disturbance must be a fraction of max_cable_speed in [0, 1], got {disturbance}")
+    if disturbance_mode not in ("white", "smooth"):
+        raise ValueError(f"disturbance_mode must be 'white' or 'smooth', got {disturbance_mode!r}")
+    disturbed = (float(disturbance), disturbance_mode)
     make_policy, label = _policy_factory(policy, expert_kwargs)
     name = name or label
     # The rule's health limit, not a training margin (the upper limit stays the env's default).
@@ -195,7 +207,7 @@ def evaluate(
     bar = tqdm(total=len(headings_deg) + int(square), desc=f"evaluate {name}", unit="episode", disable=not progress)
 
     if headings_deg:
-        env = _make_env(env_id, {**base, "task": "heading", "heading": None}, policy, sensor_noise)
+        env = _make_env(env_id, {**base, "task": "heading", "heading": None}, policy, sensor_noise, *disturbed)
         u = env.unwrapped
         env_info = {"dt": u.dt, "rest_com_height": u.rest_com_height, "actuated": u.topology.actuated_cables}
         timed = TimedPolicy(make_policy(env))
@@ -214,7 +226,7 @@ def evaluate(
         kw = {**base, "task": "waypoints", "waypoints": waypoints}
         if waypoint_radius is not None:
             kw["waypoint_radius"] = float(waypoint_radius)
-        env = _make_env(env_id, kw, policy, sensor_noise)
+        env = _make_env(env_id, kw, policy, sensor_noise, *disturbed)
         u = env.unwrapped
         env_info = env_info or {"dt": u.dt, "rest_com_height": u.rest_com_height,
                                 "actuated": u.topology.actuated_cables}  # fmt: skip
@@ -271,6 +283,7 @@ def evaluate(
             "expert_kwargs": dict(expert_kwargs or {}), "headings_deg": headings_deg, "seconds": seconds,
             "square": square, "square_seconds": square_seconds, "seed": seed, "waypoints": waypoints,
             "waypoint_radius": waypoint_radius, "sensor_noise": bool(sensor_noise),
+            "disturbance": float(disturbance), "disturbance_mode": disturbance_mode,
             "rules": {"max_penetration_m": MAX_PENETRATION_M, "min_com_height_ratio": MIN_COM_HEIGHT_RATIO},
         },  # fmt: skip
         "summary": summary,
@@ -447,17 +460,23 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     """The ``evaluate`` arguments (pass a subparser to add them to another CLI)."""
     p = parser or argparse.ArgumentParser(prog="python -m training.evaluate", description=__doc__.split("\n")[0])
     p.add_argument("policy", metavar="POLICY",
-                   help="a saved policy folder (anything training.load_policy loads), or expert:ilqr|mpc|gait")
+                   help="a saved policy folder (anything training.load_policy loads), or expert:ilqr|mpc|minimax|gait")
     p.add_argument("--env", default=None,
                    help=f"env id for an expert (default {DEFAULT_ENV}); a saved policy uses its own env")
     p.add_argument("--model", default=None, choices=["point_mass", "mujoco"],
-                   help="dynamics model of expert:ilqr / expert:mpc (default point_mass)")
+                   help="dynamics model of expert:ilqr / expert:mpc / expert:minimax (default point_mass)")
     p.add_argument("--observer", default=None, choices=["ekf", "ukf"],
-                   help="expert:ilqr / expert:mpc plan from this filter's estimate of the sensor observation "
+                   help="expert:ilqr / mpc / minimax plan from this filter's estimate of the sensor observation "
                         "(obs_mode sensors with node velocities) instead of the true state (default: true state)")
     p.add_argument("--sensor-noise", action="store_true",
                    help="Table 5.2 sensor noise on what the policy (or the observer) sees; a sensors pipeline "
                         "adds its estimator on top (default off)")
+    p.add_argument("--disturbance", type=float, default=0.0, metavar="FRACTION",
+                   help="random disturbance on every motor's rest-length velocity, a fraction of max_cable_speed in "
+                        "[0, 1] (thesis sec. 6.4: 0.1), seeded with each episode; 0 disables (default 0)")
+    p.add_argument("--disturbance-mode", default="white", choices=["white", "smooth"],
+                   help="the disturbance: white (independent per step) or smooth (Ornstein-Uhlenbeck, 1 s) "
+                        "(default white)")
     p.add_argument("--headings", type=_finite, nargs="+", default=list(DEFAULT_HEADINGS_DEG), metavar="DEG",
                    help="commanded headings in degrees (default the 8 held-out headings 22.5 + 45 k)")
     p.add_argument("--seconds", type=_positive, default=10.0,
@@ -494,9 +513,9 @@ def _resolve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> tuple
             parser.error(f"unknown expert {expert!r} in {args.policy!r} (known: "
                          f"{', '.join(EXPERT_PREFIX + e for e in experts.EXPERTS)})")  # fmt: skip
         if expert == "gait" and args.model is not None:
-            parser.error("--model applies to expert:ilqr and expert:mpc only (the gait has no model)")
+            parser.error("--model applies to expert:ilqr, expert:mpc and expert:minimax only (the gait has no model)")
         if expert == "gait" and args.observer is not None:
-            parser.error("--observer applies to expert:ilqr and expert:mpc only (the gait reads no state)")
+            parser.error("--observer applies to expert:ilqr, expert:mpc and expert:minimax only (the gait reads no state)")
         if args.observer is not None and args.model == "mujoco":
             parser.error("--observer needs --model point_mass (the filters estimate the point-mass state)")
         kw = {} if expert == "gait" else {"model": args.model or "point_mass"}
@@ -508,9 +527,9 @@ def _resolve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> tuple
             name += f"_{args.observer}"
         return args.policy, args.env or DEFAULT_ENV, env_kwargs, kw, name
     if args.model is not None:
-        parser.error("--model applies to expert:ilqr and expert:mpc only, not to a saved policy")
+        parser.error("--model applies to expert:ilqr, expert:mpc and expert:minimax only, not to a saved policy")
     if args.observer is not None:
-        parser.error("--observer applies to expert:ilqr and expert:mpc only (a sensors pipeline brings its own)")
+        parser.error("--observer applies to expert:ilqr, expert:mpc and expert:minimax only (a sensors pipeline brings its own)")
     path = Path(args.policy)
     if not path.exists():
         parser.error(f"no policy at {args.policy} (give a saved policy folder or expert:ilqr|expert:mpc|expert:gait)")
@@ -561,7 +580,8 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         result = evaluate(policy, env_id, env_kwargs, headings_deg=args.headings, seconds=args.seconds,
                           square=args.square, square_seconds=args.square_seconds, seed=args.seed,
                           waypoint_radius=args.waypoint_radius, expert_kwargs=expert_kwargs, out=out, name=name,
-                          progress=not args.no_progress_bar, sensor_noise=args.sensor_noise)  # fmt: skip
+                          progress=not args.no_progress_bar, sensor_noise=args.sensor_noise,
+                          disturbance=args.disturbance, disturbance_mode=args.disturbance_mode)  # fmt: skip
     except (ValueError, TypeError) as exc:  # e.g. env kwargs the env rejects
         parser.error(str(exc))
     _print_report(result)

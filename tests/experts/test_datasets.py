@@ -178,6 +178,24 @@ def test_record_episode_labels_learner_states_with_the_expert():
     np.testing.assert_array_equal(ep["executed"], ep["actions"])
 
 
+def test_disturbed_generation_records_the_bounded_disturbance_and_reproduces():
+    from experts import make
+
+    config = GenerationConfig("tensegrity/unused-v0", seconds=0.2, disturbance=0.1, **GAIT)
+    env = datasets.make_env(config)
+    ep = datasets.record_episode(env, make("gait", env), seed=4)
+    w = ep["info/actuator_disturbance"]
+    assert w.shape == (21, 24) and np.all(w[0] == 0) and 0.05 < np.abs(w[1:]).max() <= 0.1
+    again = datasets.record_episode(env, make("gait", env), seed=4)
+    np.testing.assert_array_equal(again["info/actuator_disturbance"], w)
+    calm = datasets.record_episode(datasets.make_env(GenerationConfig("tensegrity/unused-v0", seconds=0.2, **GAIT)),
+                                   make("gait", env), seed=4)  # fmt: skip
+    assert "info/actuator_disturbance" not in calm
+    assert not np.allclose(calm["obs/state"][-1], ep["obs/state"][-1])  # it acted on the motors
+    with pytest.raises(ValueError, match="disturbance_mode"):
+        GenerationConfig("tensegrity/unused-v0", disturbance=0.1, disturbance_mode="pink")
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [
@@ -189,6 +207,7 @@ def test_record_episode_labels_learner_states_with_the_expert():
         (["--dataset-id", "t/x-v0", "--env-kwargs", "[1]"], "JSON object"),
         (["--dataset-id", "t/x-v0", "--workers", "0"], "workers"),
         (["--dataset-id", "t/x-v0", "--expert-kwargs", "[1]"], "--expert-kwargs must be a JSON object"),
+        (["--dataset-id", "t/x-v0", "--disturbance", "1.5"], "disturbance must be a fraction"),
     ],
 )
 def test_cli_rejects_bad_arguments(argv, message, capsys):

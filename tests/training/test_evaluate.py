@@ -77,6 +77,22 @@ def test_a_training_health_margin_is_replaced_by_the_rule():
     assert row["duration_s"] == pytest.approx(0.2) and row["passed"] and not row["terminated"]
 
 
+def test_disturbance_acts_on_the_motors_and_is_recorded_in_the_config():
+    class Zero:
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return np.zeros(24, dtype=np.float32), None
+
+    kw = dict(headings_deg=[0], seconds=0.5, square=False)
+    calm = ev.evaluate(Zero(), "Tensegrity/SixBar-v0", **kw)
+    pushed = ev.evaluate(Zero(), "Tensegrity/SixBar-v0", disturbance=0.1, **kw)
+    again = ev.evaluate(Zero(), "Tensegrity/SixBar-v0", disturbance=0.1, **kw)
+    assert pushed["config"]["disturbance"] == 0.1 and calm["config"]["disturbance"] == 0.0
+    moved = [r["runs"][0]["distance_m"] for r in (calm, pushed, again)]
+    assert moved[0] < 1e-4 < moved[1] == moved[2], moved  # a zero action rests; the disturbed motors move it
+    with pytest.raises(ValueError, match="disturbance must be a fraction"):
+        ev.evaluate(Zero(), "Tensegrity/SixBar-v0", disturbance=2.0, **kw)
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [
@@ -88,6 +104,7 @@ def test_a_training_health_margin_is_replaced_by_the_rule():
         (["evaluate", "expert:gait", "--waypoint-radius", "-0.1"], "must be a positive distance in metres"),
         (["evaluate", "expert:gait", "--model", "mujoco"], "--model applies to"),
         (["evaluate", "expert:gait", "--env", "Tensegrity/Nope-v0"], "unknown env id"),
+        (["evaluate", "expert:gait", "--disturbance", "1.5"], "disturbance must be a fraction"),
     ],
 )
 def test_bad_arguments_exit_2_with_a_message(argv, message, capsys):
