@@ -9,7 +9,13 @@ centre payload of the ``center_payload`` variant is one more point mass. Forces 
   tension limit ``max_tension`` is not modelled.
 * ground (3.32-3.35), floor at ``z = 0`` (payload: its sphere's bottom):
   ``F_z = k_c softPlus(-z, beta) - c_c softStep(-z, beta) z_dot`` and viscous friction
-  ``F_xy = -c_f softStep(-z, beta) v_xy``.
+  ``F_xy = -c_f softStep(-z, beta) v_xy``. On other terrains (``terrain``, the env's) the same law
+  acts along the ground's normal ``n = (-h_x, -h_y, 1) / N``, ``N = sqrt(1 + |grad h|^2)``, with
+  the depth ``d = r - (z - h(x, y)) / N`` (exact for the incline's plane, to first order in the
+  curvature for heightfields): ``F = (k_c softPlus(d) - c_c softStep(d) v.n) n - c_f softStep(d)
+  (v - (v.n) n)``. ``h`` is the incline's plane or the cubic B-spline through the heightfield's
+  samples (:meth:`tensegrity_gym.terrain.Terrain.spline`, a casadi ``bspline``: exact
+  derivatives); MuJoCo collides with the triangles through the same samples.
 * gravity (9.81 m/s^2) and the rod constraints ``G = |p_b - p_a|^2 - L^2 = 0`` (3.27) through
   Lagrange multipliers with drift correction ``G'' = -k_s G - k_d G'`` (3.26). In a Class-1
   tensegrity each constraint touches only its own rod's two nodes, so ``J W J^T`` is diagonal
@@ -55,7 +61,8 @@ viscous, so there is no static friction (MuJoCo: Coulomb, ``params.friction``). 
 **Compilation.** The accelerations, their Jacobian and the cable tensions are generated as C by
 casadi, compiled with the machine's C compiler (``$CC``, gcc, cc or clang; flags
 ``COMPILE_FLAGS``) and cached on disk under ``~/.cache/tensegrity_gym/point_mass`` (or
-``$TENSEGRITY_GYM_CACHE``), keyed by topology, parameters, contact options, casadi version and
+``$TENSEGRITY_GYM_CACHE``), keyed by topology, parameters, contact options, terrain (a heightfield
+by a hash of its samples; its first compile takes ~10 s more), casadi version and
 this file (``dt``, ``integrator`` and ``substeps`` do not enter the compiled code). Without a
 working compiler casadi's interpreter evaluates the same functions, with a warning.
 
@@ -84,6 +91,7 @@ import numpy as np
 
 from ..mjcf import cable_stiffness, neutral_rest_lengths, rest_length_bounds
 from ..params import Params
+from ..terrain import Terrain
 from ..topology import Topology
 
 GRAVITY = 9.81  # m/s^2
@@ -135,6 +143,8 @@ class PointMassModel:
         friction_damping: viscous friction c_f (N s/m); default: ``params.friction * c_c``.
         smoothing: beta (m) of the ground's softPlus/softStep; the cables use ``k * beta`` (N).
         constraint_bandwidth: drift correction (rad/s), ``k_s = w^2``, ``k_d = 2 w`` (critical).
+        terrain: the ground (:class:`~tensegrity_gym.terrain.Terrain`); ``None``: flat.
+            :meth:`from_env` passes the env's.
         compile: compile the casadi functions to C (cached); ``False`` uses the interpreter.
             ``self.compiled`` tells which one runs.
     """
@@ -151,6 +161,7 @@ class PointMassModel:
         friction_damping: float | None = None,
         smoothing: float = 1e-3,
         constraint_bandwidth: float = 100.0,
+        terrain: Terrain | None = None,
         compile: bool = True,
     ) -> None:
         if integrator not in INTEGRATORS:
@@ -159,7 +170,10 @@ class PointMassModel:
             raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a finite number > 0 (s), got {dt!r}")
+        if terrain is not None and not isinstance(terrain, Terrain):
+            raise ValueError(f"terrain must be a tensegrity_gym.terrain.Terrain or None, got {type(terrain).__name__}")
         self.topology, self.params = topology, params
+        self.terrain = terrain or Terrain()
         self.dt, self.integrator, self.substeps = float(dt), integrator, int(substeps)
 
         n = topology.n_nodes
@@ -228,9 +242,10 @@ class PointMassModel:
     # --- construction from an env ---------------------------------------------------------
     @classmethod
     def from_env(cls, env, **kwargs: Any) -> PointMassModel:
-        """Model of a ``Tensegrity/*`` env's robot: its topology, params and control step ``dt``."""
+        """Model of a ``Tensegrity/*`` env's robot: its topology, params, control step ``dt`` and terrain."""
         u = env.unwrapped
         kwargs.setdefault("dt", u.dt)
+        kwargs.setdefault("terrain", getattr(u, "terrain", None))
         return cls(u.topology, u.params, **kwargs)
 
     def state_from_env(self, env) -> np.ndarray:
@@ -569,10 +584,20 @@ class PointMassModel:
             force[j] -= t * e
         kc, cc, cf = self.contact_stiffness, self.contact_damping, self.friction_damping
         for i in range(npt):  # 3.32-3.35 and gravity
-            depth = self.radii[i] - p[2, i]
+            if self.terrain.kind == "flat":
+                depth = self.radii[i] - p[2, i]
+                on = soft_step(depth, beta)
+                up = kc * soft_plus(depth, beta) - cc * on * v[2, i] - self.masses[i] * GRAVITY
+                force[i] += ca.vertcat(-cf * on * v[0, i], -cf * on * v[1, i], up)
+                continue
+            h, gx, gy = self._ground_sx(p[0, i], p[1, i])
+            norm = ca.sqrt(1 + gx * gx + gy * gy)
+            n = ca.vertcat(-gx, -gy, 1) / norm
+            depth = self.radii[i] - (p[2, i] - h) / norm
             on = soft_step(depth, beta)
-            up = kc * soft_plus(depth, beta) - cc * on * v[2, i] - self.masses[i] * GRAVITY
-            force[i] += ca.vertcat(-cf * on * v[0, i], -cf * on * v[1, i], up)
+            vn = ca.dot(n, v[:, i])
+            push = kc * soft_plus(depth, beta) - cc * on * vn
+            force[i] += push * n - cf * on * (v[:, i] - vn * n) - ca.vertcat(0, 0, self.masses[i] * GRAVITY)
         w = 1.0 / self.masses
         acc = [force[i] * w[i] for i in range(npt)]
         ks, kd = self.constraint_bandwidth**2, 2.0 * self.constraint_bandwidth
@@ -586,6 +611,48 @@ class PointMassModel:
             acc[ib] = acc[ib] + 2 * w[ib] * lam * e
         return ca.vertcat(*tensions), ca.horzcat(*acc)
 
+    def _ground_sx(self, x: ca.SX, y: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+        """Ground height h (m) and slopes h_x, h_y at (x, y) as casadi expressions (not flat)."""
+        if self.terrain.kind == "incline":
+            slope = float(np.tan(np.radians(self.terrain.incline_deg)))
+            return slope * x, ca.SX(slope), ca.SX(0.0)
+        h = self._height_function()(ca.vertcat(x, y))
+        g = ca.gradient(h, ca.vertcat(x, y))
+        return h, g[0], g[1]
+
+    def _height_function(self) -> ca.Function:
+        """The heightfield's cubic B-spline ``(x, y) -> h`` (m), callable on SX (never inlined)."""
+        f = getattr(self, "_height_fn", None)
+        if f is None:
+            knots, coefficients = self.terrain.spline()
+            spline = ca.Function.bspline("ground_spline", [knots.tolist()] * 2, coefficients.ravel().tolist(), [3, 3], 1, {})
+            xy = ca.MX.sym("xy", 2)
+            f = self._height_fn = ca.Function("ground_height", [xy], [spline(xy)], {"never_inline": True})
+        return f
+
+    def ground(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The model's ground at points ``xy`` (N, 2) m: heights (N,) m and unit normals (N, 3)."""
+        xy = np.atleast_2d(np.asarray(xy, dtype=float))
+        if xy.ndim != 2 or xy.shape[1] != 2:
+            raise ValueError(f"xy must have shape (N, 2), got {np.shape(xy)}")
+        if self.terrain.kind == "flat":
+            return np.zeros(len(xy)), np.tile([0.0, 0.0, 1.0], (len(xy), 1))
+        s = ca.SX.sym("xy", 2)
+        f = ca.Function("ground", [s], [ca.vertcat(*self._ground_sx(s[0], s[1]))])
+        hg = np.array([np.asarray(f(q)).ravel() for q in xy])  # (N, 3): h, h_x, h_y
+        n = np.column_stack([-hg[:, 1], -hg[:, 2], np.ones(len(xy))])
+        return hg[:, 0], n / np.linalg.norm(n, axis=1, keepdims=True)
+
+    def com_height(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        """Centre-of-mass height above the model's ground directly below it (m) and its Jacobian
+        (ndx,): the env's ``com_height`` (on flat ground: ``com_position(x)[0][2]``)."""
+        c = self._com_p @ x
+        if self.terrain.kind == "flat":
+            return float(c[2]), self._com_p[2]
+        h, n = self.ground(c[:2])
+        slope = -n[0, :2] / n[0, 2]  # (h_x, h_y)
+        return float(c[2] - h[0]), self._com_p[2] - slope @ self._com_p[:2]
+
     def _cache_key(self) -> str:
         t = self.topology
         spec = {
@@ -593,6 +660,7 @@ class PointMassModel:
             "actuated": self.actuated.tolist(), "neutral_rest": self.neutral_rest.tolist(), "params": repr(self.params),
             "contact": [self.contact_stiffness, self.contact_damping, self.friction_damping, self.smoothing,
                         self.constraint_bandwidth],
+            "terrain": self.terrain.spec(),
             "casadi": ca.__version__, "flags": COMPILE_FLAGS,
             "source": _SOURCE_HASH,
         }  # fmt: skip
