@@ -5,6 +5,7 @@ Prints a markdown table (means over headings) and writes per-run CSV, the table 
 the centre-of-mass tracks (thesis Fig. 4.2 / 4.10 style) to ``--out``.
 
     python benchmarks/rolling.py --variants SixBar --experts ilqr --models point_mass --headings 8
+    python benchmarks/rolling.py --variants SixBarPaired --experts mpc --models point_mass --headings 17.2 108.9 200.5 297.9
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import argparse
 import csv
 import math
 import os
+import re
 import time
 from pathlib import Path
 
@@ -22,7 +24,7 @@ from tqdm import tqdm
 
 import experts
 import tensegrity_gym  # noqa: F401
-from tensegrity_gym.episode import run_episode
+from tensegrity_gym.episode import ENERGY_DEFINITIONS, run_episode
 
 VARIANTS = {
     "SixBar": "Tensegrity/SixBar-v0",
@@ -39,14 +41,31 @@ THESIS = {
 }
 
 
-def run_one(variant: str, expert: str, model: str, heading_deg: float, seed: int, seconds: float) -> dict:
-    env = gym.make(VARIANTS[variant], heading=math.radians(heading_deg), max_episode_steps=int(round(seconds * 100)))
+def run_one(
+    variant: str, expert: str, model: str, heading_deg: float, seed: int, seconds: float, params: dict | None = None
+) -> dict:
+    """One ``seconds``-long episode of ``expert`` on ``variant`` commanded along ``heading_deg`` (degrees).
+
+    ``params``: Params fields to change from the preset (e.g. ``{"stiffness": 800.0}``). Returns the
+    episode summary (``EpisodeRecord.summary``) plus run labels, solve times (ms), wall time (s) and the
+    centre-of-mass track (``track``, (T, 2) m).
+    """
+    env = gym.make(
+        VARIANTS[variant], heading=math.radians(heading_deg), max_episode_steps=int(round(seconds * 100)),
+        **({"params": params} if params else {}),
+    )  # fmt: skip
     kwargs = {} if expert == "gait" else {"model": model}
     policy = experts.make(expert, env, **kwargs)
     start = time.perf_counter()
     record = run_episode(env, policy, seed=seed)
     wall = time.perf_counter() - start
     s = record.summary(env)
+    s.update(record.actuation_diagnostics(env))
+    com = np.array(record.com)[:, :2]
+    s["path_m"] = path = float(np.linalg.norm(np.diff(com, axis=0), axis=1).sum())
+    mass = float(env.unwrapped.physics.total_mass)
+    for name, energy in (record.energy_by_definition(env) if record.actions else {}).items():
+        s[f"cot_{name}"] = energy / (mass * path) if path > 1e-6 else float("nan")
     times = np.array(getattr(policy, "solve_times", [np.nan])) * 1000
     s.update(
         variant=variant, expert=expert, model=model if expert != "gait" else "-", heading_deg=heading_deg, seed=seed,
@@ -83,6 +102,34 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def cot_table(rows: list[dict]) -> str:
+    """Cost of transport (J/(m kg), path length, 65 % efficiency) of the same runs under every motor-power
+    model of ``ENERGY_DEFINITIONS``, beside the thesis's; the last rows divide 24-motor by 12-motor."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        if "cot_mechanical_abs" in r:
+            groups.setdefault((r["variant"], r["expert"], r["model"]), []).append(r)
+    names = list(ENERGY_DEFINITIONS)
+    lines = [
+        "| variant | expert | runs | speed (cm/s) | " + " | ".join(names) + " | thesis |",
+        "|" + "---|" * (len(names) + 5),
+    ]
+    means = {}
+    for (variant, expert, model), rs in groups.items():
+        means[(variant, expert)] = [float(np.nanmean([r[f"cot_{n}"] for r in rs])) for n in names]
+        speed = np.mean([r["speed_along_command_m_s"] for r in rs]) * 100
+        lines.append(
+            f"| {variant} | {expert} | {len(rs)} | {speed:.1f} | " + " | ".join(f"{v:.1f}" for v in means[(variant, expert)])
+            + f" | {THESIS[variant]['cot'] or '-'} |"
+        )
+    ref = THESIS["SixBar"]["cot"] / THESIS["SixBarPaired"]["cot"]
+    for expert in sorted({e for _, e in means}):
+        if ("SixBar", expert) in means and ("SixBarPaired", expert) in means:
+            ratio = np.array(means[("SixBar", expert)]) / np.array(means[("SixBarPaired", expert)])
+            lines.append(f"| 24 / 12 motors | {expert} | | | " + " | ".join(f"{v:.2f}" for v in ratio) + f" | {ref:.2f} |")
+    return "\n".join(lines)
+
+
 def plot(rows: list[dict], path: Path) -> None:
     import matplotlib
 
@@ -104,21 +151,58 @@ def plot(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+def parse_headings(values: list[str]) -> list[float]:
+    """Headings (degrees) from ``--headings``: one integer n >= 1 is a count (n evenly spaced from 0),
+    anything else a list of angles in degrees, each finite and within [-360, 360].
+
+    >>> parse_headings(["4"])
+    [0.0, 90.0, 180.0, 270.0]
+    >>> parse_headings(["17.2", "108.9"])
+    [17.2, 108.9]
+    """
+    if len(values) == 1 and re.fullmatch(r"[+-]?\d+", values[0].strip()):
+        n = int(values[0])
+        if n < 1:
+            raise ValueError(f"--headings count must be an integer >= 1, got {n}")
+        return [360.0 * i / n for i in range(n)]
+    angles = []
+    for v in values:
+        try:
+            a = float(v)
+        except ValueError:
+            raise ValueError(f"--headings takes a count (integer >= 1) or angles in degrees, got {v!r}") from None
+        if not (math.isfinite(a) and -360.0 <= a <= 360.0):
+            raise ValueError(f"--headings angles must be finite degrees within [-360, 360], got {v!r}")
+        angles.append(a)
+    return angles
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
-    p.add_argument("--experts", nargs="+", default=["ilqr", "mpc"], choices=list(experts.EXPERTS))
-    p.add_argument("--models", nargs="+", default=["point_mass", "mujoco"], choices=["point_mass", "mujoco"])
-    p.add_argument("--headings", type=int, default=8, help="evenly spaced headings (default 8)")
-    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS), help="robot variants")
+    p.add_argument("--experts", nargs="+", default=["ilqr", "mpc"], choices=list(experts.EXPERTS), help="controllers")
+    p.add_argument("--models", nargs="+", default=["point_mass", "mujoco"], choices=["point_mass", "mujoco"],
+                   help="the experts' dynamics model (ignored by gait)")  # fmt: skip
+    p.add_argument(
+        "--headings", nargs="+", default=["8"], metavar="N|DEG",
+        help="one integer: that many evenly spaced headings from 0 deg (default 8); otherwise a list of angles "
+        "in degrees, e.g. --headings 17.2 108.9 200.5 297.9 (a single angle needs a decimal point: 90.0)",
+    )  # fmt: skip
+    p.add_argument("--seconds", type=float, default=10.0, help="episode length (s)")
     p.add_argument("--seed", type=int, default=0, help="first seed; run i uses seed + i (initial face and yaw)")
-    p.add_argument("--out", default="benchmarks/results/rolling")
+    p.add_argument("--out", default="benchmarks/results/rolling", help="folder for runs.csv, table.md, tracks.png")
     args = p.parse_args(argv)
+    try:
+        headings = parse_headings(args.headings)
+    except ValueError as e:
+        p.error(str(e))
+    if not (math.isfinite(args.seconds) and args.seconds > 0):
+        p.error(f"--seconds must be a finite number > 0, got {args.seconds}")
     os.makedirs(args.out, exist_ok=True)
     combos = [
-        (v, e, m, 360.0 * i / args.headings, args.seed + i)
+        (v, e, m, h, args.seed + i)
         for v in args.variants for e in args.experts for m in (args.models if e != "gait" else ["-"])
-        for i in range(args.headings)
+        for i, h in enumerate(headings)
     ]  # fmt: skip
     rows = [run_one(*c, seconds=args.seconds) for c in tqdm(combos, desc="runs", unit="run")]
     out = Path(args.out)
@@ -129,9 +213,12 @@ def main(argv: list[str] | None = None) -> None:
         w.writerows({k: r[k] for k in keys} for r in rows)
     md = table(rows)
     (out / "table.md").write_text(md + "\n")
+    cot = cot_table(rows)
+    (out / "cot_definitions.md").write_text(cot + "\n")
+    md += "\n\nCost of transport by motor-power model (J/(m kg)):\n\n" + cot
     plot(rows, out / "tracks.png")
     print(md)
-    print(f"\nwrote {out / 'runs.csv'}, {out / 'table.md'}, {out / 'tracks.png'}")
+    print(f"\nwrote {out / 'runs.csv'}, {out / 'table.md'}, {out / 'cot_definitions.md'}, {out / 'tracks.png'}")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,259 @@
+"""Design sweep (thesis Fig. 4.8): rolling speed vs cable stiffness and vs pretension, both experts.
+
+Each parameter is varied alone at ``--levels`` percent of the preset (Table 4.3: 400 N/m, 50 N; the
+thesis's range is 50-200 %), the other kept at the preset; the 24-motor SixBar robot, the experts'
+point-mass model, ``--headings`` held-out headings (default 22.5 + k 45 deg, k = 0..7), 10 s each.
+Every finished run is appended to ``runs.csv`` at once, so ``--resume`` continues an interrupted
+grid. The table (speed +- standard error over headings, CoT, rules kept) and the plot with fitted
+trends (``fig_4_8.png``) are rebuilt from the CSV at the end (or alone with ``--report-only``).
+
+    python benchmarks/design_sweep.py                       # the full grid (160 ten-second runs)
+    python benchmarks/design_sweep.py --experts mpc --headings 22.5 112.5 202.5 292.5 --resume
+    python benchmarks/design_sweep.py --report-only
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import rolling  # noqa: E402  (benchmarks/ is not a package: the episode runner of rolling.py)
+
+from tensegrity_gym.params import get_preset  # noqa: E402
+
+PARAMS = {"stiffness": "cable stiffness (N/m)", "pretension": "pretension (N)"}
+DEFAULT_LEVELS = [50.0, 75.0, 100.0, 150.0, 200.0]
+HELD_OUT = [22.5 + 45.0 * k for k in range(8)]
+PRESET = "table_4_3"
+# Thesis sec. 4.9.3, "Effective Tensegrity Stiffness and Pretension" (Fig. 4.8, MPC, 24 motors).
+THESIS_TREND = {
+    "stiffness": "greater overall stiffness in the robot leads to better rolling performance (near-linear rise)",
+    "pretension": "performance improves as initial pretension of the robot increases, before dropping off",
+}
+KEY = ("param", "level_pct", "expert", "heading_deg", "seed")
+RULE_COM, RULE_PEN = 0.75, 0.005  # rules of rolling: CoM >= 0.75 x rest height, penetration <= 5 mm
+
+
+def grid(params: list[str], levels: list[float], experts_: list[str], headings: list[float], seed: int) -> list[dict]:
+    """Every run of the sweep as its key: param, level (% of preset), expert, heading (deg), seed."""
+    return [
+        {"param": p, "level_pct": lvl, "expert": e, "heading_deg": h, "seed": seed + i}
+        for e in experts_ for p in params for lvl in levels for i, h in enumerate(headings)
+    ]  # fmt: skip
+
+
+def _key(row: dict) -> tuple:
+    return (row["param"], float(row["level_pct"]), row["expert"], float(row["heading_deg"]), int(row["seed"]))
+
+
+def read_rows(path: Path) -> list[dict]:
+    """Rows of ``runs.csv`` with numbers as floats (labels stay strings)."""
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        for k, v in r.items():
+            if k not in ("param", "expert", "variant", "model"):
+                r[k] = float(v) if v not in ("", None) else float("nan")
+    return rows
+
+
+def run_grid(runs: list[dict], csv_path: Path, seconds: float) -> None:
+    """Run ``runs`` one by one, appending each result row to ``csv_path`` (header written once)."""
+    preset = get_preset(PRESET)
+    fieldnames = None
+    if csv_path.exists() and csv_path.stat().st_size:
+        with open(csv_path, newline="") as f:
+            fieldnames = next(csv.reader(f))
+    # 100 % of either parameter is the preset itself: run it once, copy it to the other parameter.
+    preset_runs = {(r["expert"], float(r["heading_deg"]), int(r["seed"])): r for r in read_rows(csv_path)
+                   if float(r["level_pct"]) == 100.0}  # fmt: skip
+    for run in tqdm(runs, desc="design sweep", unit="run"):
+        value = getattr(preset, run["param"]) * run["level_pct"] / 100.0
+        same = preset_runs.get((run["expert"], float(run["heading_deg"]), int(run["seed"])))
+        if run["level_pct"] == 100.0 and same is not None:
+            row = {**same, **run, "value": value}
+        else:
+            s = rolling.run_one("SixBar", run["expert"], "point_mass", run["heading_deg"], run["seed"], seconds,
+                                params={run["param"]: value})  # fmt: skip
+            s.pop("track")
+            row = {**run, "value": value, **{k: v for k, v in s.items() if k not in run}}
+            if run["level_pct"] == 100.0:
+                preset_runs[(run["expert"], float(run["heading_deg"]), int(run["seed"]))] = row
+        row["rules_kept"] = float(
+            row["min_com_height_ratio"] >= RULE_COM and row["peak_penetration_m"] <= RULE_PEN and not row["terminated"]
+        )
+        if fieldnames is None:
+            fieldnames = list(row)
+            with open(csv_path, "w", newline="") as f:
+                csv.DictWriter(f, fieldnames=fieldnames).writeheader()
+        with open(csv_path, "a", newline="") as f:
+            csv.DictWriter(f, fieldnames=fieldnames, extrasaction="ignore").writerow(row)
+
+
+def summarise(rows: list[dict]) -> list[dict]:
+    """One entry per (expert, param, level): speed mean +- standard error (cm/s) over headings, CoT, rules."""
+    out = []
+    for e in sorted({r["expert"] for r in rows}):
+        for p in PARAMS:
+            for lvl in sorted({r["level_pct"] for r in rows if r["param"] == p and r["expert"] == e}):
+                rs = [r for r in rows if (r["expert"], r["param"], r["level_pct"]) == (e, p, lvl)]
+                v = np.array([r["speed_along_command_m_s"] for r in rs]) * 100
+                kept = [r for r in rs if r["rules_kept"]]
+                vk = np.array([r["speed_along_command_m_s"] for r in kept]) * 100
+                m = lambda k, rr=rs: float(np.nanmean([r[k] for r in rr]))  # noqa: E731
+                out.append({
+                    "expert": e, "param": p, "level_pct": lvl, "value": rs[0]["value"], "runs": len(rs),
+                    "speed": float(v.mean()), "se": float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else float("nan"),
+                    "kept": len(kept), "speed_kept": float(vk.mean()) if len(vk) else float("nan"),
+                    "cot": m("cost_of_transport_J_per_m_kg"), "cot_tension": m("cost_of_transport_tension_J_per_m_kg"),
+                    "min_com": min(r["min_com_height_ratio"] for r in rs),
+                    "pen_mm": max(r["peak_penetration_m"] for r in rs) * 1000,
+                    "terminated": int(sum(r["terminated"] for r in rs)),
+                    "duration": m("duration_s"), "mean_tension": m("mean_total_tension_N"),
+                    "at_lower": m("rest_at_lower_limit_fraction"), "sat": m("speed_saturated_fraction"),
+                    "slack": m("slack_fraction"), "headroom_cm": m("reel_in_headroom_m") * 100,
+                    "rest_dev_cm": m("max_rest_deviation_m") * 100,
+                })  # fmt: skip
+    return out
+
+
+def fit(x: np.ndarray, y: np.ndarray, degree: int) -> np.ndarray:
+    """Least-squares polynomial coefficients (highest power first) of y(x); needs degree + 1 points."""
+    return np.polyfit(x, y, degree)
+
+
+def table(summary: list[dict]) -> str:
+    lines = [
+        "| expert | parameter | % of preset | value | runs | speed (cm/s) ± s.e. | rules kept | speed of kept runs | "
+        "CoT (J/(m kg)) | CoT, tension model | min CoM / rest | peak pen. (mm) | terminated | mean run (s) | "
+        "mean total tension (N) | rest at lower bound | |u| saturated | slack | reel-in headroom (cm) |",
+        "|" + "---|" * 19,
+    ]
+    for s in summary:
+        lines.append(
+            f"| {s['expert']} | {s['param']} | {s['level_pct']:.0f} | {s['value']:.0f} | {s['runs']} | "
+            f"{s['speed']:.1f} ± {s['se']:.1f} | {s['kept']}/{s['runs']} | {s['speed_kept']:.1f} | {s['cot']:.0f} | "
+            f"{s['cot_tension']:.0f} | {s['min_com']:.2f} | {s['pen_mm']:.1f} | {s['terminated']} | {s['duration']:.1f} | "
+            f"{s['mean_tension']:.0f} | {s['at_lower']:.1%} | {s['sat']:.1%} | {s['slack']:.1%} | {s['headroom_cm']:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def trends(summary: list[dict]) -> str:
+    """Fitted trends per expert and parameter: linear slope (cm/s per 100 % of preset) and quadratic vertex."""
+    lines = ["| expert | parameter | linear fit: slope (cm/s per +100 %) | quadratic fit: peak at (% of preset) | thesis |",
+             "|---|---|---|---|---|"]  # fmt: skip
+    for e in sorted({s["expert"] for s in summary}):
+        for p in PARAMS:
+            ss = [s for s in summary if (s["expert"], s["param"]) == (e, p)]
+            if len(ss) < 3:
+                continue
+            x, y = np.array([s["level_pct"] for s in ss]), np.array([s["speed"] for s in ss])
+            slope = fit(x, y, 1)[0] * 100
+            a, b, _ = fit(x, y, 2)
+            vertex = -b / (2 * a) if a < 0 else float("nan")
+            where = f"{vertex:.0f}" if math.isfinite(vertex) and x.min() < vertex < x.max() else "none inside the range"
+            lines.append(f"| {e} | {p} | {slope:+.1f} | {where} | {THESIS_TREND[p]} |")
+    return "\n".join(lines)
+
+
+def plot(summary: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for ax, p in zip(axes, PARAMS):
+        for e, colour in zip(sorted({s["expert"] for s in summary}), ["tab:red", "tab:blue", "tab:green"]):
+            ss = [s for s in summary if (s["expert"], s["param"]) == (e, p)]
+            if not ss:
+                continue
+            x = np.array([s["value"] for s in ss])
+            y = np.array([s["speed"] for s in ss])
+            ax.errorbar(x, y, yerr=[s["se"] for s in ss], fmt="o", color=colour, capsize=3, label=f"{e} (± s.e.)")
+            bad = [s for s in ss if s["kept"] < s["runs"]]
+            ax.plot([s["value"] for s in bad], [s["speed"] for s in bad], "x", color="k", ms=9,
+                    label="rules broken in some runs" if e == ss[0]["expert"] and bad else None)  # fmt: skip
+            if len(ss) >= 3:
+                xs = np.linspace(x.min(), x.max(), 100)
+                ax.plot(xs, np.polyval(fit(x, y, 1), xs), "--", color=colour, lw=1, label=f"{e} linear fit")
+                ax.plot(xs, np.polyval(fit(x, y, 2), xs), ":", color=colour, lw=1, label=f"{e} quadratic fit")
+        ax.set(xlabel=PARAMS[p], ylabel="speed along command (cm/s)", title=f"speed vs {p} (24 motors)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def report(csv_path: Path, out: Path) -> str:
+    """Rebuild ``table.md`` and ``fig_4_8.png`` from ``csv_path``; returns the markdown."""
+    rows = read_rows(csv_path)
+    if not rows:
+        raise SystemExit(f"no runs in {csv_path}")
+    summary = summarise(rows)
+    md = table(summary) + "\n\nFitted trends (speed of all runs, terminated ones included):\n\n" + trends(summary)
+    (out / "table.md").write_text(md + "\n")
+    plot(summary, out / "fig_4_8.png")
+    return md
+
+
+def _percent(text: str) -> float:
+    v = float(text)
+    if not (math.isfinite(v) and 50.0 <= v <= 200.0):
+        raise argparse.ArgumentTypeError(f"levels are percent of the preset within the thesis's 50-200, got {text!r}")
+    return v
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--params", nargs="+", default=list(PARAMS), choices=list(PARAMS), help="parameters to sweep")
+    p.add_argument("--levels", nargs="+", type=_percent, default=DEFAULT_LEVELS,
+                   help="percent of the preset, each within 50-200 (default 50 75 100 150 200)")  # fmt: skip
+    p.add_argument("--experts", nargs="+", default=["ilqr", "mpc"], choices=["ilqr", "mpc"],
+                   help="experts (point-mass model)")  # fmt: skip
+    p.add_argument("--headings", nargs="+", default=[str(h) for h in HELD_OUT], metavar="N|DEG",
+                   help="a count or angles in degrees, as rolling.py (default the held-out 22.5 + k 45, k = 0..7)")
+    p.add_argument("--seconds", type=float, default=10.0, help="episode length (s)")
+    p.add_argument("--seed", type=int, default=0, help="first seed; heading i uses seed + i (initial face and yaw)")
+    p.add_argument("--out", default="benchmarks/results/design_sweep", help="folder for runs.csv, table.md, fig_4_8.png")
+    p.add_argument("--resume", action="store_true", help="keep runs.csv and skip the runs already in it")
+    p.add_argument("--overwrite", action="store_true", help="start runs.csv afresh")
+    p.add_argument("--report-only", action="store_true", help="only rebuild table.md and fig_4_8.png from runs.csv")
+    args = p.parse_args(argv)
+    try:
+        headings = rolling.parse_headings(args.headings)
+    except ValueError as e:
+        p.error(str(e))
+    if not (math.isfinite(args.seconds) and args.seconds > 0):
+        p.error(f"--seconds must be a finite number > 0, got {args.seconds}")
+    if args.resume and args.overwrite:
+        p.error("--resume and --overwrite exclude each other")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path = out / "runs.csv"
+    if not args.report_only:
+        if csv_path.exists() and not (args.resume or args.overwrite):
+            p.error(f"{csv_path} exists: pass --resume to continue it or --overwrite to start again")
+        if args.overwrite and csv_path.exists():
+            csv_path.unlink()
+        done = {_key(r) for r in read_rows(csv_path)}
+        runs = [r for r in grid(args.params, args.levels, args.experts, headings, args.seed) if _key(r) not in done]
+        print(f"{len(runs)} runs to go ({len(done)} already in {csv_path})")
+        run_grid(runs, csv_path, args.seconds)
+    print(report(csv_path, out))
+    print(f"\nwrote {out / 'table.md'}, {out / 'fig_4_8.png'} (runs in {csv_path})")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,46 @@
+"""benchmarks/rolling.py: --headings takes a count or a list of angles; bad values are argparse errors."""
+
+from __future__ import annotations
+
+import pytest
+
+from benchmark_scripts import load_benchmark
+
+
+@pytest.fixture(scope="module")
+def rolling():
+    return load_benchmark("rolling")
+
+
+def test_headings_count_or_angles(rolling):
+    assert rolling.parse_headings(["8"]) == [45.0 * i for i in range(8)]
+    assert rolling.parse_headings(["1"]) == [0.0]
+    assert rolling.parse_headings(["17.2", "108.9", "200.5", "297.9"]) == [17.2, 108.9, 200.5, 297.9]
+    assert rolling.parse_headings(["90.0"]) == [90.0]  # one angle: written with a decimal point
+    assert rolling.parse_headings(["0", "180"]) == [0.0, 180.0]  # several integers are angles
+    assert rolling.parse_headings(["-45", "360"]) == [-45.0, 360.0]
+
+
+@pytest.mark.parametrize(
+    ("values", "message"),
+    [(["0"], "count must be an integer >= 1"), (["-3"], "count must be an integer >= 1"),
+     (["north"], "takes a count"), (["10", "nan"], "finite degrees within [-360, 360]"),
+     (["400.0"], "finite degrees within [-360, 360]")],
+)  # fmt: skip
+def test_bad_headings_are_argparse_errors(rolling, values, message, capsys):
+    with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        rolling.parse_headings(values)
+    with pytest.raises(SystemExit) as e:
+        rolling.main(["--headings", *values, "--out", "/nonexistent/never-written"])
+    assert e.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_runs_the_listed_headings(rolling, tmp_path):
+    rolling.main(["--variants", "SixBarPaired", "--experts", "gait", "--headings", "17.2", "297.9",
+                  "--seconds", "0.05", "--out", str(tmp_path)])  # fmt: skip
+    lines = (tmp_path / "runs.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    headings = [float(line.split(",")[header.index("heading_deg")]) for line in lines[1:]]
+    assert headings == [17.2, 297.9]
+    assert "cot_tension_current" in header and "rest_at_lower_limit_fraction" in header
+    assert "| SixBarPaired | gait | 2 |" in (tmp_path / "cot_definitions.md").read_text()
