@@ -190,7 +190,8 @@ def plot(summary: list[dict], path: Path) -> None:
                 ax.plot(xs, np.polyval(fit(x, y, 2), xs), ":", color=colour, lw=1, label=f"{e} quadratic fit")
         ax.set(xlabel=PARAMS[p], ylabel="speed along command (cm/s)", title=f"speed vs {p} (24 motors)")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
