@@ -11,6 +11,22 @@ import numpy as np
 
 from .topology import Topology
 
+# The ufunc behind np.clip (NaN-propagating maximum then minimum), without np.clip's Python wrapper (numpy 1.x: np.core).
+clip_ufunc = (np._core if hasattr(np, "_core") else np.core).umath.clip
+
+
+def cable_tensions(length: np.ndarray, velocity: np.ndarray, rest: np.ndarray, stiffness: np.ndarray,
+                   damping: np.ndarray, max_tension: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Pull-only cable tension ``clip(k (length - rest) + d velocity, 0, max_tension)`` (N), element-wise.
+
+    Shapes broadcast: (C,) for one simulation, (N, C) for a batch (the vector env uses the same formula,
+    so both give the same bits). ``out``: a preallocated result (may not alias the inputs but ``rest``).
+    """
+    t = np.subtract(length, rest, out=out)
+    np.multiply(stiffness, t, out=t)
+    t += damping * velocity
+    return clip_ufunc(t, 0.0, max_tension, out=t)
+
 
 class TensegrityPhysics:
     """Index tables and read-outs for a model whose bodies are all free (rods, then payload)."""
@@ -18,6 +34,8 @@ class TensegrityPhysics:
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, topology: Topology) -> None:
         self.model, self.data, self.topology = model, data, topology
         self.node_sites = np.array([model.site(f"n{i + 1}").id for i in range(topology.n_nodes)])
+        # Flat indices of the node coordinates in site_xpos.ravel(): one take() per read-out.
+        self.node_coords = (3 * self.node_sites[:, None] + np.arange(3)).ravel()
         self.node_bodies = model.site_bodyid[self.node_sites]
         self.bodies = np.arange(1, model.nbody)  # every body but the world, in joint order
         self.actuated = topology.actuated_cables
@@ -51,7 +69,7 @@ class TensegrityPhysics:
     # --- kinematics (sensors and kinematics as of the last mj_step1 / mj_forward) ---------
     def node_positions(self) -> np.ndarray:
         """(N, 3) node positions, world frame (m)."""
-        return self.data.site_xpos[self.node_sites]
+        return self.data.site_xpos.take(self.node_sites, axis=0)
 
     def node_velocities(self) -> np.ndarray:
         """(N, 3) node velocities, world frame (m/s)."""
@@ -77,9 +95,8 @@ class TensegrityPhysics:
         ``actuator_force`` is the (equal) value of the force stage, one physics step older.
         """
         rest = self.rest_lengths() if rest_lengths is None else rest_lengths
-        t = self.stiffness * (self.data.ten_length - rest)
-        t += self.damping * self.data.ten_velocity
-        return np.minimum(np.maximum(t, 0.0, out=t), self.max_tension, out=t)
+        d = self.data
+        return cable_tensions(d.ten_length, d.ten_velocity, rest, self.stiffness, self.damping, self.max_tension)
 
     def rest_lengths(self) -> np.ndarray:
         """(C,) rest length of every cable (m)."""
@@ -110,11 +127,18 @@ class TensegrityPhysics:
         """Deepest penetration of any geom into the ground (m, >= 0)."""
         if self.data.ncon == 0:
             return 0.0
+        # Python lists: a handful of contacts, where numpy's per-call cost would dominate. The floor is geom
+        # 0, so a contact that lists another geom first does not touch the floor (MuJoCo orders geom1 < geom2
+        # for pairs from the broadphase; explicit pairs may not, hence the check of both).
         c = self.data.contact
-        if c.geom1.any():  # some contact does not list the floor (geom 0) first: filter
-            dist = c.dist[(c.geom == self.floor).any(axis=1)]
-            return max(0.0, -float(dist.min())) if dist.size else 0.0
-        return max(0.0, -float(c.dist.min()))
+        dist, geom1 = c.dist.tolist(), c.geom1.tolist()
+        if any(geom1):  # some contact does not list the floor first: filter
+            geom2 = c.geom2.tolist()
+            dist = [x for x, g1, g2 in zip(dist, geom1, geom2, strict=True) if g1 == 0 or g2 == 0]
+            if not dist:
+                return 0.0
+        m = min(dist)  # contact distances are finite (MuJoCo resets the state on a bad qpos / qvel)
+        return -m if m < 0.0 else 0.0
 
     def body_penetration(self) -> float:
         """Deepest interpenetration between two robot geoms (rods, payload) (m, >= 0)."""

@@ -37,6 +37,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .envs.tensegrity import MAX_SPEED, TensegrityEnv
+from .physics import cable_tensions
 from .tasks import HeadingTask
 
 REWARD_KEYS = ("reward_forward", "reward_shape", "reward_ctrl", "reward_survive", "reward_low_com")
@@ -376,9 +377,8 @@ class TensegrityVectorEnv(VectorEnv):
         return rest
 
     def _tensions(self, s: dict[str, np.ndarray], rest: np.ndarray) -> np.ndarray:
-        t = self._stiffness * (s["ten_length"] - rest)
-        t += self._damping * s["ten_velocity"]
-        return np.minimum(np.maximum(t, 0.0, out=t), self._max_tension, out=t)
+        return cable_tensions(s["ten_length"], s["ten_velocity"], rest, self._stiffness, self._damping,
+                              self._max_tension)  # fmt: skip
 
     def _empty_obs(self) -> Any:
         space = self.single_observation_space

@@ -81,7 +81,8 @@ from ..equilibrium import rest_states, transform_free_bodies
 from ..mjcf import build_mjcf
 from ..params import DEFAULT_PRESET, Params, get_preset
 from ..rendering import prepare_rendering
-from ..physics import TensegrityPhysics
+from ..physics import TensegrityPhysics, cable_tensions
+from ..physics import clip_ufunc as _clip
 from ..tasks import SQUARE_ROUTE, TASKS, HeadingTask, WaypointTask
 from ..terrain import Terrain
 from ..topology import make_topology
@@ -94,6 +95,7 @@ MAX_SPEED = 50.0  # m/s: a body with a linear velocity component above this is t
 # Width of the band above the lower health limit in which low_com_cost_weight ramps from 0 to full,
 # as a fraction of the settled rest height (0.75 -> 0.85 x rest by default).
 LOW_COM_BAND = 0.10
+_add_reduce = np.add.reduce  # what ndarray.sum() calls, without its Python wrapper
 RESET_CLEARANCE = 1e-3  # m: the deepest a rough-terrain reset may start inside the ground
 
 
@@ -235,13 +237,18 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self._forcerange = self.model.actuator_forcerange.copy()  # intact cables
         self._faults: dict[str, Any] = {"stuck": [], "slow": {}, "snapped": []}
         self._dev = np.zeros(len(actuated))
+        self._zero_action = np.zeros(self.topology.n_motors)  # a @ 0 is NaN iff a has a non-finite value
         self._dt = self.dt
         # Views into MjData (MuJoCo updates them in place; cached to keep step() lean).
-        self._com, self._qvel, self._act = self.data.subtree_com[0], self.data.qvel, self.data.act
-        self._speed = np.zeros(self.model.nv)
-        self._warnings = self.data.warning.number
+        d = self.data
+        self._com, self._qvel, self._act = d.subtree_com[0], d.qvel, d.act
+        self._node_coords, self._site_flat = self.physics.node_coords, d.site_xpos.reshape(-1)
+        self._node_rel = np.zeros((self.topology.n_nodes, 3))  # node positions - CoM, scratch
+        self._warnings = d.warning.number
         w = mujoco.mjtWarning
         self._bad_warnings = (int(w.mjWARN_BADQPOS), int(w.mjWARN_BADQVEL), int(w.mjWARN_BADQACC))
+        i, j, k = self._bad_warnings
+        self._bad_view = self._warnings[i : k + 1] if (j, k) == (i + 1, i + 2) else self._warnings[[i, j, k]]
         self._bad_count = 0
         self._set_physics_state(0, 0.0)
         self._command = self.task.command(np.zeros(2))
@@ -493,17 +500,19 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
 
     # --- step -------------------------------------------------------------------------------
     def step(self, action: np.ndarray):
+        # Lean on purpose (benchmarks/throughput.md): Python floats and lists where numpy's per-call cost
+        # would dominate, cached views into MjData, every value computed once.
         a = np.asarray(action)
         if a.dtype.kind not in "fiu":  # strings, complex, bools, objects: not a rest-length velocity
             raise ValueError(f"action must be an array of real numbers, got dtype {a.dtype}")
         a = a.astype(np.float64, copy=False)
         if a.shape != self._action_shape:
             raise ValueError(f"action must have shape {self._action_shape}, got {a.shape}")
-        if not np.isfinite(a).all():  # element-wise: 1e307 is finite (and clipped), a sum of them is not
+        if not a.dot(self._zero_action) == 0.0:  # element-wise: 1e307 is finite (and clipped), a sum of them is not
             raise ValueError(f"action must be finite, got {a}")
-        a = np.minimum(np.maximum(a, -1.0, out=self._action), 1.0, out=self._action)
+        a = _clip(a, -1.0, 1.0, out=self._action)
         com = self._com  # view of the whole-robot centre of mass, updated in place by MuJoCo
-        x0, y0 = float(com[0]), float(com[1])
+        x0, y0, _ = com.tolist()
         command = self._command
         motor = a + self._disturbance if self._disturbed else a
         if self._motor_faults:
@@ -515,13 +524,11 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self._do_substeps()
 
         # Blow-up: a MuJoCo bad qpos/qvel/qacc warning (MuJoCo then resets the state itself), or
-        # a linear velocity component of a body that is non-finite or above MAX_SPEED (NaN fails the
-        # comparison; the largest component is within sqrt(3) of the speed, and cheaper). Angular
-        # velocities are left out: a thin rod may legitimately spin fast about its own axis.
-        w, (i, j, k) = self._warnings, self._bad_warnings
-        bad = int(w[i]) + int(w[j]) + int(w[k])
-        speed = np.abs(self._qvel, out=self._speed).reshape(-1, 6)[:, :3].max()  # free-body linear velocities
-        diverged = bad > self._bad_count or not float(speed) <= MAX_SPEED
+        # a linear velocity component of a body that is non-finite or above MAX_SPEED (the largest
+        # component is within sqrt(3) of the speed, and cheaper). Angular velocities are left out: a
+        # thin rod may legitimately spin fast about its own axis.
+        bad = sum(self._bad_view.tolist())
+        diverged = bad > self._bad_count or not _linear_speeds_ok(self._qvel.tolist())
         self._bad_count = bad
         if diverged:  # the last finite observation and read-outs, flagged
             zero = {"reward_forward": 0.0, "reward_shape": 0.0, "reward_ctrl": 0.0, "reward_survive": 0.0,
@@ -532,14 +539,14 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
             obs = {k: v.copy() for k, v in obs.items()} if isinstance(obs, dict) else obs.copy()
             return obs, 0.0, True, False, info
 
-        x1, y1 = float(com[0]), float(com[1])
+        x1, y1, z1 = com.tolist()
         speed = (command[0] * (x1 - x0) + command[1] * (y1 - y0)) / self._dt
         forward = self._forward_reward_weight * min(speed, self._forward_speed_cap)
         dev = np.subtract(self._act, self._neutral_rest, out=self._dev)
-        shape = self._shape_cost_weight * float(np.abs(dev, out=dev).sum()) / dev.size
+        shape = self._shape_cost_weight * float(_add_reduce(np.abs(dev, out=dev))) / dev.size  # = dev.sum(), bit for bit
         ctrl = self._ctrl_cost_weight * float(a @ a) / a.size
         lo, hi = self._healthy_height
-        height = self.com_height
+        height = z1 if self._flat else z1 - self.terrain.height_at(x1, y1)
         healthy = lo <= height <= hi
         survive = self._healthy_reward if healthy else 0.0
         top, band = self._low_com
@@ -547,13 +554,32 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         reward = forward + survive - shape - ctrl - low
 
         com_xy = com[:2]
-        self.task.update(com_xy)
-        self._command = self.task.command(com_xy)
+        task = self.task
+        task.update(com_xy)
+        self._command = task.command(com_xy)
         obs = self._get_obs()
         self._last_obs = obs
-        terminated = (self._terminate_when_unhealthy and not healthy) or self.task.done
-        info = self._info(forward, -shape, -ctrl, survive, -low, height=height, healthy=healthy)
-        self._last_info = info
+        terminated = (self._terminate_when_unhealthy and not healthy) or task.done
+        ph, d = self.physics, self.data
+        rest = d.act.copy() if ph._all_actuated else ph.rest_lengths()
+        self._last_info = info = {  # as _info(), inlined: the same keys, values and types
+            "com_position": com.copy(),
+            "com_velocity": ph._com_vel.copy(),
+            "com_height": float(height),
+            "command": self._command.copy(),
+            "goal_index": int(task.goal_index),
+            "cable_tensions": cable_tensions(d.ten_length, d.ten_velocity, rest, ph.stiffness, ph.damping,
+                                             ph.max_tension),  # fmt: skip
+            "rest_lengths": rest,
+            "ground_penetration": ph.ground_penetration(),
+            "is_healthy": bool(healthy),
+            "diverged": False,
+            "reward_forward": float(forward),
+            "reward_shape": float(-shape),
+            "reward_ctrl": float(-ctrl),
+            "reward_survive": float(survive),
+            "reward_low_com": float(-low),
+        }
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, False, info
@@ -570,11 +596,11 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
 
     # --- observation and info ---------------------------------------------------------------
     def _get_obs(self) -> np.ndarray | dict[str, np.ndarray]:
+        if self._obs_mode == "state":
+            return self.state_observation()
         if self._obs_mode == "sensors":
             return self._sensor_obs()
-        if self._obs_mode == "both":
-            return {"state": self.state_observation(), "sensors": self._sensor_obs()}
-        return self.state_observation()
+        return {"state": self.state_observation(), "sensors": self._sensor_obs()}
 
     def _sensor_obs(self) -> np.ndarray:
         parts = [self.physics.rod_vectors().ravel(), self._act - self._neutral_rest]
@@ -586,19 +612,20 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
     def state_observation(self) -> np.ndarray:
         """The ``obs_mode="state"`` observation of the current state, whatever the env's ``obs_mode``
         (the privileged truth beside an estimate, e.g. ``StateEstimate``'s ``info["true_state"]``)."""
-        com = self._com
-        parts = [(self.physics.node_positions() - com).ravel(), self.physics.node_velocity_data]
-        if self.physics.payload is not None:
-            b = self.physics.payload
-            parts += [self.data.xpos[b] - com, self.data.qvel[-6:-3]]
-        parts += [self._act, self._command]
-        return np.concatenate(parts)
+        com, rel = self._com, self._node_rel
+        self._site_flat.take(self._node_coords, out=rel.reshape(-1))
+        np.subtract(rel, com, out=rel)
+        if self.physics.payload is None:
+            return np.concatenate((rel.reshape(-1), self.physics.node_velocity_data, self._act, self._command))
+        b = self.physics.payload
+        return np.concatenate((rel.reshape(-1), self.physics.node_velocity_data, self.data.xpos[b] - com,
+                               self.data.qvel[-6:-3], self._act, self._command))  # fmt: skip
 
     def _info(
         self, forward: float, shape: float, ctrl: float, survive: float, low: float = 0.0,
         height: float | None = None, healthy: bool | None = None,
     ) -> dict[str, Any]:  # fmt: skip
-        ph = self.physics
+        ph, d = self.physics, self.data
         rest = ph.rest_lengths()
         return {  # types as documented: float64 arrays, Python float / bool / int scalars
             "com_position": self._com.copy(),
@@ -606,9 +633,10 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
             "com_height": float(self.com_height if height is None else height),
             "command": self._command.copy(),
             "goal_index": int(self.task.goal_index),
-            "cable_tensions": ph.cable_tensions(rest),
+            "cable_tensions": cable_tensions(d.ten_length, d.ten_velocity, rest, ph.stiffness, ph.damping,
+                                             ph.max_tension),  # fmt: skip
             "rest_lengths": rest,
-            "ground_penetration": float(ph.ground_penetration()),
+            "ground_penetration": ph.ground_penetration(),
             "is_healthy": bool(self.is_healthy if healthy is None else healthy),
             "diverged": False,
             "reward_forward": float(forward),
@@ -617,6 +645,13 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
             "reward_survive": float(survive),
             "reward_low_com": float(low),
         }
+
+
+def _linear_speeds_ok(qvel: list[float]) -> bool:
+    """Whether every free-body linear velocity component (the first 3 of each 6 dofs) is finite and within
+    MAX_SPEED in magnitude. A NaN or inf makes the sum non-finite (Python's max would skip a NaN)."""
+    lin = qvel[0::6] + qvel[1::6] + qvel[2::6]
+    return max(map(abs, lin)) <= MAX_SPEED and math.isfinite(sum(lin))
 
 
 # Numeric kwargs: (name, may be None, must be an integer). Checked before anything else uses them,
