@@ -118,6 +118,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         terrain: str = "flat",
         incline_deg: float = 5.0,
         rough_height: float = 0.03,
+        hill_height: float = 0.2,
         terrain_seed: int = 0,
         obs_mode: str = "state",
         sensor_velocities: bool = False,
@@ -175,7 +176,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         if rod_bend_deg is not None and variant != "center_payload":
             raise ValueError("rod_bend_deg applies only to variant='center_payload'")
         self.topology = make_topology(variant, **topo_kwargs)
-        self.terrain = Terrain(terrain, incline_deg=incline_deg, rough_height=rough_height, rough_seed=terrain_seed)
+        self.terrain = Terrain(terrain, incline_deg=incline_deg, rough_height=rough_height, rough_seed=terrain_seed,
+                               hill_height=hill_height)  # fmt: skip
         self.rest = rest_states(variant, self.params, timestep, self.topology.rod_bend_deg if self.topology.has_payload else None)
         self._xml = build_mjcf(self.topology, self.params, self.terrain, timestep)
 
@@ -659,6 +661,7 @@ def _linear_speeds_ok(qvel: list[float]) -> bool:
 _NUMERIC_KWARGS = (
     ("rod_bend_deg", True, False), ("heading", True, False), ("heading_correction", True, False),
     ("waypoint_radius", False, False), ("incline_deg", False, False), ("rough_height", False, False),
+    ("hill_height", False, False),
     ("terrain_seed", False, True), ("frame_skip", False, True), ("timestep", False, False),
     ("forward_reward_weight", False, False), ("forward_speed_cap", True, False), ("shape_cost_weight", False, False),
     ("ctrl_cost_weight", False, False), ("healthy_reward", False, False), ("low_com_cost_weight", False, False),
