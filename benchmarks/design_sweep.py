@@ -26,6 +26,7 @@ from tqdm import tqdm
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import rolling  # noqa: E402  (benchmarks/ is not a package: the episode runner of rolling.py)
 
+from tensegrity_gym.mjcf import rest_length_bounds  # noqa: E402
 from tensegrity_gym.params import get_preset  # noqa: E402
 
 PARAMS = {"stiffness": "cable stiffness (N/m)", "pretension": "pretension (N)"}
@@ -124,6 +125,60 @@ def summarise(rows: list[dict]) -> list[dict]:
                     "rest_dev_cm": m("max_rest_deviation_m") * 100,
                 })  # fmt: skip
     return out
+
+
+def shape_compliance(param: str, level_pct: float, dl: float = 0.01, hold_s: float = 3.0, seed: int = 0) -> dict:
+    """Quasi-static shape change per rest-length change of the SixBar robot at ``param`` = level % of preset.
+
+    For each of the 24 cables in turn: from the settled start (seed ``seed``), reel it in by ``dl`` (m)
+    at full speed, hold still ``hold_s`` (s), and compare the 66 node-to-node distances with the same
+    run without reeling. Returns ``shape_cm_per_cm`` (RMS distance change per cm of reel-in, mean over
+    cables), ``tension_change_N`` (mean |change| of the reeled cable's tension, N) and the reel-in
+    headroom (neutral rest length minus its lower bound, cm). Rotation-free, so rolling does not count.
+    """
+    import gymnasium as gym
+
+    preset = get_preset(PRESET)
+    params = {param: getattr(preset, param) * level_pct / 100.0}
+
+    def settle(cable: int | None) -> tuple[np.ndarray, np.ndarray, float]:
+        env = gym.make("Tensegrity/SixBar-v0", params=params, max_episode_steps=100000, terminate_when_unhealthy=False)
+        env.reset(seed=seed)
+        u = env.unwrapped
+        n = int(round(dl / (u.params.max_cable_speed * u.dt)))
+        a = np.zeros(env.action_space.shape, np.float32)
+        for i in range(n + int(round(hold_s / u.dt))):
+            a[:] = 0.0
+            if cable is not None and i < n:
+                a[cable] = -1.0
+            env.step(a)
+        x, tension = np.array(u.physics.node_positions()), np.array(u.physics.cable_tensions())
+        lo = rest_length_bounds(u.topology, u.params)[0]
+        headroom = float(np.mean(u.rest.rest_lengths[:24] - lo[:24]))
+        env.close()
+        return x, tension, headroom
+
+    def distances(x: np.ndarray) -> np.ndarray:
+        i, j = np.triu_indices(len(x), 1)
+        return np.linalg.norm(x[i] - x[j], axis=1)
+
+    x0, t0, headroom = settle(None)
+    shape, dt = [], []
+    for c in range(24):
+        x, t, _ = settle(c)
+        shape.append(np.sqrt(np.mean((distances(x) - distances(x0)) ** 2)) / dl)
+        dt.append(abs(t[c] - t0[c]))
+    return {"param": param, "level_pct": level_pct, "value": params[param], "shape_cm_per_cm": float(np.mean(shape)),
+            "tension_change_N": float(np.mean(dt)), "headroom_cm": headroom * 100}  # fmt: skip
+
+
+def compliance_table(rows: list[dict]) -> str:
+    lines = ["| parameter | % of preset | value | shape change per cm reel-in (cm/cm) | tension rise of the reeled cable (N per cm) "
+             "| reel-in headroom (cm) |", "|---|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        lines.append(f"| {r['param']} | {r['level_pct']:.0f} | {r['value']:.0f} | {r['shape_cm_per_cm']:.3f} | "
+                     f"{r['tension_change_N']:.2f} | {r['headroom_cm']:.1f} |")  # fmt: skip
+    return "\n".join(lines)
 
 
 def fit(x: np.ndarray, y: np.ndarray, degree: int) -> np.ndarray:
@@ -231,6 +286,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--resume", action="store_true", help="keep runs.csv and skip the runs already in it")
     p.add_argument("--overwrite", action="store_true", help="start runs.csv afresh")
     p.add_argument("--report-only", action="store_true", help="only rebuild table.md and fig_4_8.png from runs.csv")
+    p.add_argument("--compliance", action="store_true",
+                   help="only the quasi-static diagnostic: shape change per cm of reel-in at every level (compliance.md)")
     args = p.parse_args(argv)
     try:
         headings = rolling.parse_headings(args.headings)
@@ -243,6 +300,12 @@ def main(argv: list[str] | None = None) -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     csv_path = out / "runs.csv"
+    if args.compliance:
+        jobs = [(p_, lvl) for p_ in args.params for lvl in args.levels]
+        md = compliance_table([shape_compliance(p_, lvl) for p_, lvl in tqdm(jobs, desc="compliance", unit="setting")])
+        (out / "compliance.md").write_text(md + "\n")
+        print(md + f"\n\nwrote {out / 'compliance.md'}")
+        return
     if not args.report_only:
         if csv_path.exists() and not (args.resume or args.overwrite):
             p.error(f"{csv_path} exists: pass --resume to continue it or --overwrite to start again")
