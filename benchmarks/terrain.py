@@ -1,0 +1,294 @@
+"""Hill climbing (issue 16 item 3): the iLQR expert up and down inclines, on rough ground and hills.
+
+Each run is one 10 s episode of the receding-horizon iLQR expert (point-mass model, preset
+Table 4.3) from a seeded start face and yaw (seeds 0..N-1). Inclines rise along +x: ``up`` runs
+command +x (straight uphill), ``down`` runs command -x (straight downhill). ``held-out`` runs
+command the held-out headings 22.5 + 45 k deg on the terrain (on an incline, half of them climb
+and half descend, at 22.5-67.5 deg to the fall line). Reported per group: speed along the
+command (cm/s, horizontal: along the slope it is 1 / cos(angle) more), the episodes within the
+rules (CoM never below 0.75 x rest height above the ground below it, penetration <= 5 mm, no
+termination), the lowest CoM ratio and the peak penetration. Reference line: the thesis's prior
+work (its ref. [23]) climbs 24 deg with a 6-cable robot.
+
+Models (``--models``):
+
+* ``terrain`` (default): the expert as ``experts.make`` builds it -- the point-mass model takes the
+  env's terrain (``PointMassModel.from_env``); its cost keeps the CoM above ``0.9 x rest height``
+  measured above the ground below the CoM (``model.com_height``; see :class:`AboveGroundHeight`).
+* ``flat``: the expert before issue 16 -- a flat floor at z = 0 in the model and in the cost.
+
+    python benchmarks/terrain.py                                  # the committed results
+    python benchmarks/terrain.py --variants SixBar --angles 5 --directions up --seeds 2 --models flat terrain
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+import experts
+import tensegrity_gym  # noqa: F401  (registers the envs)
+from tensegrity_gym.episode import run_episode
+from training.evaluate import DEFAULT_HEADINGS_DEG, MAX_PENETRATION_M, MIN_COM_HEIGHT_RATIO
+
+VARIANTS = {
+    "SixBar": "Tensegrity/SixBar-v0",  # 24 motors
+    "SixBarPaired": "Tensegrity/SixBarPaired-v0",  # 12 motors
+    "SixBarUnderactuated": "Tensegrity/SixBarUnderactuated-v0",  # 6 motors
+}
+MOTORS = {"SixBar": 24, "SixBarPaired": 12, "SixBarUnderactuated": 6}
+ANGLES = (5.0, 10.0, 15.0, 20.0)
+REFERENCE_CLIMB_DEG = 24.0  # thesis ref. [23]: a 6-cable robot's steepest climb
+# Issue 16 acceptance: uphill speed along the command (cm/s) per angle; rough 3 cm >= 90 % of flat.
+TARGETS_CM_S = {5.0: 40.0, 10.0: 20.0}
+ROUGH_TARGET_FRACTION = 0.9
+MODELS = ("terrain", "flat")
+# iLQR knots (10 ms each) in every run. The expert's flat-ground default is 10 (6 motors: 20);
+# climbing needs a longer look ahead: 5 deg up, seed 0, terrain model: 24 cm/s at 10 knots, 51 at 20.
+HORIZON = 20
+OUT = Path(__file__).parent / "results" / "terrain"
+FIELDS = ["group", "variant", "model", "terrain", "angle_deg", "direction", "heading_deg", "seed", "horizon",
+          "speed_along_command_cm_s", "speed_uphill_cm_s", "passed", "min_com_height_ratio", "peak_penetration_mm",
+          "terminated", "duration_s", "heading_error_deg", "solve_ms_median", "wall_s"]  # fmt: skip
+
+
+class AboveGroundHeight:
+    """The dynamics model with ``com_position``'s z replaced by ``com_height`` (the CoM's height
+    above the model's ground directly below it, and its Jacobian), for the rolling cost.
+
+    :class:`experts.costs.RollingCost` penalises ``min_height - com_position(x)[2]``: the height
+    above z = 0, which on an incline is the height above the ground only at x = 0 (uphill the
+    penalty fades, so the robot squats; downhill it grows without bound). Until the cost reads
+    ``model.com_height`` itself, the benchmark hands it this view of the expert's model; the solver
+    keeps the model itself. On flat ground both are the same.
+    """
+
+    def __init__(self, model: Any) -> None:
+        self._model = model
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._model, name)
+
+    def com_position(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        c, jac = self._model.com_position(x)
+        h, jac_h = self._model.com_height(x)
+        c, jac = c.copy(), jac.copy()
+        c[2], jac[2] = h, jac_h
+        return c, jac
+
+
+def make_expert(env: gym.Env, model: str, horizon: int | None = HORIZON) -> Any:
+    """The iLQR expert of ``env`` with the ``terrain``-aware or the ``flat`` point-mass model and
+    ``horizon`` knots (None: the expert's default)."""
+    kwargs = {} if horizon is None else {"horizon": int(horizon)}
+    if model == "flat":
+        return experts.make("ilqr", env, model="point_mass", model_kwargs={"terrain": None}, **kwargs)
+    expert = experts.make("ilqr", env, model="point_mass", **kwargs)
+    if not hasattr(type(expert.cost.model), "com_height") or expert.cost.model.terrain.kind == "flat":
+        return expert
+    expert.cost.model = AboveGroundHeight(expert.cost.model)
+    return expert
+
+
+def run_one(variant: str, model: str, terrain: dict[str, Any], heading_deg: float, seed: int, seconds: float,
+            horizon: int | None = HORIZON) -> dict:
+    """One episode; returns the CSV row (see ``FIELDS``)."""
+    env = gym.make(VARIANTS[variant], heading=math.radians(heading_deg), max_episode_steps=int(round(seconds * 100)),
+                   **terrain)  # fmt: skip
+    policy = make_expert(env, model, horizon)
+    start = time.perf_counter()
+    rec = run_episode(env, policy, seed=seed)
+    wall = time.perf_counter() - start
+    s = rec.summary(env)
+    com = np.array(rec.com)
+    uphill = (com[-1, 0] - com[0, 0]) / s["duration_s"] if s["duration_s"] else 0.0
+    passed = (s["peak_penetration_m"] <= MAX_PENETRATION_M and s["min_com_height_ratio"] >= MIN_COM_HEIGHT_RATIO
+              and not rec.terminated and len(rec.com) - 1 >= int(round(seconds * 100)))  # fmt: skip
+    env.close()
+    return {
+        "variant": variant, "model": model, "terrain": terrain.get("terrain", "flat"), "heading_deg": heading_deg,
+        "seed": seed, "horizon": horizon, "speed_along_command_cm_s": 100 * s["speed_along_command_m_s"], "speed_uphill_cm_s": 100 * uphill,
+        "passed": bool(passed), "min_com_height_ratio": s["min_com_height_ratio"],
+        "peak_penetration_mm": 1e3 * s["peak_penetration_m"], "terminated": bool(rec.terminated),
+        "duration_s": s["duration_s"], "heading_error_deg": s["heading_error_deg"],
+        "solve_ms_median": 1e3 * float(np.median(policy.solve_times)), "wall_s": wall,
+    }  # fmt: skip
+
+
+def plan(args: argparse.Namespace) -> list[dict[str, Any]]:
+    """Every episode to run: dicts with group, variant, model, terrain kwargs, angle, direction, heading, seed."""
+    seeds = range(args.seeds)
+    jobs = []
+    for variant in args.variants:
+        for model in args.models:
+            for angle in args.angles:
+                terrain = {"terrain": "incline", "incline_deg": angle}
+                for direction in args.directions:
+                    heading = 0.0 if direction == "up" else 180.0
+                    jobs += [dict(group="incline", variant=variant, model=model, terrain=terrain, angle_deg=angle,
+                                  direction=direction, heading_deg=heading, seed=s) for s in seeds]  # fmt: skip
+    if args.held_out:
+        groups = [("flat", {}), ("rough", {"terrain": "rough", "rough_height": 0.03}), ("hills", {"terrain": "hills"})]
+        groups += [(f"incline {a:g}", {"terrain": "incline", "incline_deg": a}) for a in args.held_out_angles]
+        for variant in args.held_out_variants:
+            for name, terrain in groups:
+                for i, heading in enumerate(DEFAULT_HEADINGS_DEG[: args.headings]):
+                    jobs.append(dict(group="held-out", variant=variant, model="terrain", terrain=terrain,
+                                     angle_deg=terrain.get("incline_deg", 0.0), direction=name, heading_deg=heading,
+                                     seed=i))  # fmt: skip
+    return jobs
+
+
+def _key(job: dict[str, Any]) -> tuple:
+    return (job["group"], job["variant"], job["model"], job["terrain"] if isinstance(job["terrain"], str)
+            else job["terrain"].get("terrain", "flat"), float(job["angle_deg"]), job["direction"],
+            float(job["heading_deg"]), int(job["seed"]), str(job["horizon"]))  # fmt: skip
+
+
+def _load(path: Path) -> list[dict[str, Any]]:
+    if not path.exists():
+        return []
+    rows = []
+    with open(path) as f:
+        for r in csv.DictReader(f):
+            for k in ("angle_deg", "heading_deg", "speed_along_command_cm_s", "speed_uphill_cm_s", "min_com_height_ratio",
+                      "peak_penetration_mm", "duration_s", "heading_error_deg", "solve_ms_median", "wall_s"):  # fmt: skip
+                r[k] = float(r[k])
+            r["seed"] = int(r["seed"])
+            r["passed"], r["terminated"] = r["passed"] == "True", r["terminated"] == "True"
+            rows.append(r)
+    return rows
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    """Markdown table of means per group."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["group"], r["variant"], r["model"], r["terrain"], r["angle_deg"], r["direction"]), []).append(r)
+    lines = [
+        "| runs | variant (motors) | model | terrain | angle (deg) | direction | episodes | speed along command (cm/s) "
+        "| per episode | within rules | min CoM ratio | peak penetration (mm) | target |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for (group, variant, model, terrain, angle, direction), rs in sorted(groups.items(), key=lambda kv: (
+            kv[0][0] != "incline", kv[0][1], kv[0][2], kv[0][4], kv[0][5])):  # fmt: skip
+        v = [r["speed_along_command_cm_s"] for r in rs]
+        target = ""
+        if group == "incline" and direction == "up" and angle in TARGETS_CM_S and model == "terrain":
+            target = f">= {TARGETS_CM_S[angle]:g}: {'met' if np.mean(v) >= TARGETS_CM_S[angle] else 'NOT met'}"
+        lines.append(
+            f"| {group} | {variant} ({MOTORS[variant]}) | {model} | {terrain} | {angle:g} | {direction} | {len(rs)} | "
+            f"{np.mean(v):.1f} | {' '.join(f'{x:.0f}' for x in v)} | {sum(r['passed'] for r in rs)}/{len(rs)} | "
+            f"{min(r['min_com_height_ratio'] for r in rs):.2f} | {max(r['peak_penetration_mm'] for r in rs):.1f} | {target} |"
+        )
+    flat = [r for r in rows if r["group"] == "held-out" and r["direction"] == "flat"]
+    rough = [r for r in rows if r["group"] == "held-out" and r["direction"] == "rough"]
+    if flat and rough:
+        ratio = np.mean([r["speed_along_command_cm_s"] for r in rough]) / np.mean([r["speed_along_command_cm_s"] for r in flat])
+        verdict = "met" if ratio >= ROUGH_TARGET_FRACTION else "NOT met"
+        lines.append(f"\nRough 3 cm / flat speed (held-out headings, SixBar): {100 * ratio:.0f} % "
+                     f"(target >= {100 * ROUGH_TARGET_FRACTION:.0f} %: {verdict})")  # fmt: skip
+    return "\n".join(lines)
+
+
+def plot(rows: list[dict[str, Any]], path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    inc = [r for r in rows if r["group"] == "incline"]
+    for (variant, model, direction) in sorted({(r["variant"], r["model"], r["direction"]) for r in inc}):
+        rs = [r for r in inc if (r["variant"], r["model"], r["direction"]) == (variant, model, direction)]
+        angles = sorted({r["angle_deg"] for r in rs})
+        speeds = [np.mean([r["speed_along_command_cm_s"] for r in rs if r["angle_deg"] == a]) for a in angles]
+        ok = [all(r["passed"] for r in rs if r["angle_deg"] == a) for a in angles]
+        line, = ax.plot(angles, speeds, "o-" if direction == "up" else "s--",
+                        label=f"{variant} ({MOTORS[variant]} motors), {model} model, {direction}")  # fmt: skip
+        ax.plot([a for a, k in zip(angles, ok) if not k], [s for s, k in zip(speeds, ok) if not k], "x",
+                color=line.get_color(), ms=10)  # fmt: skip
+    for a, t in TARGETS_CM_S.items():
+        ax.plot([a], [t], "k*", ms=9)
+    ax.axvline(REFERENCE_CLIMB_DEG, color="gray", ls=":", label="prior work climbs 24 deg (thesis ref. [23])")
+    ax.set(xlabel="incline (deg)", ylabel="speed along the command (cm/s), mean over seeds",
+           title="iLQR on inclines, 10 s episodes (x: some episode broke a rule; *: issue-16 target)")  # fmt: skip
+    ax.title.set_fontsize(9)
+    ax.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS),
+                   help="robots for the incline sweep (24, 12 and 6 motors)")  # fmt: skip
+    p.add_argument("--models", nargs="+", default=["terrain"], choices=MODELS,
+                   help="expert models: 'terrain' (the env's ground) and/or 'flat' (a floor at z = 0, before)")  # fmt: skip
+    p.add_argument("--angles", nargs="+", type=float, default=list(ANGLES), help="incline angles (deg), each in [0, 45)")
+    p.add_argument("--directions", nargs="+", default=["up", "down"], choices=["up", "down"], help="straight up or down the slope")
+    p.add_argument("--seeds", type=int, default=4, help="episodes (seeds 0..N-1: start face and yaw) per incline group")
+    p.add_argument("--seconds", type=float, default=10.0, help="episode length (s), > 0")
+    p.add_argument("--no-held-out", dest="held_out", action="store_false",
+                   help="skip the held-out-heading runs (flat, rough 3 cm, hills, inclines)")  # fmt: skip
+    p.add_argument("--headings", type=int, default=8, help="held-out headings 22.5 + 45 k deg to run, 1-8")
+    p.add_argument("--held-out-angles", nargs="*", type=float, default=[5.0], help="inclines (deg) for the held-out headings")
+    p.add_argument("--held-out-variants", nargs="+", default=["SixBar"], choices=list(VARIANTS),
+                   help="robots for the held-out-heading runs")  # fmt: skip
+    p.add_argument("--horizon", type=int, default=HORIZON, help="iLQR horizon (knots of one control step) in every run, >= 1")
+    p.add_argument("--out", type=Path, default=OUT, help="output folder (runs.csv is resumed: finished runs are kept)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if any(not 0 <= a < 45 for a in [*args.angles, *args.held_out_angles]):
+        parser.error("angles must be in [0, 45) deg")
+    if args.horizon < 1:
+        parser.error(f"--horizon must be >= 1, got {args.horizon}")
+    if args.seeds < 1 or not 1 <= args.headings <= 8:
+        parser.error(f"--seeds must be >= 1 and --headings in 1-8, got {args.seeds}, {args.headings}")
+    if not (math.isfinite(args.seconds) and args.seconds > 0):
+        parser.error(f"--seconds must be > 0, got {args.seconds}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / "runs.csv"
+    rows = _load(path)
+    done = {_key(r) for r in rows}
+    jobs = [{**j, "horizon": args.horizon} for j in plan(args)]
+    jobs = [j for j in jobs if _key(j) not in done]
+    new = not path.exists()
+    with open(path, "a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=FIELDS)
+        if new:
+            w.writeheader()
+        for job in tqdm(jobs, desc="episodes", unit="episode"):
+            row = run_one(job["variant"], job["model"], job["terrain"], job["heading_deg"], job["seed"], args.seconds,
+                          args.horizon)
+            row.update(group=job["group"], angle_deg=job["angle_deg"], direction=job["direction"])
+            w.writerow({k: row[k] for k in FIELDS})
+            f.flush()
+            rows.append(row)
+    md = table(rows)
+    (args.out / "table.md").write_text(md + "\n")
+    files = [path, args.out / "table.md", plot(rows, args.out / "speed_vs_angle.png")]
+    summary = {"config": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}, "n_runs": len(rows)}
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(md)
+    print("wrote", ", ".join(map(str, files)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
