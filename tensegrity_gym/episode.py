@@ -93,7 +93,9 @@ class EpisodeRecord:
         ``rest_at_lower_limit_fraction`` / ``rest_at_upper_limit_fraction``: actuated rest length
         within 0.1 mm of its bound; ``speed_saturated_fraction``: |u| >= 0.99; ``slack_fraction``:
         actuated cable tension below ``slack_N`` (N); ``reel_in_headroom_m``: neutral rest length
-        minus its lower bound (m, how far a motor can shorten a cable from the neutral pose).
+        minus its lower bound (m, how far a motor can shorten a cable from the neutral pose);
+        ``mean_abs_input``: mean |u| over steps and motors (1 = every motor at full speed all the time);
+        ``mean_abs_spool_force_N``: mean |net spool force| of a motor (N; a paired motor's |T_a - T_b|).
         """
         u = env.unwrapped
         actuated = u.topology.actuated_cables
@@ -102,7 +104,10 @@ class EpisodeRecord:
         tension = np.array(self.tension)[1:, actuated]
         acts = np.abs(np.array(self.actions)) if self.actions else np.zeros((1, 1))
         neutral = u.rest.rest_lengths[actuated]
+        force = np.abs(tension @ u.topology.actuation[actuated]) if len(tension) else np.zeros(1)
         return {
+            "mean_abs_input": float(np.mean(np.clip(acts, 0, 1))),
+            "mean_abs_spool_force_N": float(np.mean(force)),
             "rest_at_lower_limit_fraction": float(np.mean(rest <= lo + 1e-4)) if len(rest) else 0.0,
             "rest_at_upper_limit_fraction": float(np.mean(rest >= hi - 1e-4)) if len(rest) else 0.0,
             "speed_saturated_fraction": float(np.mean(acts >= 0.99)),

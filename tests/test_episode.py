@@ -104,3 +104,5 @@ def test_actuation_diagnostics_of_a_hand_computed_episode():
     assert d["reel_in_headroom_m"] == pytest.approx(0.75 * u.params.neutral_cable_length - 50 / 400, abs=1e-3)
     assert d["rest_at_lower_limit_fraction"] == 0.0 and d["slack_fraction"] == 0.0
     assert d["speed_saturated_fraction"] == 0.0  # |u| = 0.5 at most
+    assert d["mean_abs_input"] == pytest.approx(0.5 / 12)  # one motor of 12 at |u| = 0.5
+    assert d["mean_abs_spool_force_N"] == pytest.approx(20 / 12)  # only pair 1 is unbalanced, by 20 N
