@@ -10,12 +10,22 @@ Per knot k (discounted by ``discount**k``):
 Every term is built from the model's features (``com_velocity``, ``com_position``,
 ``rest_lengths``) and their Jacobians, so the same cost serves the point-mass and the MuJoCo
 models. Second derivatives are Gauss-Newton (feature Jacobians only).
+
+**Tipping steer** (``RollingWeights.tip_steer`` > 0, centre payload): the velocity term rewards
+motion along ``d = normalise((1 - s) command + s n)`` instead of the command, with ``n`` the
+outward normal (x-y) of the edge of the support triangle (the three lowest nodes of the knot's
+state) that faces the command best. A robot that rolls by moving its payload only tips when the
+centre of mass crosses a support edge; toward a vertex that edge lies 60 deg off the command and
+the payload stops at its travel limit short of it (benchmarks/center_payload.md). The direction
+is held constant in the derivatives (it changes only when the support triangle does); ``0``
+(the default) leaves the cost unchanged.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 
 from .ilqr import StageCost
@@ -28,6 +38,7 @@ class RollingWeights:
     height: float = 2000.0  # per m^2 below the minimum CoM height
     input: float = 1e-3  # per (fraction of max speed)^2, summed over motors
     discount: float = 1.0  # psi in eq. 4.4a
+    tip_steer: float = 0.0  # in [0, 1]: blend of the command toward the best support-edge normal
 
 
 class RollingCost:
@@ -47,13 +58,26 @@ class RollingCost:
         self.w = weights or RollingWeights()
         self.command = np.array([1.0, 0.0])
 
+    def direction(self, x: np.ndarray) -> np.ndarray:
+        """Unit x-y direction (2,) the velocity term rewards at state ``x``: the command, or with
+        ``tip_steer`` > 0 the command blended toward the best-facing support-edge normal."""
+        if not self.w.tip_steer:
+            return self.command
+        if not 0.0 <= self.w.tip_steer <= 1.0:
+            raise ValueError(f"tip_steer must be in [0, 1], got {self.w.tip_steer}")
+        n = support_edge_normal(_node_positions(self.model, x), self.command)
+        d = (1.0 - self.w.tip_steer) * self.command + self.w.tip_steer * n
+        norm = float(np.linalg.norm(d))
+        return d / norm if norm > 1e-9 else self.command
+
     def _state_terms(self, x: np.ndarray, scale: float) -> tuple[float, np.ndarray, np.ndarray]:
         w = self.w
         v, Jv = self.model.com_velocity(x)
         c, Jc = self.model.com_position(x)
         r, Jr = self.model.rest_lengths(x)
-        g = -w.velocity * (self.command @ Jv[:2])
-        l = -w.velocity * float(self.command @ v[:2])
+        d_xy = self.direction(x)
+        g = -w.velocity * (d_xy @ Jv[:2])
+        l = -w.velocity * float(d_xy @ v[:2])
         d = r - self.neutral
         l += w.shape * float(d @ d)
         g = g + 2 * w.shape * (d @ Jr)
@@ -81,3 +105,41 @@ class RollingCost:
 
     def terminal(self, x: np.ndarray, k: int | None = None) -> tuple[float, np.ndarray, np.ndarray]:
         return self._state_terms(x, self.w.discount ** (k or 0))
+
+
+def support_edge_normal(nodes: np.ndarray, command: np.ndarray) -> np.ndarray:
+    """Outward x-y unit normal (2,) of the support-triangle edge that faces ``command`` best.
+
+    Args:
+        nodes: (N, 3) node positions (m); the three lowest form the support triangle.
+        command: (2,) unit x-y direction.
+    """
+    nodes = np.asarray(nodes, dtype=float)
+    tri = nodes[np.argsort(nodes[:, 2])[:3], :2]
+    centre = tri.mean(axis=0)
+    best, best_dot = np.asarray(command, dtype=float), -np.inf
+    for i in range(3):
+        a, b = tri[i], tri[(i + 1) % 3]
+        e = b - a
+        length = float(np.linalg.norm(e))
+        if length < 1e-9:
+            continue
+        n = np.array([e[1], -e[0]]) / length
+        if n @ (a - centre) < 0:
+            n = -n
+        dot = float(n @ command)
+        if dot > best_dot:
+            best, best_dot = n, dot
+    return best
+
+
+def _node_positions(model, x: np.ndarray) -> np.ndarray:
+    """Node positions (N, 3) m of state ``x``: the point-mass model's points, or the MuJoCo
+    model's node sites after forward kinematics of ``x``'s ``qpos``."""
+    n = model.topology.n_nodes
+    if hasattr(model, "positions"):
+        return model.positions(x)[:n]
+    model.data.qpos[:] = np.asarray(x)[: model.nq]
+    mujoco.mj_kinematics(model.model, model.data)
+    ids = [model.model.site(f"n{i + 1}").id for i in range(n)]
+    return model.data.site_xpos[ids].copy()

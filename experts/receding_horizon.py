@@ -33,11 +33,15 @@ from .observer import StateSource
 MODELS = ("mujoco", "point_mass")
 # Per-variant defaults, from short sweeps (6 s runs, preset 4.3):
 # - centre payload: the inner cables must move far from neutral to shift the centre of mass, so
-#   a lighter shape penalty (at 45 deg: 12.9 cm/s with 0.5, 1.7 cm/s with 2.0);
+#   a lighter shape penalty (at 45 deg: 12.9 cm/s with 0.5, 1.7 cm/s with 2.0); the velocity term
+#   steered to the support edge that faces the command (``tip_steer``: toward a vertex the payload
+#   stops short of the edge, 2.1-2.3 cm/s at 0 deg with or without the shape term) and the height
+#   floor at the rest height (0.9: CoM dips to 0.74-0.75 x rest in the tips); tuning at 0/90/200
+#   deg, seeds 100-102, 5 s: 15.9-20.8 cm/s, CoM >= 0.84 x rest (benchmarks/center_payload.md);
 # - 6 motors: a tip needs a longer plan (at 0 deg: 23.3 cm/s with 20 knots and shape 2, 12.3
 #   with the 10-knot, shape-5 defaults).
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
-    "center_payload": {"weights": RollingWeights(shape=0.5)},
+    "center_payload": {"weights": RollingWeights(shape=0.5, tip_steer=1.0), "min_height_ratio": 1.0},
     "six_bar_underactuated": {"weights": RollingWeights(shape=2.0), "horizon": 20, "min_height_ratio": 0.95},
 }
 # Cost while a cable is snapped (fault-aware experts): min CoM height as a fraction of the damaged
