@@ -10,14 +10,32 @@ N = 1 ... 64 beside the single env and async workers, measured in the same run (
 env), and SB3 PPO wall time on the native env vs ``SubprocVecEnv`` at the same N.
 
     python benchmarks/throughput.py [--steps 5000] [--workers 2] [--num-envs 1,2,4,8,16,32,64]
-                                    [--ppo-steps 8192] [--ppo-envs 8] [--skip-table]
+                                    [--ppo-steps 8192] [--ppo-envs 8] [--skip-table] [--clock cpu|wall]
+                                    [--baseline-rev REV]
+    python benchmarks/throughput.py --backend warp --num-envs 1024,4096,16384 [--device cuda:0] [--c-max-envs 64]
+
+``--clock cpu`` (the default) times the single-process rates of the table (env, raw ``mj_step``, Ant-v5, the
+``--baseline-rev`` env) with this thread's CPU time, so that other jobs on a shared machine do not count; the
+batched rates (async workers, rollout threads, the native env) always use wall time. ``--baseline-rev REV``
+also measures the single env of git revision ``REV`` of this checkout (``git archive`` into a temporary
+directory), interleaved with the current env and raw MuJoCo in the same run: before/after numbers.
+
+``--backend warp`` measures the MuJoCo Warp backend (``TensegrityVectorEnv(backend="warp")``, actions from a torch
+tensor on the device, wall time with the device synchronised) at every ``--num-envs`` beside the C backend (the
+native vector env) at min(N, ``--c-max-envs``) envs: C throughput stops growing at the number of cores, and building
+16384 C envs would take longer than the measurement.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import gymnasium as gym
 import mujoco
@@ -28,11 +46,22 @@ import tensegrity_gym
 
 
 REPEATS = 3  # every rate is the best of this many runs (the machine is shared and noisy)
+CLOCKS = {"cpu": time.thread_time, "wall": time.perf_counter}
+clock = time.thread_time  # the clock of the single-process rates (--clock)
 
 
-def env_rate(env_id: str, steps: int, **kwargs) -> float:
-    """Env steps/s with uniformly random actions, resetting at episode ends."""
-    env = gym.make(env_id, **kwargs)
+def env_rate(env_id: str, steps: int, timer=None, env_class=None, **kwargs) -> float:
+    """Env steps/s with uniformly random actions, resetting at episode ends (``gym.make``'s wrappers included).
+
+    ``env_class``: build this env class (e.g. an older revision's ``TensegrityEnv``) with the registered kwargs of
+    ``env_id`` and Gymnasium's default wrappers, instead of the registered entry point."""
+    timer = timer or clock
+    if env_class is None:
+        env = gym.make(env_id, **kwargs)
+    else:
+        spec = gym.spec(env_id)
+        env = gym.wrappers.TimeLimit(gym.wrappers.OrderEnforcing(gym.wrappers.PassiveEnvChecker(
+            env_class(**{**spec.kwargs, **kwargs}))), spec.max_episode_steps)  # fmt: skip
     env.reset(seed=0)
     actions = np.random.default_rng(0).uniform(-1, 1, (steps, *env.action_space.shape)).astype(np.float32)
     for a in actions[:200]:  # warm-up
@@ -40,12 +69,12 @@ def env_rate(env_id: str, steps: int, **kwargs) -> float:
     best = 0.0
     for _ in range(REPEATS):
         env.reset(seed=0)
-        start = time.perf_counter()
+        start = timer()
         for a in actions:
             _, _, terminated, truncated, _ = env.step(a)
             if terminated or truncated:
                 env.reset()
-        best = max(best, steps / (time.perf_counter() - start))
+        best = max(best, steps / (timer() - start))
     env.close()
     return best
 
@@ -61,12 +90,24 @@ def raw_rate(env_id: str, steps: int) -> float:
     best = 0.0
     for _ in range(REPEATS):
         env.reset(seed=0)
-        start = time.perf_counter()
+        start = clock()
         for c in ctrl:
             data.ctrl[:] = c
             mujoco.mj_step(model, data, nstep=u.frame_skip)
-        best = max(best, steps / (time.perf_counter() - start))
+        best = max(best, steps / (clock() - start))
     return best
+
+
+def revision_env_class(rev: str, workdir: str):
+    """``TensegrityEnv`` of git revision ``rev`` of this checkout, exported under another package name."""
+    root = Path(__file__).resolve().parents[1]
+    archive = subprocess.run(["git", "-C", str(root), "archive", rev, "tensegrity_gym"], check=True,
+                             capture_output=True).stdout  # fmt: skip
+    subprocess.run(["tar", "-x", "-C", workdir], input=archive, check=True)
+    name = "tensegrity_gym_rev_" + "".join(c for c in rev if c.isalnum())
+    os.rename(os.path.join(workdir, "tensegrity_gym"), os.path.join(workdir, name))
+    sys.path.insert(0, workdir)
+    return importlib.import_module(f"{name}.envs.tensegrity").TensegrityEnv
 
 
 def vector_rate(env_id: str, steps: int, workers: int) -> float:
@@ -82,9 +123,9 @@ def vector_rate(env_id: str, steps: int, workers: int) -> float:
     return rate
 
 
-def native_rate(env_id: str, steps: int, num_envs: int) -> float:
+def native_rate(env_id: str, steps: int, num_envs: int, **kwargs) -> float:
     """Env steps/s of the native vector env with N envs (random actions, next-step autoreset)."""
-    envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point")
+    envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
     envs.reset(seed=0)
     batches = max(1, steps // num_envs)
     actions = np.random.default_rng(0).uniform(-1, 1, (batches, *envs.action_space.shape)).astype(np.float32)
@@ -98,6 +139,40 @@ def native_rate(env_id: str, steps: int, num_envs: int) -> float:
         best = max(best, batches * num_envs / (time.perf_counter() - start))
     envs.close()
     return best
+
+
+def warp_rate(env_id: str, steps: int, num_envs: int, device: str | None) -> tuple[float, str, float]:
+    """(env steps/s, device name, construction + first-step seconds) of the Warp backend with N worlds."""
+    import torch
+
+    start = time.perf_counter()
+    envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", backend="warp",
+                        device=device)  # fmt: skip
+    envs.reset(seed=0)
+    gen = torch.Generator(device=envs.torch_device).manual_seed(0)
+    shape = envs.action_space.shape
+
+    def sync() -> None:
+        if envs.torch_device.type == "cuda":
+            torch.cuda.synchronize(envs.torch_device)
+
+    for _ in range(3):  # warm-up: kernel loads, then CUDA graph capture
+        envs.step(torch.rand(shape, generator=gen, device=envs.torch_device) * 2 - 1)
+    sync()
+    setup = time.perf_counter() - start
+    batches = max(2, steps // num_envs)
+    actions = [torch.rand(shape, generator=gen, device=envs.torch_device) * 2 - 1 for _ in range(batches)]
+    best = 0.0
+    for _ in range(REPEATS):
+        sync()
+        start = time.perf_counter()
+        for a in actions:
+            envs.step(a)
+        sync()
+        best = max(best, batches * num_envs / (time.perf_counter() - start))
+    name = str(envs.device)
+    envs.close()
+    return best, name, setup
 
 
 def ppo_wall_time(env_id: str, vec: str, n_envs: int, steps: int) -> float:
@@ -151,11 +226,41 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--ppo-steps", type=int, default=8192, help="PPO timesteps per run, 0 to skip (default 8192)")
     parser.add_argument("--ppo-envs", type=int, default=8, help="envs of the PPO comparison (default 8)")
     parser.add_argument("--skip-table", action="store_true", help="skip the per-env table (Ant-v5, raw, rollout)")
+    parser.add_argument("--clock", choices=sorted(CLOCKS), default="cpu",
+                        help="clock of the single-process rates: cpu (this thread's CPU time, default) or wall")
+    parser.add_argument("--backend", choices=("c", "warp"), default="c",
+                        help="c: the tables below (default); warp: the MuJoCo Warp backend at --num-envs beside C")
+    parser.add_argument("--device", default=None, help="Warp device of --backend warp (default: cuda:0 if any, else cpu)")
+    parser.add_argument("--c-max-envs", type=int, default=64,
+                        help="--backend warp: the C backend runs min(N, this) envs (default 64)")
+    parser.add_argument("--baseline-rev", default=None,
+                        help="also measure the single env of this git revision, interleaved (before/after)")
     args = parser.parse_args(argv)
+    global clock
+    clock = CLOCKS[args.clock]
+    if args.backend == "warp":
+        warp_table(args)
+        return
 
     if not args.skip_table:
+        print(f"single-process rates timed with the {args.clock} clock, best of {REPEATS}\n")
         ant = env_rate("Ant-v5", args.steps)
         print(f"Gymnasium Ant-v5: {ant:,.0f} env steps/s (frame_skip 5)\n")
+        if args.baseline_rev:
+            with tempfile.TemporaryDirectory() as tmp:
+                old_class = revision_env_class(args.baseline_rev, tmp)
+                print(f"{args.env}: revision {args.baseline_rev} beside this checkout, interleaved rounds\n")
+                print("| round | raw mj_step | env (this checkout) | overhead | env (" + args.baseline_rev +
+                      ") | overhead | × Ant-v5 (this) | × Ant-v5 (rev) |")  # fmt: skip
+                print("|" + "---|" * 8)
+                for r in range(3):
+                    raw = raw_rate(args.env, args.steps)
+                    new = env_rate(args.env, args.steps)
+                    old = env_rate(args.env, args.steps, env_class=old_class)
+                    ant_r = env_rate("Ant-v5", args.steps)
+                    print(f"| {r + 1} | {raw:,.0f} | {new:,.0f} | {raw / new - 1:+.0%} | {old:,.0f} | {raw / old - 1:+.0%} "
+                          f"| {new / ant_r:.2f} | {old / ant_r:.2f} |", flush=True)  # fmt: skip
+                print()
         header = (f"| env | env steps/s | raw mj_step (same substeps) | env overhead | × Ant-v5 "
                   f"| async ×{args.workers} | rollout ×{args.workers} |")  # fmt: skip
         print(header)
@@ -173,14 +278,14 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{args.env}, {cpus} CPUs: native vector env (C threads) beside the single env, same run\n")
     print("| envs | steps/s | × single env |")
     print("|---|---|---|")
-    single = env_rate(args.env, args.steps)
+    single = env_rate(args.env, args.steps, timer=time.perf_counter)  # wall time, as the batched rates
     print(f"| single env | {single:,.0f} | 1.00 |", flush=True)
     rate = vector_rate(args.env, args.steps, args.workers)
     print(f"| async ×{args.workers} | {rate:,.0f} | {rate / single:.2f} |", flush=True)
     for n in args.num_envs:
         rate = native_rate(args.env, args.steps, n)
         print(f"| native ×{n} | {rate:,.0f} | {rate / single:.2f} |", flush=True)
-    again = env_rate(args.env, args.steps)  # the machine is shared: the baseline again, after the sweep
+    again = env_rate(args.env, args.steps, timer=time.perf_counter)  # the machine is shared: the baseline again, after the sweep
     print(f"| single env (again) | {again:,.0f} | {again / single:.2f} |", flush=True)
 
     if args.ppo_steps > 0:
@@ -193,6 +298,22 @@ def main(argv: list[str] | None = None) -> None:
         print(f"| native | {native:.1f} | {args.ppo_steps / native:,.0f} |")
         print(f"| subproc | {subproc:.1f} | {args.ppo_steps / subproc:,.0f} |")
         print(f"\nnative is {subproc / native:.2f}× faster in wall time")
+
+
+def warp_table(args: argparse.Namespace) -> None:
+    """Warp backend steps/s at every --num-envs beside the C backend (native vector env), same run, wall time."""
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    print(f"{args.env}: MuJoCo Warp backend beside the C backend (native vector env, {cpus} CPUs), wall time\n")
+    print("| N | Warp device | Warp env steps/s | setup + warm-up s | C envs | C env steps/s | Warp / C |")
+    print("|---|---|---|---|---|---|---|")
+    c_rates: dict[int, float] = {}
+    for n in args.num_envs:
+        rate, device, setup = warp_rate(args.env, args.steps, n, args.device)
+        nc = min(n, args.c_max_envs)
+        if nc not in c_rates:
+            c_rates[nc] = native_rate(args.env, args.steps, nc)
+        print(f"| {n} | {device} | {rate:,.0f} | {setup:.1f} | {nc} | {c_rates[nc]:,.0f} | {rate / c_rates[nc]:.2f} |",
+              flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -31,6 +31,7 @@ first use compiles Warp's kernels for the device (about 40 s of CPU time on Warp
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -43,26 +44,34 @@ from gymnasium.vector.utils import batch_space
 from .envs.tensegrity import MAX_SPEED, TensegrityEnv
 from .tasks import HeadingTask
 
-try:  # the gpu extra
-    import mujoco_warp as mjw
-    import torch
-    import warp as wp
-except ImportError as error:  # pragma: no cover - exercised only without the extra
-    mjw = torch = wp = None
-    _IMPORT_ERROR: ImportError | None = error
-else:
-    _IMPORT_ERROR = None
+# The gpu extra, imported on first use (importing mujoco_warp and warp takes seconds): see require_warp().
+mjw: Any = None
+torch: Any = None
+wp: Any = None
 
 # Env kwargs whose non-default values this backend does not implement, with what they must be.
 _UNSUPPORTED = {"heading_correction": None, "render_mode": None}
 REWARD_KEYS = ("reward_forward", "reward_shape", "reward_ctrl", "reward_survive", "reward_low_com")
 
 
+def available() -> bool:
+    """Whether ``mujoco_warp``, ``warp`` and ``torch`` are installed (without importing them)."""
+    return all(importlib.util.find_spec(name) is not None for name in ("mujoco_warp", "warp", "torch"))
+
+
 def require_warp() -> None:
-    """Raise ``ImportError`` with the install line when ``mujoco_warp`` / ``warp`` / ``torch`` are missing."""
-    if _IMPORT_ERROR is not None:
+    """Import ``mujoco_warp``, ``warp`` and ``torch``; ``ImportError`` with the install line when one is missing."""
+    global mjw, torch, wp
+    if mjw is not None:
+        return
+    try:
+        import mujoco_warp as _mjw
+        import torch as _torch
+        import warp as _wp
+    except ImportError as error:
         raise ImportError(f'backend="warp" needs mujoco-warp, warp-lang and torch: pip install "tensegrity-gym[gpu]" '
-                          f"({_IMPORT_ERROR})") from _IMPORT_ERROR  # fmt: skip
+                          f"({error})") from error  # fmt: skip
+    mjw, torch, wp = _mjw, _torch, _wp
 
 
 class WarpTensegrityVectorEnv(VectorEnv):
@@ -81,7 +90,6 @@ class WarpTensegrityVectorEnv(VectorEnv):
         njmax: int | None = None,
         **env_kwargs: Any,
     ) -> None:
-        require_warp()
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         if max_episode_steps is not None and (isinstance(max_episode_steps, bool) or
@@ -94,12 +102,13 @@ class WarpTensegrityVectorEnv(VectorEnv):
             raise ValueError(f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, "
                              f"got {autoreset_mode!r}") from None  # fmt: skip
         if mode is not AutoresetMode.NEXT_STEP:
-            raise ValueError(f'backend="warp" supports autoreset_mode "next_step" only, got {mode.value!r}')
+            raise ValueError(f'backend="warp" supports autoreset_mode {AutoresetMode.NEXT_STEP.value!r} only, got {mode.value!r}')
         for name, allowed in _UNSUPPORTED.items():
             if env_kwargs.get(name, allowed) != allowed:
                 raise ValueError(f'backend="warp" does not support {name}={env_kwargs[name]!r} (allowed: {allowed!r})')
         if env_kwargs.get("terrain", "flat") not in ("flat", "incline"):
             raise ValueError(f'backend="warp" supports terrain "flat" and "incline", got {env_kwargs["terrain"]!r}')
+        require_warp()
         if device is None:
             device = "cuda:0" if wp.is_cuda_available() else "cpu"
         self.device = wp.get_device(device)
