@@ -57,7 +57,8 @@ class GenerationConfig:
         seconds: episode length (s; 100 control steps per second).
         rod_mass: half-width of the rod-mass randomisation (fraction, 0 disables).
         heading_correction: lateral drift (m) that triggers a corrective heading (None: off).
-        obs_noise: store observations with the thesis's Table 5.2 sensor noise (``SensorNoise``).
+        obs_noise: store the sensor observation with the thesis's Table 5.2 noise (``SensorNoise``);
+            the state observation stays the simulator's truth.
         disturbance: bound of a random disturbance on every motor's rest-length velocity, a
             fraction of ``max_cable_speed`` in [0, 1] (``ActuatorDisturbance``; 0 disables).
         disturbance_mode: its ``ActuatorDisturbance`` mode, ``"white"`` or ``"smooth"``.
@@ -128,15 +129,16 @@ def make_env(config: GenerationConfig) -> gym.Env:
                    heading_correction=config.heading_correction, **config.env_kwargs)  # fmt: skip
     if config.rod_mass > 0:
         env = DomainRandomization(env, rod_mass=config.rod_mass)
-    if config.obs_noise:
-        env = SensorNoise(env)
+    if config.obs_noise:  # on what the robot measures; the state stays the privileged truth
+        env = SensorNoise(env, noised=("sensors",))
     if config.disturbance > 0:
         env = ActuatorDisturbance(env, magnitude=config.disturbance, mode=config.disturbance_mode)
     return env
 
 
 def record_episode(
-    env: gym.Env, expert: Any, seed: int, actor: Any = None, beta: float = 0.0, options: dict | None = None
+    env: gym.Env, expert: Any, seed: int, actor: Any = None, beta: float = 0.0, options: dict | None = None,
+    estimator: Any = None,
 ) -> dict[str, np.ndarray]:
     """Roll one episode; the expert labels every step. Returns flat arrays (``.npz``-ready).
 
@@ -145,6 +147,12 @@ def record_episode(
     the actor's otherwise (DAgger); ``actions`` are always the expert's labels and ``executed`` what
     was applied. Keys: ``obs/state``, ``obs/sensors`` (T+1 rows), ``actions``, ``executed``,
     ``rewards``, ``terminations``, ``truncations`` (T rows), ``info/<key>`` (T+1 rows), ``seed``.
+
+    With an ``estimator`` (an EKF / UKF of :func:`tensegrity_gym.estimation.make_estimator` on this
+    env, which needs ``sensor_velocities=True``), the filter runs on the (noisy) sensor observation
+    and the actor acts on its estimate (the ``obs_mode="state"`` layout) instead of
+    ``obs[actor.obs_mode]``: DAgger on estimated inputs. The estimates are kept as ``obs/estimate``
+    (T+1 rows); the expert still labels from the true state.
     """
     rng = np.random.default_rng(seed)
     obs, info = env.reset(seed=seed, options=options)
@@ -153,13 +161,20 @@ def record_episode(
         actor.reset()
     task = env.unwrapped.task
     observations, infos, labels, executed = [obs], [_flat_info(info, task)], [], []
-    rewards, terms, truncs = [], [], []
+    rewards, terms, truncs, estimates = [], [], [], []
+    if estimator is not None:
+        estimator.reset(obs, info)
+        estimates.append(np.asarray(estimator.state_observation(), dtype=np.float64))
     while True:
         label = np.asarray(expert.predict(obs)[0], dtype=np.float32)
         action = label
         if actor is not None and rng.random() >= beta:
-            action = np.asarray(actor.predict(obs[actor.obs_mode])[0], dtype=np.float32)
+            seen = estimates[-1] if estimator is not None else obs[actor.obs_mode]
+            action = np.asarray(actor.predict(seen)[0], dtype=np.float32)
         obs, reward, terminated, truncated, info = env.step(action)
+        if estimator is not None:
+            estimator.update(obs, np.clip(action.astype(np.float64), -1.0, 1.0))
+            estimates.append(np.asarray(estimator.state_observation(), dtype=np.float64))
         observations.append(obs)
         infos.append(_flat_info(info, task))
         labels.append(label)
@@ -170,6 +185,8 @@ def record_episode(
         if terminated or truncated:
             break
     out = {f"obs/{k}": np.stack([o[k] for o in observations]) for k in observations[0]}
+    if estimator is not None:
+        out["obs/estimate"] = np.stack(estimates)
     out.update(actions=np.stack(labels), executed=np.stack(executed), rewards=np.array(rewards),
                terminations=np.array(terms), truncations=np.array(truncs), seed=np.array(seed))  # fmt: skip
     out.update({f"info/{k}": np.stack([np.asarray(i[k]) for i in infos]) for k in infos[0]})
@@ -205,19 +222,24 @@ def _init_worker(config: GenerationConfig, actor_path: str | None, beta: float) 
     import experts
 
     env = make_env(config)
-    actor = None
+    actor = estimator = None
     if actor_path is not None:
         from training import load_policy
 
         actor = load_policy(actor_path)
+        if isinstance(getattr(actor, "estimator", None), str):  # a sensors pipeline: it acts on a filter's estimate
+            from tensegrity_gym.estimation import make_estimator
+
+            estimator = make_estimator(actor.estimator, env, **actor.estimator_kwargs)
     _WORKER.update(config=config, env=env, expert=experts.make(config.expert, env, **config.expert_kwargs),
-                   actor=actor, beta=beta)  # fmt: skip
+                   actor=actor, beta=beta, estimator=estimator)  # fmt: skip
 
 
 def _record_one(index: int) -> dict[str, np.ndarray]:
     """Episode ``index`` of this worker's config (``_init_worker`` first)."""
     w = _WORKER
-    return record_episode(w["env"], w["expert"], w["config"].seed + index, actor=w["actor"], beta=w["beta"])
+    return record_episode(w["env"], w["expert"], w["config"].seed + index, actor=w["actor"], beta=w["beta"],
+                          estimator=w["estimator"])  # fmt: skip
 
 
 def write_episode(folder: Path, index: int, data: dict[str, np.ndarray]) -> Path:
@@ -470,8 +492,10 @@ def _description(config: GenerationConfig) -> str:
     return (f"{config.episodes} episodes of {config.seconds:g} s on {config.env_id} by the {_algorithm_name(config)} "
             f"expert: random start face, yaw and heading (seeds {config.seed}..{config.seed + config.episodes - 1}), "
             f"rod mass +-{100 * config.rod_mass:g} %, corrective headings beyond {config.heading_correction} m, "
-            f"{'noisy' if config.obs_noise else 'noise-free'} observations; observations hold the 'state' and "
-            "'sensors' vectors (tensegrity-gym obs_mode='both').")  # fmt: skip
+            f"{'Table 5.2 sensor noise' if config.obs_noise else 'noise-free sensors'}, "
+            f"{f'{100 * config.disturbance:g} % {config.disturbance_mode} actuator disturbance, ' if config.disturbance else ''}"
+            "observations hold the 'state' (the simulator's truth) and 'sensors' vectors (tensegrity-gym "
+            "obs_mode='both').")  # fmt: skip
 
 
 def _metadata(config: GenerationConfig, env: gym.Env) -> dict[str, Any]:

@@ -102,6 +102,9 @@ class SensorNoise(gym.ObservationWrapper, RecordConstructorArgs):
         rest_length: cable rest-length noise (m), default 0.05.
         node_velocity: node velocity noise (m/s), default 1.
         node_position: node position noise (m, state mode only), default 0.
+        noised: with ``obs_mode="both"``, the parts that get noise, a subset of ``("state",
+            "sensors")``; default both. ``("sensors",)`` keeps the state the simulator's truth (a
+            privileged channel, e.g. for expert datasets) beside what the robot measures.
     """
 
     def __init__(
@@ -111,10 +114,11 @@ class SensorNoise(gym.ObservationWrapper, RecordConstructorArgs):
         rest_length: float = 0.05,
         node_velocity: float = 1.0,
         node_position: float = 0.0,
+        noised: tuple[str, ...] = ("state", "sensors"),
     ) -> None:
         RecordConstructorArgs.__init__(
             self, orientation_deg=orientation_deg, rest_length=rest_length,
-            node_velocity=node_velocity, node_position=node_position,
+            node_velocity=node_velocity, node_position=node_position, noised=tuple(noised),
         )  # fmt: skip
         gym.ObservationWrapper.__init__(self, env)
         self.orientation_std = math.radians(_check_std("orientation_deg", orientation_deg, "degrees"))
@@ -134,6 +138,9 @@ class SensorNoise(gym.ObservationWrapper, RecordConstructorArgs):
                     "wrap the env before any observation-changing wrapper"
                 )
         self.layout = self.layouts[modes[-1]]
+        if isinstance(noised, str) or not set(noised) <= {"state", "sensors"}:
+            raise ValueError(f"noised must be a subset of ('state', 'sensors'), got {noised!r}")
+        self.noised = tuple(noised)
         # (slice, std) of the additive parts, per mode.
         self._additive = {m: self._additive_parts(m, L) for m, L in self.layouts.items()}
         self._rng: np.random.Generator | None = None
@@ -166,8 +173,9 @@ class SensorNoise(gym.ObservationWrapper, RecordConstructorArgs):
         """A noisy copy of ``observation`` (same shape and dtype; each key of a ``"both"`` observation)."""
         if self._rng is None:
             self._rng = _derive_rng(self.env, None, _NOISE_KEY)
-        if self.obs_mode == "both":
-            return {m: self._noisy(m, observation[m], self.observation_space[m].dtype) for m in self.layouts}
+        if self.obs_mode == "both":  # every part is drawn, so each part's noise is the same whatever is noised
+            noisy = {m: self._noisy(m, observation[m], self.observation_space[m].dtype) for m in self.layouts}
+            return {m: noisy[m] if m in self.noised else np.array(observation[m], copy=True) for m in self.layouts}
         return self._noisy(self.obs_mode, observation, self.observation_space.dtype)
 
     def _noisy(self, mode: str, observation: np.ndarray, dtype: np.dtype) -> np.ndarray:

@@ -308,6 +308,12 @@ def test_sensor_noise_on_both_observations_noises_each_like_its_own_mode() -> No
     S = both.unwrapped.obs_layout("state")
     np.testing.assert_array_equal(obs["state"][S["node_positions"]], clean["state"][S["node_positions"]])
     assert not np.allclose(obs["state"][S["node_velocities"]], clean["state"][S["node_velocities"]])
+    sensors_only = SensorNoise(gym.make("Tensegrity/SixBar-v0", obs_mode="both"), noised=("sensors",))
+    obs2, _ = sensors_only.reset(seed=0)
+    np.testing.assert_array_equal(obs2["state"], sensors_only.unwrapped._get_obs()["state"])
+    np.testing.assert_array_equal(obs2["sensors"], obs["sensors"])  # the same noise stream on the sensors
+    with pytest.raises(ValueError, match="noised must be a subset"):
+        SensorNoise(gym.make("Tensegrity/SixBar-v0", obs_mode="both"), noised=("gps",))
 
 
 # --- StateEstimate ---------------------------------------------------------------------------------

@@ -12,6 +12,13 @@ dataset plus all rounds so far. Each round's episodes are kept in ``round_k/epis
 written to the top of ``--out``, loadable with ``training.load_policy``. ``dagger_log.csv`` holds,
 per round, the expert labels used so far and the learner's speed along the command in that
 round's rollouts.
+
+On estimated inputs (``--estimator ekf|ukf``, a state policy on a dataset recorded with
+``sensor_velocities=True``, e.g. with ``--obs-noise``): in every round the learner acts on the
+filter's estimate from the (noisy) sensor observation, exactly as it will be deployed in a sensors
+pipeline (``training.policies.EstimatedStatePolicy``); the expert labels from the true state, and
+the round is trained on those estimates. Round 0 learns from the dataset's true states. Each
+round's folder gets ``estimated/pipeline.json`` (that pipeline), and so does ``--out``.
 """
 
 from __future__ import annotations
@@ -57,6 +64,7 @@ def dagger(
     init: str | None = None,
     config: BCConfig | None = None,
     progress: bool = True,
+    estimator: str | None = None,
 ) -> list[dict[str, Any]]:
     """Run DAgger (see the module docstring); returns one log row per round."""
     from experts.datasets import GenerationConfig, collect_episodes, dataset_source_config, load_transitions
@@ -66,12 +74,19 @@ def dagger(
     if not 0 <= beta <= 1 or not 0 <= decay <= 1:
         raise ValueError(f"beta and decay must be in [0, 1], got {beta} and {decay}")
     config = config or BCConfig()
+    if estimator is not None and estimator not in ("ekf", "ukf"):
+        raise ValueError(f"estimator must be None, 'ekf' or 'ukf', got {estimator!r}")
+    if estimator is not None and config.obs_mode != "state":
+        raise ValueError("estimator needs obs_mode 'state': the filter's estimate is laid out as the state observation")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     gen = dataset_source_config(data[0])
     fields = {f.name for f in dataclasses.fields(GenerationConfig)}
     base = {k: v for k, v in gen.items() if k in fields}
     env_id, env_kwargs = base["env_id"], dict(base.get("env_kwargs", {}))
+    if estimator is not None and not env_kwargs.get("sensor_velocities"):
+        raise ValueError(f"estimator {estimator!r} needs a dataset recorded with env kwarg sensor_velocities=True "
+                         f"(the filters read the node velocities); {data[0]} has {env_kwargs}")  # fmt: skip
     obs, act = load_transitions(data, obs_key=config.obs_mode, limit=init_episodes)
     labels = sum(len(a) for a in act)
     rows: list[dict[str, Any]] = []
@@ -87,10 +102,11 @@ def dagger(
         cfg = GenerationConfig(**{**base, "episodes": episodes_per_round, "seed": base["seed"] + k * ROUND_SEED_STRIDE})
         episodes.mkdir(parents=True, exist_ok=True)
         (episodes / "config.json").write_text(json.dumps(cfg.to_json(), indent=2))
-        collect_episodes(cfg, episodes, range(episodes_per_round), workers=workers, actor_path=str(previous),
+        actor = previous if estimator is None else write_pipeline(previous, env_id, env_kwargs, estimator)
+        collect_episodes(cfg, episodes, range(episodes_per_round), workers=workers, actor_path=str(actor),
                          beta=b, progress=progress)  # fmt: skip
         speed, n_ep, steps = rollout_speed(episodes)
-        new_obs, new_act = load_transitions([episodes], obs_key=config.obs_mode)
+        new_obs, new_act = load_transitions([episodes], obs_key="estimate" if estimator else config.obs_mode)
         obs, act = obs + new_obs, act + new_act
         labels += steps
         if not (folder / "policy.pt").is_file():
@@ -103,8 +119,24 @@ def dagger(
         previous = folder
     for name in ("policy.pt", "env.json", "config.json", "train_log.csv"):
         shutil.copy2(previous / name, out / name)
+    if estimator is not None:
+        write_pipeline(out, env_id, env_kwargs, estimator)
     _write_rows(out / "dagger_log.csv", rows)
     return rows
+
+
+def write_pipeline(folder: Path, env_id: str, env_kwargs: dict[str, Any], estimator: str) -> Path:
+    """``folder/estimated/pipeline.json``: the state policy in ``folder`` run on ``estimator``'s estimate
+    from the sensor observation (a :func:`training.load_policy` sensors pipeline); returns that folder."""
+    from .policies import PIPELINE_FILE
+
+    sensors = {k: v for k, v in env_kwargs.items() if k != "obs_mode"}
+    target = folder / "estimated"
+    target.mkdir(exist_ok=True)
+    spec = {"kind": "state_estimate", "env_id": env_id, "env_kwargs": {**sensors, "obs_mode": "sensors"},
+            "base": "..", "estimator": estimator, "estimator_kwargs": {}, "sensor_noise": {}}  # fmt: skip
+    (target / PIPELINE_FILE).write_text(json.dumps(spec, indent=2) + "\n")
+    return target
 
 
 def _write_rows(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -126,6 +158,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="round k executes the expert's action with probability beta * decay**(k-1); in [0, 1] "
                         "(default 0.5)")  # fmt: skip
     p.add_argument("--workers", type=int, default=1, help="parallel rollout processes (default 1)")
+    p.add_argument("--estimator", default=None, choices=["ekf", "ukf"],
+                   help="DAgger on estimated inputs: the learner (a --obs-mode state policy) acts on this filter's "
+                        "estimate from the noisy sensors in every round, and is trained on those estimates; the "
+                        "dataset must have sensor_velocities=True (default: the learner sees the true state)")
     p.add_argument("--init", default=None,
                    help="round 0: start from this trained policy folder instead of behaviour cloning on --data "
                         "(default: train BC)")  # fmt: skip
@@ -136,7 +172,7 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     try:
         rows = dagger(args.data, args.out, rounds=args.rounds, episodes_per_round=args.episodes_per_round,
                       beta=args.beta, decay=args.decay, workers=args.workers, init_episodes=args.episodes,
-                      init=args.init, config=config_from_args(args))  # fmt: skip
+                      init=args.init, config=config_from_args(args), estimator=args.estimator)  # fmt: skip
     except (ValueError, FileNotFoundError) as exc:
         parser.error(str(exc))
     for row in rows:

@@ -178,6 +178,35 @@ def test_record_episode_labels_learner_states_with_the_expert():
     np.testing.assert_array_equal(ep["executed"], ep["actions"])
 
 
+class _StateActor:
+    def __init__(self):
+        self.seen = []
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        self.seen.append(np.array(obs))
+        return np.full(24, -0.5, dtype=np.float32), None
+
+
+def test_an_estimating_actor_acts_on_the_filter_estimate_which_is_recorded(monkeypatch):
+    from experts import make
+    from tensegrity_gym.estimation import make_estimator
+
+    monkeypatch.delenv("TENSEGRITY_GYM_CACHE")  # the filter's point-mass model: the shared compile cache
+    config = GenerationConfig("tensegrity/unused-v0", seconds=0.1, obs_noise=True,
+                              env_kwargs={"sensor_velocities": True}, **GAIT)  # fmt: skip
+    env = datasets.make_env(config)
+    actor = _StateActor()
+    ep = datasets.record_episode(env, make("gait", env), seed=2, actor=actor, estimator=make_estimator("ekf", env))
+    est, true = ep["obs/estimate"], ep["obs/state"]
+    assert est.shape == true.shape == (11, 98) and np.all(ep["executed"] == -0.5)
+    np.testing.assert_array_equal(np.stack(actor.seen), est[:-1])  # what the actor saw is what was recorded
+    layout = env.unwrapped.obs_layout("state")
+    rest = layout["rest_lengths"]
+    assert not np.allclose(est, true)  # an estimate from noisy sensors, not the state
+    assert np.abs(est[:, rest] - true[:, rest]).max() < 0.03  # but a good one (m; the sensors' noise: 5 cm)
+    np.testing.assert_array_equal(true[:, rest], ep["info/rest_lengths"])  # the state stays the truth
+
+
 def test_disturbed_generation_records_the_bounded_disturbance_and_reproduces():
     from experts import make
 
