@@ -10,7 +10,8 @@ touchdown. Recorded per drop:
   the payload body (``CenterPayload``) and of the fastest node site;
 * peak cable tension, as applied (clipped at ``max_tension``) and as the spring law demands
   (``k (length - rest) + d lengthdot`` unclipped), against ``max_tension``;
-* peak ground penetration, peak rod-rod interpenetration;
+* peak ground penetration, peak rod-rod interpenetration; the payload's lowest clearance above
+  the floor (negative: it hit the ground) and whether any geom touched it (a rod or the floor);
 * rebound clearance (highest lowest-point above the floor after the first touchdown) and
   bounce distance (horizontal CoM travel from the first touchdown to the end);
 * energy honesty: ``E = kinetic + gravity + cable springs (0.5 k stretch^2)`` relative to the
@@ -121,6 +122,9 @@ def drop(env, height: float, seed: int, speed: float, after: float, trace: bool 
     v_pay = data.qvel[payload_dof : payload_dof + 3].copy() if payload_dof is not None else None
     peak = {"node_g": 0.0, "payload_g": 0.0, "tension": 0.0, "demand": 0.0, "pen": 0.0, "body_pen": 0.0, "gain": 0.0}
     touchdown, e_after, finite = None, math.nan, True
+    pay_r = float(model.geom_size[model.geom("payload").id, 0]) if payload_dof is not None else 0.0
+    pay_low, struck = math.inf, False
+    pay_geom = model.geom("payload").id if payload_dof is not None else -1
     com_track, touch_xy, clearance = [], None, 0.0
     max_tension = float(ph.max_tension.max())
     for k in range(steps):
@@ -136,6 +140,9 @@ def drop(env, height: float, seed: int, speed: float, after: float, trace: bool 
             vp = data.qvel[payload_dof : payload_dof + 3].copy()
             peak["payload_g"] = max(peak["payload_g"], float(np.linalg.norm((vp - v_pay) / dt - gvec)) / G)
             v_pay = vp
+            pay_low = min(pay_low, float(data.xpos[ph.payload, 2]) - pay_r)
+            n = data.ncon
+            struck = struck or bool(n and (data.contact.geom[:n] == pay_geom).any())
         demand = ph.stiffness * (data.ten_length - rest) + ph.damping * data.ten_velocity
         peak["demand"] = max(peak["demand"], float(demand.max()))
         peak["tension"] = max(peak["tension"], float(np.clip(demand, 0.0, ph.max_tension).max()))
@@ -160,6 +167,8 @@ def drop(env, height: float, seed: int, speed: float, after: float, trace: bool 
         "peak_node_g": peak["node_g"], "peak_payload_g": peak["payload_g"] if payload_dof is not None else math.nan,
         "peak_tension_n": peak["tension"], "peak_demanded_tension_n": peak["demand"], "max_tension_n": max_tension,
         "tension_saturated": bool(peak["demand"] > max_tension),
+        "payload_floor_clearance_mm": 1e3 * pay_low if payload_dof is not None else math.nan,
+        "payload_struck": bool(struck),
         "peak_penetration_mm": 1e3 * peak["pen"], "peak_rod_rod_penetration_mm": 1e3 * peak["body_pen"],
         "touchdown_s": touchdown if touchdown is not None else math.nan,
         "rebound_clearance_m": clearance,
@@ -214,15 +223,17 @@ def table(rows: list[dict]) -> str:
     for r in rows:
         groups.setdefault((r["sweep"], r["variant"], r["stiffness_scale"], r["timestep_s"], r["height_m"]), []).append(r)
     lines = [
-        "| sweep | variant | k scale | dt (ms) | height (m) | drops | payload g mean (max) | node g mean (max) | "
+        "| sweep | variant | k scale | dt (ms) | height (m) | drops | payload g mean (max) | payload struck (floor) | node g mean (max) | "
         "tension N mean (max) / limit | demanded N max | penetration mm mean (max) | rebound m | bounce m | "
         "energy gain max | energy left 1 s | finite |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for (sweep, variant, ks, dt, h), rs in groups.items():
         pay = f"{_mean(rs, 'peak_payload_g'):.0f} ({_max(rs, 'peak_payload_g'):.0f})" if variant == "CenterPayload" else "-"
+        hit = (f"{sum(r['payload_struck'] for r in rs)} ({sum(r['payload_floor_clearance_mm'] <= 0 for r in rs)})/{len(rs)}"
+               if variant == "CenterPayload" else "-")  # fmt: skip
         lines.append(
-            f"| {sweep} | {variant} | {ks:g} | {1e3 * dt:g} | {h:g} | {len(rs)} | {pay} | "
+            f"| {sweep} | {variant} | {ks:g} | {1e3 * dt:g} | {h:g} | {len(rs)} | {pay} | {hit} | "
             f"{_mean(rs, 'peak_node_g'):.0f} ({_max(rs, 'peak_node_g'):.0f}) | "
             f"{_mean(rs, 'peak_tension_n'):.0f} ({_max(rs, 'peak_tension_n'):.0f}) / {rs[0]['max_tension_n']:.0f} | "
             f"{_max(rs, 'peak_demanded_tension_n'):.0f} | "
@@ -342,8 +353,14 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     total = sum(args.timestep_drops if c[0] == "timestep" else args.drops for c in configs) * len(args.heights)
     bar = tqdm(total=total, desc="drops", unit="drop")
+    skipped = []
     for sweep, variant, ks, dt in configs:
-        env = make_env(variant, ks, dt)
+        try:
+            env = make_env(variant, ks, dt)
+        except ValueError as err:  # e.g. softer inner cables whose rest lengths would be negative
+            skipped.append(f"{variant}, k x{ks:g}, dt {1e3 * dt:g} ms: not buildable ({err})")
+            bar.update((args.timestep_drops if sweep == "timestep" else args.drops) * len(args.heights))
+            continue
         for h in args.heights:
             for seed in range(args.timestep_drops if sweep == "timestep" else args.drops):
                 want = sweep == "variant" and h == 1.0
@@ -362,16 +379,19 @@ def main(argv: list[str] | None = None) -> int:
         w.writerows(rows)
     md = table(rows)
     limits = contact_limits(rows)
-    (args.out / "table.md").write_text(md + "\n\nContact limits (5 mm rule):\n\n" + "\n".join(f"- {x}" for x in limits) + "\n")
+    notes = "\n\nContact limits (5 mm rule):\n\n" + "\n".join(f"- {x}" for x in limits) + "\n"
+    if skipped:
+        notes += "\nSkipped:\n\n" + "\n".join(f"- {x}" for x in skipped) + "\n"
+    (args.out / "table.md").write_text(md + notes)
     summary = {
         "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
         "wall_s": wall, "n_drops": len(rows), "all_finite": all(r["finite"] for r in rows),
-        "max_energy_gain_fraction": _max(rows, "energy_gain_fraction"), "contact_limits": limits,
+        "max_energy_gain_fraction": _max(rows, "energy_gain_fraction"), "contact_limits": limits, "skipped": skipped,
     }  # fmt: skip
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     files = plots(rows, tracks, args.out)
     print(md)
-    print("\nContact limits (5 mm rule):\n" + "\n".join(f"- {x}" for x in limits))
+    print(notes)
     print(f"\n{len(rows)} drops in {wall:.0f} s; all finite: {summary['all_finite']}; "
           f"largest energy gain {summary['max_energy_gain_fraction']:+.4f} of the release energy")  # fmt: skip
     print("wrote", ", ".join(str(p) for p in [args.out / "runs.csv", args.out / "table.md", *files]))

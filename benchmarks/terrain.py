@@ -128,7 +128,7 @@ def plan(args: argparse.Namespace) -> list[dict[str, Any]]:
     """Every episode to run: dicts with group, variant, model, terrain kwargs, angle, direction, heading, seed."""
     seeds = range(args.seeds)
     jobs = []
-    for variant in args.variants:
+    for variant in args.variants if args.incline else []:
         for model in args.models:
             for angle in args.angles:
                 terrain = {"terrain": "incline", "incline_deg": angle}
@@ -139,6 +139,7 @@ def plan(args: argparse.Namespace) -> list[dict[str, Any]]:
     if args.held_out:
         groups = [("flat", {}), ("rough", {"terrain": "rough", "rough_height": 0.03}), ("hills", {"terrain": "hills"})]
         groups += [(f"incline {a:g}", {"terrain": "incline", "incline_deg": a}) for a in args.held_out_angles]
+        groups = [g for g in groups if g[0].split()[0] in args.held_out_terrains]
         for variant in args.held_out_variants:
             for name, terrain in groups:
                 for i, heading in enumerate(DEFAULT_HEADINGS_DEG[: args.headings]):
@@ -173,29 +174,32 @@ def table(rows: list[dict[str, Any]]) -> str:
     """Markdown table of means per group."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
-        groups.setdefault((r["group"], r["variant"], r["model"], r["terrain"], r["angle_deg"], r["direction"]), []).append(r)
+        key = (r["group"], r["variant"], r["model"], r["terrain"], r["angle_deg"], r["direction"], str(r["horizon"]))
+        groups.setdefault(key, []).append(r)
     lines = [
-        "| runs | variant (motors) | model | terrain | angle (deg) | direction | episodes | speed along command (cm/s) "
+        "| runs | variant (motors) | model | terrain | angle (deg) | direction | horizon | episodes | speed along command (cm/s) "
         "| per episode | within rules | min CoM ratio | peak penetration (mm) | target |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for (group, variant, model, terrain, angle, direction), rs in sorted(groups.items(), key=lambda kv: (
+    for (group, variant, model, terrain, angle, direction, horizon), rs in sorted(groups.items(), key=lambda kv: (
             kv[0][0] != "incline", kv[0][1], kv[0][2], kv[0][4], kv[0][5])):  # fmt: skip
         v = [r["speed_along_command_cm_s"] for r in rs]
         target = ""
         if group == "incline" and direction == "up" and angle in TARGETS_CM_S and model == "terrain":
             target = f">= {TARGETS_CM_S[angle]:g}: {'met' if np.mean(v) >= TARGETS_CM_S[angle] else 'NOT met'}"
         lines.append(
-            f"| {group} | {variant} ({MOTORS[variant]}) | {model} | {terrain} | {angle:g} | {direction} | {len(rs)} | "
+            f"| {group} | {variant} ({MOTORS[variant]}) | {model} | {terrain} | {angle:g} | {direction} | {horizon} | {len(rs)} | "
             f"{np.mean(v):.1f} | {' '.join(f'{x:.0f}' for x in v)} | {sum(r['passed'] for r in rs)}/{len(rs)} | "
             f"{min(r['min_com_height_ratio'] for r in rs):.2f} | {max(r['peak_penetration_mm'] for r in rs):.1f} | {target} |"
         )
-    flat = [r for r in rows if r["group"] == "held-out" and r["direction"] == "flat"]
-    rough = [r for r in rows if r["group"] == "held-out" and r["direction"] == "rough"]
-    if flat and rough:
+    for horizon in sorted({str(r["horizon"]) for r in rows}):
+        flat = [r for r in rows if r["group"] == "held-out" and r["direction"] == "flat" and str(r["horizon"]) == horizon]
+        rough = [r for r in rows if r["group"] == "held-out" and r["direction"] == "rough" and str(r["horizon"]) == horizon]
+        if not (flat and rough):
+            continue
         ratio = np.mean([r["speed_along_command_cm_s"] for r in rough]) / np.mean([r["speed_along_command_cm_s"] for r in flat])
         verdict = "met" if ratio >= ROUGH_TARGET_FRACTION else "NOT met"
-        lines.append(f"\nRough 3 cm / flat speed (held-out headings, SixBar): {100 * ratio:.0f} % "
+        lines.append(f"\nRough 3 cm / flat speed (held-out headings, SixBar, horizon {horizon}): {100 * ratio:.0f} % "
                      f"(target >= {100 * ROUGH_TARGET_FRACTION:.0f} %: {verdict})")  # fmt: skip
     return "\n".join(lines)
 
@@ -240,10 +244,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--directions", nargs="+", default=["up", "down"], choices=["up", "down"], help="straight up or down the slope")
     p.add_argument("--seeds", type=int, default=4, help="episodes (seeds 0..N-1: start face and yaw) per incline group")
     p.add_argument("--seconds", type=float, default=10.0, help="episode length (s), > 0")
+    p.add_argument("--no-incline", dest="incline", action="store_false", help="skip the incline sweep")
     p.add_argument("--no-held-out", dest="held_out", action="store_false",
                    help="skip the held-out-heading runs (flat, rough 3 cm, hills, inclines)")  # fmt: skip
     p.add_argument("--headings", type=int, default=8, help="held-out headings 22.5 + 45 k deg to run, 1-8")
     p.add_argument("--held-out-angles", nargs="*", type=float, default=[5.0], help="inclines (deg) for the held-out headings")
+    p.add_argument("--held-out-terrains", nargs="+", default=["flat", "rough", "hills", "incline"],
+                   choices=["flat", "rough", "hills", "incline"], help="terrains of the held-out-heading runs")
     p.add_argument("--held-out-variants", nargs="+", default=["SixBar"], choices=list(VARIANTS),
                    help="robots for the held-out-heading runs")  # fmt: skip
     p.add_argument("--horizon", type=int, default=HORIZON, help="iLQR horizon (knots of one control step) in every run, >= 1")

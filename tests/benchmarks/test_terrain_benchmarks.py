@@ -62,7 +62,7 @@ def test_terrain_benchmark_short_run_resumes(tmp_path):
     assert [(r["model"], r["terrain"], r["direction"], r["horizon"]) for r in rows] == [("flat", "incline", "up", "3")]
     assert b.main(argv) == 0  # resumed: nothing new
     assert len(list(csv.DictReader((tmp_path / "runs.csv").open()))) == 1
-    assert "| incline | SixBar (24) | flat | incline | 5 | up | 1 |" in (tmp_path / "table.md").read_text()
+    assert "| incline | SixBar (24) | flat | incline | 5 | up | 3 | 1 |" in (tmp_path / "table.md").read_text()
 
 
 def test_above_ground_height_is_the_models_com_height():
