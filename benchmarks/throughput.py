@@ -11,7 +11,7 @@ env), and SB3 PPO wall time on the native env vs ``SubprocVecEnv`` at the same N
 
     python benchmarks/throughput.py [--steps 5000] [--workers 2] [--num-envs 1,2,4,8,16,32,64]
                                     [--ppo-steps 8192] [--ppo-envs 8] [--skip-table] [--clock cpu|wall]
-                                    [--baseline-rev REV]
+                                    [--baseline-rev REV [--rounds 3] [--only-baseline]]
     python benchmarks/throughput.py --backend warp --num-envs 1024,4096,16384 [--device cuda:0] [--c-max-envs 64]
 
 ``--clock cpu`` (the default) times the single-process rates of the table (env, raw ``mj_step``, Ant-v5, the
@@ -144,7 +144,9 @@ def native_rate(env_id: str, steps: int, num_envs: int, **kwargs) -> float:
 def warp_rate(env_id: str, steps: int, num_envs: int, device: str | None) -> tuple[float, str, float]:
     """(env steps/s, device name, construction + first-step seconds) of the Warp backend with N worlds."""
     import torch
+    import warp
 
+    warp.config.quiet = True  # no line per kernel module loaded
     start = time.perf_counter()
     envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", backend="warp",
                         device=device)  # fmt: skip
@@ -212,6 +214,12 @@ def rollout_rate(env_id: str, steps: int, workers: int) -> float:
     return workers * n / u.frame_skip / elapsed
 
 
+def _round_row(name: str, rates: np.ndarray) -> str:
+    raw, new, old, ant = rates
+    return (f"| {name} | {raw:,.0f} | {new:,.0f} | {raw / new - 1:+.0%} | {old:,.0f} | {raw / old - 1:+.0%} "
+            f"| {new / ant:.2f} | {old / ant:.2f} |")  # fmt: skip
+
+
 def _int_list(text: str) -> list[int]:
     return [int(x) for x in text.split(",") if x]
 
@@ -235,6 +243,9 @@ def main(argv: list[str] | None = None) -> None:
                         help="--backend warp: the C backend runs min(N, this) envs (default 64)")
     parser.add_argument("--baseline-rev", default=None,
                         help="also measure the single env of this git revision, interleaved (before/after)")
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds of --baseline-rev (default 3)")
+    parser.add_argument("--only-baseline", action="store_true",
+                        help="with --baseline-rev: stop after the before/after table")
     args = parser.parse_args(argv)
     global clock
     clock = CLOCKS[args.clock]
@@ -252,15 +263,18 @@ def main(argv: list[str] | None = None) -> None:
                 print(f"{args.env}: revision {args.baseline_rev} beside this checkout, interleaved rounds\n")
                 print("| round | raw mj_step | env (this checkout) | overhead | env (" + args.baseline_rev +
                       ") | overhead | × Ant-v5 (this) | × Ant-v5 (rev) |")  # fmt: skip
+                # Ant-v5 is measured in every round too; the best-of row compares the best rate of each.
                 print("|" + "---|" * 8)
-                for r in range(3):
-                    raw = raw_rate(args.env, args.steps)
-                    new = env_rate(args.env, args.steps)
-                    old = env_rate(args.env, args.steps, env_class=old_class)
-                    ant_r = env_rate("Ant-v5", args.steps)
-                    print(f"| {r + 1} | {raw:,.0f} | {new:,.0f} | {raw / new - 1:+.0%} | {old:,.0f} | {raw / old - 1:+.0%} "
-                          f"| {new / ant_r:.2f} | {old / ant_r:.2f} |", flush=True)  # fmt: skip
+                best = np.zeros(4)  # raw, new, old, Ant: the best rate of every round
+                for r in range(args.rounds):
+                    rates = np.array([raw_rate(args.env, args.steps), env_rate(args.env, args.steps),
+                                      env_rate(args.env, args.steps, env_class=old_class), env_rate("Ant-v5", args.steps)])
+                    best = np.maximum(best, rates)
+                    print(_round_row(str(r + 1), rates), flush=True)
+                print(_round_row(f"best of {args.rounds}", best))
                 print()
+                if args.only_baseline:
+                    return
         header = (f"| env | env steps/s | raw mj_step (same substeps) | env overhead | × Ant-v5 "
                   f"| async ×{args.workers} | rollout ×{args.workers} |")  # fmt: skip
         print(header)
