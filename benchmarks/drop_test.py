@@ -309,6 +309,8 @@ def plots(rows: list[dict], tracks: list[tuple[str, float, np.ndarray]], out: Pa
             key = "peak_payload_g" if variant == "CenterPayload" else "peak_node_g"
             for ks in sorted({r["stiffness_scale"] for r in stiff}):
                 rs = [r for r in stiff if r["variant"] == variant and r["stiffness_scale"] == ks]
+                if not rs:
+                    continue
                 hs = sorted({r["height_m"] for r in rs})
                 ax.plot(hs, [_mean([r for r in rs if r["height_m"] == h], key) for h in hs], "o-", label=f"k x{ks:g}")
             ax.set(title=f"{variant}: peak {'payload' if variant == 'CenterPayload' else 'node'} acceleration",

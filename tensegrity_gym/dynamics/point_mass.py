@@ -637,9 +637,15 @@ class PointMassModel:
             raise ValueError(f"xy must have shape (N, 2), got {np.shape(xy)}")
         if self.terrain.kind == "flat":
             return np.zeros(len(xy)), np.tile([0.0, 0.0, 1.0], (len(xy), 1))
-        s = ca.SX.sym("xy", 2)
-        f = ca.Function("ground", [s], [ca.vertcat(*self._ground_sx(s[0], s[1]))])
-        hg = np.array([np.asarray(f(q)).ravel() for q in xy])  # (N, 3): h, h_x, h_y
+        if self.terrain.kind == "incline":
+            slope = np.tan(np.radians(self.terrain.incline_deg))
+            hg = np.column_stack([slope * xy[:, 0], np.full(len(xy), slope), np.zeros(len(xy))])
+        else:
+            f = getattr(self, "_ground_fn", None)
+            if f is None:  # (x, y) -> (h, h_x, h_y), built once
+                s = ca.SX.sym("xy", 2)
+                f = self._ground_fn = ca.Function("ground", [s], [ca.vertcat(*self._ground_sx(s[0], s[1]))])
+            hg = np.array([np.asarray(f(q)).ravel() for q in xy])  # (N, 3): h, h_x, h_y
         n = np.column_stack([-hg[:, 1], -hg[:, 2], np.ones(len(xy))])
         return hg[:, 0], n / np.linalg.norm(n, axis=1, keepdims=True)
 
