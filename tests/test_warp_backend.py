@@ -124,6 +124,22 @@ def test_outputs_are_zero_copy_torch_on_the_device(default_run):
 
 @needs_warp
 @pytest.mark.slow
+def test_divergence_keeps_the_last_finite_observation_then_resets(default_run):
+    warp, _, _ = default_run
+    zero = np.zeros(warp.action_space.shape, dtype=np.float32)
+    warp.reset(seed=1)
+    before = warp.step(zero)[0].clone()
+    warp._t["qvel"][1, 0] = float("nan")  # world 1 blows up (C MuJoCo would warn and reset; Warp does not)
+    obs, reward, terminated, _, info = warp.step(zero)
+    assert info["diverged"].tolist() == [False, True, False] and terminated.tolist() == [False, True, False]
+    assert reward[1] == 0.0 and (obs[1] == before[1]).all()  # the last finite observation, flagged
+    assert int(warp._t["nacon"][0]) == 2 * 3  # the NaN world makes no contacts: the others keep theirs
+    obs, _, terminated, _, info = warp.step(zero)  # next-step autoreset of world 1
+    assert not terminated.any() and not info["diverged"].any() and warp_backend.torch.isfinite(obs).all()
+
+
+@needs_warp
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("action", "match"),
     [(np.zeros((N, 5)), "shape"), (np.full((N, 24), np.nan), "finite"), (np.full((N, 24), "a"), "real numbers")],
