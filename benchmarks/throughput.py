@@ -238,7 +238,8 @@ def main(argv: list[str] | None = None) -> None:
                         help="clock of the single-process rates: cpu (this thread's CPU time, default) or wall")
     parser.add_argument("--backend", choices=("c", "warp"), default="c",
                         help="c: the tables below (default); warp: the MuJoCo Warp backend at --num-envs beside C")
-    parser.add_argument("--device", default=None, help="Warp device of --backend warp (default: cuda:0 if any, else cpu)")
+    parser.add_argument("--device", default=None,
+                        help="Warp device of --backend warp (default: cuda:0 if any, else cpu)")
     parser.add_argument("--c-max-envs", type=int, default=64,
                         help="--backend warp: the C backend runs min(N, this) envs (default 64)")
     parser.add_argument("--baseline-rev", default=None,
@@ -268,7 +269,8 @@ def main(argv: list[str] | None = None) -> None:
                 best = np.zeros(4)  # raw, new, old, Ant: the best rate of every round
                 for r in range(args.rounds):
                     rates = np.array([raw_rate(args.env, args.steps), env_rate(args.env, args.steps),
-                                      env_rate(args.env, args.steps, env_class=old_class), env_rate("Ant-v5", args.steps)])
+                                      env_rate(args.env, args.steps, env_class=old_class),
+                                      env_rate("Ant-v5", args.steps)])  # fmt: skip
                     best = np.maximum(best, rates)
                     print(_round_row(str(r + 1), rates), flush=True)
                 print(_round_row(f"best of {args.rounds}", best))
@@ -299,7 +301,8 @@ def main(argv: list[str] | None = None) -> None:
     for n in args.num_envs:
         rate = native_rate(args.env, args.steps, n)
         print(f"| native ×{n} | {rate:,.0f} | {rate / single:.2f} |", flush=True)
-    again = env_rate(args.env, args.steps, timer=time.perf_counter)  # the machine is shared: the baseline again, after the sweep
+    # The machine is shared: the baseline again, after the sweep (wall time, as the batched rates).
+    again = env_rate(args.env, args.steps, timer=time.perf_counter)
     print(f"| single env (again) | {again:,.0f} | {again / single:.2f} |", flush=True)
 
     if args.ppo_steps > 0:

@@ -11,7 +11,8 @@ import numpy as np
 
 from .topology import Topology
 
-# The ufunc behind np.clip (NaN-propagating maximum then minimum), without np.clip's Python wrapper (numpy 1.x: np.core).
+# The ufunc behind np.clip (NaN-propagating maximum then minimum), without np.clip's Python wrapper
+# (numpy 1.x: np.core).
 clip_ufunc = (np._core if hasattr(np, "_core") else np.core).umath.clip
 
 

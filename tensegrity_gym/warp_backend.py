@@ -102,7 +102,8 @@ class WarpTensegrityVectorEnv(VectorEnv):
             raise ValueError(f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, "
                              f"got {autoreset_mode!r}") from None  # fmt: skip
         if mode is not AutoresetMode.NEXT_STEP:
-            raise ValueError(f'backend="warp" supports autoreset_mode {AutoresetMode.NEXT_STEP.value!r} only, got {mode.value!r}')
+            raise ValueError(f'backend="warp" supports autoreset_mode {AutoresetMode.NEXT_STEP.value!r} only, '
+                             f"got {mode.value!r}")  # fmt: skip
         for name, allowed in _UNSUPPORTED.items():
             if env_kwargs.get(name, allowed) != allowed:
                 raise ValueError(f'backend="warp" does not support {name}={env_kwargs[name]!r} (allowed: {allowed!r})')
@@ -178,7 +179,6 @@ class WarpTensegrityVectorEnv(VectorEnv):
         adr = np.asarray(mjm.jnt_qposadr)
         self._pos_idx = T((adr[:, None] + np.arange(3)).ravel(), torch.long)
         self._quat_idx = T((adr[:, None] + 3 + np.arange(4)).ravel(), torch.long)
-        self._njnt = mjm.njnt
         # Task: a heading (fixed or drawn per episode) or a waypoint route.
         self._heading_task = isinstance(host.task, HeadingTask)
         if self._heading_task:
@@ -197,6 +197,8 @@ class WarpTensegrityVectorEnv(VectorEnv):
         self._obs: Any = None
         self._info: dict[str, torch.Tensor] = {}
         self._reset_done = False
+        if self.device.is_cuda:  # the constants above, made on torch's stream, are ready before Warp's stream runs
+            torch.cuda.synchronize(self.torch_device)
 
     # --- Gymnasium API ----------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -324,11 +326,19 @@ class WarpTensegrityVectorEnv(VectorEnv):
                 self._graphs[name] = capture.graph
             wp.capture_launch(self._graphs[name])
 
+    @contextlib.contextmanager
     def _stream(self) -> Any:
-        """Torch work on Warp's stream of the device (one stream: ordered, and capturable), or a no-op on CPU."""
+        """Torch work on Warp's stream of the device (one stream: ordered, and capturable); a no-op on CPU. The
+        stream first waits for the caller's (the actions it made), and the caller's then waits for it (the outputs)."""
         if not self.device.is_cuda:
-            return contextlib.nullcontext()
-        return torch.cuda.stream(wp.stream_to_torch(self.device.stream))
+            yield
+            return
+        caller = torch.cuda.current_stream(self.torch_device)
+        ours = wp.stream_to_torch(self.device.stream)
+        ours.wait_stream(caller)
+        with torch.cuda.stream(ours):
+            yield
+        caller.wait_stream(ours)
 
     def _write_resets(self, mask: torch.Tensor, options: dict[str, Any]) -> None:
         """Reset state (rest pose of a drawn face, rotated by a drawn yaw, placed on the terrain) in the rows of
@@ -356,7 +366,8 @@ class WarpTensegrityVectorEnv(VectorEnv):
         if s > 0:
             qpos = qpos.clone()
             qpos[:, self._pos_idx] += (torch.rand(n, self._pos_idx.numel(), generator=g, device=dev) * 2 - 1) * s
-            quat = qpos[:, self._quat_idx] + (torch.rand(n, self._quat_idx.numel(), generator=g, device=dev) * 2 - 1) * s
+            noise = torch.rand(n, self._quat_idx.numel(), generator=g, device=dev) * 2 - 1
+            quat = qpos[:, self._quat_idx] + noise * s
             quat = quat.reshape(n, -1, 4)
             qpos[:, self._quat_idx] = (quat / quat.norm(dim=2, keepdim=True)).reshape(n, -1)
             qvel = s * torch.randn(qvel.shape, generator=g, device=dev)
@@ -448,7 +459,7 @@ class WarpTensegrityVectorEnv(VectorEnv):
         info = {
             "com_position": t["subtree_com"][:, 0].clone(), "com_velocity": t["sensordata"][:, self._com_vel].clone(),
             "com_height": height, "command": self._command.clone(),
-            "goal_index": (torch.full((n,), -1, device=self.torch_device) if self._heading_task else self._goal.clone()),
+            "goal_index": torch.full((n,), -1, device=self.torch_device) if self._heading_task else self._goal.clone(),
             "cable_tensions": tension, "rest_lengths": rest, "ground_penetration": self._ground_penetration(),
             "is_healthy": healthy, "diverged": diverged,
         }  # fmt: skip
@@ -529,7 +540,8 @@ def _mul_quat(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     aw, ax, ay, az = a.unbind(-1)
     bw, bx, by, bz = b.unbind(-1)
     return torch.stack((aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                        aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw), dim=-1)  # fmt: skip
+                        aw * by - ax * bz + ay * bw + az * bx,
+                        aw * bz + ax * by - ay * bx + az * bw), dim=-1)  # fmt: skip
 
 
 def _where_rows(mask: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

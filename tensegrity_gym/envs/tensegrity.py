@@ -545,7 +545,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         speed = (command[0] * (x1 - x0) + command[1] * (y1 - y0)) / self._dt
         forward = self._forward_reward_weight * min(speed, self._forward_speed_cap)
         dev = np.subtract(self._act, self._neutral_rest, out=self._dev)
-        shape = self._shape_cost_weight * float(_add_reduce(np.abs(dev, out=dev))) / dev.size  # = dev.sum(), bit for bit
+        shape = self._shape_cost_weight * float(_add_reduce(np.abs(dev, out=dev))) / dev.size  # = dev.sum() bitwise
         ctrl = self._ctrl_cost_weight * float(a @ a) / a.size
         lo, hi = self._healthy_height
         height = z1 if self._flat else z1 - self.terrain.height_at(x1, y1)
