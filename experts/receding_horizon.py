@@ -32,16 +32,17 @@ from .observer import StateSource
 
 MODELS = ("mujoco", "point_mass")
 # Per-variant defaults, from short sweeps (6 s runs, preset 4.3):
-# - centre payload: the inner cables must move far from neutral to shift the centre of mass, so
-#   a lighter shape penalty (at 45 deg: 12.9 cm/s with 0.5, 1.7 cm/s with 2.0); the velocity term
-#   steered to the support edge that faces the command (``tip_steer``: toward a vertex the payload
-#   stops short of the edge, 2.1-2.3 cm/s at 0 deg with or without the shape term) and the height
-#   floor at the rest height (0.9: CoM dips to 0.74-0.75 x rest in the tips); tuning at 0/90/200
-#   deg, seeds 100-102, 5 s: 15.9-20.8 cm/s, CoM >= 0.84 x rest (benchmarks/center_payload.md);
+# - centre payload (benchmarks/center_payload.md): the velocity term steered to the support edge
+#   that faces the command (``tip_steer``; without it the payload stops short of that edge with
+#   its cables at their bounds: 2.1-2.3 cm/s at 0 deg, with or without the shape term), no shape
+#   term (the outer shell is passive: the inner rest lengths are the payload's travel), and a
+#   height floor at the rest height with a stiffer weight (floor 0.9: the CoM dips to 0.74-0.75 x
+#   rest in the tips). Tuning, 7 headings 0-315 deg, seeds 100-106, 6 s: 13.9-21.6 cm/s, CoM >=
+#   0.80 x rest (shape 0.5: 9.6-25.0 cm/s; shape 0 with height 2000: one CoM dip to 0.749);
 # - 6 motors: a tip needs a longer plan (at 0 deg: 23.3 cm/s with 20 knots and shape 2, 12.3
 #   with the 10-knot, shape-5 defaults).
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
-    "center_payload": {"weights": RollingWeights(shape=0.5, tip_steer=1.0), "min_height_ratio": 1.0},
+    "center_payload": {"weights": RollingWeights(shape=0.0, height=6000.0, tip_steer=1.0), "min_height_ratio": 1.0},
     "six_bar_underactuated": {"weights": RollingWeights(shape=2.0), "horizon": 20, "min_height_ratio": 0.95},
 }
 # Cost while a cable is snapped (fault-aware experts): min CoM height as a fraction of the damaged

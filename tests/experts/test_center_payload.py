@@ -68,7 +68,7 @@ def test_tip_steer_outside_0_1_raises():
 
 def test_center_payload_default_steers_and_keeps_the_com_up():
     d = VARIANT_DEFAULTS["center_payload"]
-    assert d["weights"].tip_steer == 1.0 and d["min_height_ratio"] == 1.0
+    assert d["weights"].tip_steer == 1.0 and d["weights"].shape == 0.0 and d["min_height_ratio"] == 1.0
     env = gym.make("Tensegrity/CenterPayload-v0")
     expert = experts.make("ilqr", env)
     assert expert.cost.w.tip_steer == 1.0
