@@ -31,7 +31,10 @@ NEAR_BOUND = 2e-3  # m: CoM heights this close to a health limit may fall on eit
 
 
 def make_pair(**kwargs):
-    warp_backend.require_warp()  # imported here, not at collection: the fast tests below never import warp
+    try:  # imported here, not at collection: the fast tests below never import warp
+        warp_backend.require_warp()
+    except ImportError as error:  # installed but not importable (e.g. a broken CUDA/warp install)
+        pytest.skip(str(error))
     warp_backend.wp.config.quiet = True  # no line per kernel module loaded
     warp = gym.make_vec(SIXBAR, num_envs=N, vectorization_mode="vector_entry_point", backend="warp", device="cpu",
                         **kwargs)  # fmt: skip
