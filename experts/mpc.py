@@ -512,15 +512,15 @@ class MPCExpert:
         if model == "point_mass":
             model_kwargs.setdefault("friction_damping", POINT_MASS_FRICTION)
         self.model = make_model(model, env, **model_kwargs)
-        actuated = u.topology.actuated_cables
-        self.neutral = u.rest.rest_lengths[actuated].astype(float)
+        actuated = u._actuated  # integrator actuators: actuated cables, then telescoping rods (act order)
+        self.neutral = u.rest.act.astype(float)
         self.rest_low, self.rest_high = u.model.actuator_actrange[actuated].T.astype(float)
         lp_low, lp_high = self.rest_low, self.rest_high
         if max_rest_deviation is not None:  # the LP's own, tighter bounds (the env's stay the limits)
             lp_low = np.maximum(lp_low, self.neutral - max_rest_deviation)
             lp_high = np.minimum(lp_high, self.neutral + max_rest_deviation)
-        self.actuation = u.topology.actuation[actuated].astype(float)  # (A, nu)
-        self.rate = self.actuation * u.params.max_cable_speed * u.dt  # (A, nu) m per control step
+        self.rate = u._ctrl_map * u.dt  # (A, nu) m per control step (mjcf.motor_rate_map)
+        self.actuation = np.sign(u._ctrl_map)  # (A, nu): the actuation matrix (rods: one motor each)
         self.min_height = float(min_height_ratio * u.rest_com_height)
         w = weights or MPCWeights()
         w = MPCWeights(**{**w.__dict__, "discount": discount})

@@ -121,7 +121,7 @@ class ILQRExpert:
             raise ValueError(f"horizon and iterations must be >= 1, got {horizon} and {iterations}")
         self.env = env
         self.model = make_model(model, env, **(model_kwargs or {}))
-        neutral = u.rest.rest_lengths[u.topology.actuated_cables]
+        neutral = u.rest.act  # neutral rest lengths of the actuated cables, then lengths of actuated rods
         self.cost = RollingCost(self.model, neutral, min_height_ratio * u.rest_com_height, weights)
         self.solver = ILQR(self.model, self.cost, horizon, max_iter=iterations, input_change_weight=input_change_weight)
         self.reuse_jacobians = reuse_jacobians

@@ -18,6 +18,7 @@ ENV_IDS = {
     "Tensegrity/SixBarPaired-v0": {"variant": "six_bar_paired"},
     "Tensegrity/SixBarUnderactuated-v0": {"variant": "six_bar_underactuated"},
     "Tensegrity/CenterPayload-v0": {"variant": "center_payload", "preset": "center_payload"},
+    "Tensegrity/SixBarRodActuated-v0": {"variant": "six_bar_rod_actuated", "preset": "rod_actuated"},
 }
 
 for _id, _kwargs in ENV_IDS.items():

@@ -125,6 +125,9 @@ class EpisodeRecord:
         at ``motor_efficiency`` (65 % as in the thesis), no regeneration. ``cost_of_transport_tension_J_per_m_kg``
         instead takes the power to follow the net spool tension alone, |force| x max cable speed /
         efficiency (current ~ torque; see ``energy_by_definition`` and benchmarks/rolling.md).
+        Rod-actuated robots: the energies and costs of transport are NaN (rod-motor power is not
+        recorded), ``max_rest_deviation_m`` is 0 (no actuated cable) and ``normalized_speed`` divides
+        by ``max_rod_speed``.
         """
         u = env.unwrapped
         dt, rest_height = u.dt, u.rest_com_height
@@ -142,8 +145,14 @@ class EpisodeRecord:
         total = tension.sum(axis=1)
         actuated = u.topology.actuated_cables
         neutral = u.rest.rest_lengths[actuated]
-        deviation = np.abs(np.array(self.rest)[:, actuated] - neutral).max()
-        energies = self.energy_by_definition(env, motor_efficiency) if self.actions else dict.fromkeys(ENERGY_DEFINITIONS, 0.0)
+        deviation = np.abs(np.array(self.rest)[:, actuated] - neutral).max() if len(actuated) else 0.0
+        vmax = u.params.max_cable_speed
+        if u.topology.actuated_rods:  # rod motors: their power is not recorded (NaN, not a made-up 0)
+            energies, vmax = dict.fromkeys(ENERGY_DEFINITIONS, float("nan")), u.params.max_rod_speed
+        elif self.actions:
+            energies = self.energy_by_definition(env, motor_efficiency)
+        else:
+            energies = dict.fromkeys(ENERGY_DEFINITIONS, 0.0)
         energy = energies["mechanical_abs"]
         path = float(np.linalg.norm(step, axis=1).sum())
         mass = float(u.physics.total_mass)
@@ -151,8 +160,8 @@ class EpisodeRecord:
             "duration_s": duration,
             "distance_m": float(np.linalg.norm(disp)),
             "speed_along_command_m_s": along,
-            # Thesis Table 4.4 convention: speed / (rod length x max cable speed), all in cm (1/cm).
-            "normalized_speed": (100 * along) / (100 * u.params.rod_length * 100 * u.params.max_cable_speed),
+            # Thesis Table 4.4 convention: speed / (rod length x max motor speed), all in cm (1/cm).
+            "normalized_speed": (100 * along) / (100 * u.params.rod_length * 100 * vmax),
             "heading_error_deg": heading_error,
             "min_com_height_ratio": float(np.min(self.com_height)) / rest_height,
             "max_rest_deviation_m": float(deviation),

@@ -18,7 +18,7 @@ from functools import lru_cache
 import mujoco
 import numpy as np
 
-from .mjcf import build_model, cable_stiffness, neutral_rest_lengths
+from .mjcf import build_model, cable_stiffness, neutral_act, neutral_rest_lengths
 from .params import Params
 from .physics import TensegrityPhysics
 from .topology import Topology, make_topology
@@ -30,7 +30,8 @@ class RestStates:
 
     Attributes:
         qpos: (F, nq) joint positions resting on each closed face, centre of mass at x = y = 0.
-        act: (na,) actuator activations (rest lengths, m) of the actuated cables.
+        act: (na,) actuator activations: rest lengths (m) of the actuated cables, then the lengths
+            (m) of the actuated rods (``mjcf.neutral_act``).
         rest_lengths: (C,) rest lengths (m) of all cables, outer then inner.
         faces: (F, 3) node triples of the base faces (0-based).
         com_height: (F,) centre-of-mass height (m) at rest on each face.
@@ -82,11 +83,14 @@ def _rotation_to(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def transform_free_bodies(model: mujoco.MjModel, qpos: np.ndarray, rotation: np.ndarray, pivot: np.ndarray, shift: np.ndarray) -> np.ndarray:
-    """Rigidly move all free bodies: rotate about ``pivot`` then translate by ``shift`` (world frame)."""
+    """Rigidly move all free bodies: rotate about ``pivot`` then translate by ``shift`` (world frame).
+    Other joints (the slide joints of telescoping rods) are relative to their free body and kept."""
     out = qpos.copy()
     q_rot = np.zeros(4)
     mujoco.mju_mat2Quat(q_rot, rotation.ravel())
     for j in range(model.njnt):
+        if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE:
+            continue
         a = model.jnt_qposadr[j]
         out[a : a + 3] = rotation @ (qpos[a : a + 3] - pivot) + pivot + shift
         q = np.zeros(4)
@@ -104,6 +108,8 @@ def compute_rest_states(topology: Topology, params: Params, timestep: float = 0.
     passive = np.setdiff1d(np.arange(topology.n_cables), act_cables)
     k = cable_stiffness(topology, params)
     target = neutral_rest_lengths(topology, params)
+    act0 = neutral_act(topology, params)  # actuated cables' rest lengths, then actuated rods' lengths
+    n_cab = len(act_cables)
 
     # 1. Zero-gravity shape, rest lengths ramped over 0.2 s.
     model.opt.gravity[:] = 0.0
@@ -115,11 +121,12 @@ def compute_rest_states(topology: Topology, params: Params, timestep: float = 0.
     biasprm = model.actuator_biasprm.copy()
     for i in range(n_ramp):
         model.actuator_biasprm[passive, 0] = k[passive] * rest_ramp[i, passive]
-        data.act[:] = rest_ramp[i, act_cables]
+        data.act[:n_cab] = rest_ramp[i, act_cables]
+        data.act[n_cab:] = act0[n_cab:]
         mujoco.mj_step(model, data)
         data.qvel[:] = 0.0
     model.actuator_biasprm[:] = biasprm
-    data.act[:] = target[act_cables]
+    data.act[:] = act0
     _settle(physics, max_steps=50000)
     mujoco.mj_forward(model, data)
     center = physics.com()
@@ -139,7 +146,7 @@ def compute_rest_states(topology: Topology, params: Params, timestep: float = 0.
         shift = np.array([-center[0], -center[1], -center[2] - lowest + 1e-4])
         mujoco.mj_resetData(model, data)
         data.qpos[:] = transform_free_bodies(model, zero_g_qpos, rot, center, shift)
-        data.act[:] = target[act_cables]
+        data.act[:] = act0
         _settle(physics, max_steps=50000)
         mujoco.mj_forward(model, data)
         com = physics.com()
@@ -148,7 +155,7 @@ def compute_rest_states(topology: Topology, params: Params, timestep: float = 0.
         heights.append(com[2])
     return RestStates(
         qpos=np.array(qpos),
-        act=target[act_cables].copy(),
+        act=act0.copy(),
         rest_lengths=target,
         faces=faces,
         com_height=np.array(heights),

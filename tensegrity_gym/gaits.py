@@ -13,8 +13,9 @@ of the support polygon. :class:`RollingGait` does exactly that, in a loop of two
 2. **recover** - drive every rest length back to neutral (proportional, saturated) while the
    robot falls onto the next face; once it is back to neutral and on >= 3 contacts, push again.
 
-The logic works in cable space, so the same code drives 24 single cables, 12 cable pairs, 6
-motors or the 12 inner cables of the centre payload (there the gradient moves the payload).
+The logic works in the space of the driven lengths (the env's ``act``), so the same code drives 24
+single cables, 12 cable pairs, 6 motors, the 12 inner cables of the centre payload (there the
+gradient moves the payload) or the 6 telescoping rods of the rod-actuated six-bar.
 It reads privileged simulator state (contacts, node positions, tensions) through ``env.unwrapped``.
 
 Example::
@@ -71,14 +72,17 @@ class RollingGait:
     ) -> None:
         self.env = env.unwrapped
         topo = self.env.topology
-        self.cables = topo.actuated_cables  # (A,) indices into all cables
-        self.actuation = topo.actuation[self.cables]  # (A, M): motor input -> cable rest-length rate
-        self.motor_of_cable = np.linalg.pinv(self.actuation)  # (M, A): cable offsets -> motor offsets
-        self.neutral = self.env.rest.rest_lengths[self.cables]  # (A,) m
+        # Driven lengths (the env's act): actuated cables' rest lengths, then telescoping rods' lengths.
+        # Their columns in com_sensitivity(..., include_rods=True): cables first, then the C + rod ones.
+        self.cables = np.concatenate([topo.actuated_cables, topo.n_cables + np.array(topo.actuated_rods, dtype=int)])
+        self.actuation = np.sign(self.env._ctrl_map)  # (A, M): motor input -> direction of each length's rate
+        self.motor_of_cable = np.linalg.pinv(self.actuation)  # (M, A): length offsets -> motor offsets
+        self.neutral = self.env.rest.act.copy()  # (A,) m
         self.limit = depth * self.neutral  # (A,) m
         self.approach, self.min_push = approach, min_push
         self.min_height = min_height * self.env.rest_com_height  # m
-        self.recover_gain = 1.0 / (self.env.params.max_cable_speed * recover_time)  # 1/m
+        speed = self.env.params.max_rod_speed if topo.actuated_rods else self.env.params.max_cable_speed
+        self.recover_gain = 1.0 / (speed * recover_time)  # 1/m
         self.settle_tol = settle_tol
         self.push_steps = int(round(push_timeout / self.env.dt))
         self.action_shape = self.env.action_space.shape
@@ -146,7 +150,7 @@ class RollingGait:
     def _push_direction(self, offset: np.ndarray) -> np.ndarray:
         """Motor inputs (M,), largest magnitude 1, that move the CoM fastest along the edge normal."""
         _, normal = self.edge
-        gain = normal @ com_sensitivity(self.env)[:2, self.cables]  # (A,) m of CoM per m of rest length
+        gain = normal @ com_sensitivity(self.env, include_rods=True)[:2, self.cables]  # (A,) m of CoM per m of length
         motor = self.actuation.T @ gain
         motor /= max(float(np.abs(motor).max()), 1e-12)
         # Stop motors that would drive one of their cables past the push depth.
@@ -156,8 +160,10 @@ class RollingGait:
         return motor
 
 
-def com_sensitivity(env: gym.Env) -> np.ndarray:
-    """Quasi-static sensitivity (3, C) of the centre of mass (m) to every cable's rest length (m).
+def com_sensitivity(env: gym.Env, include_rods: bool = False) -> np.ndarray:
+    """Quasi-static sensitivity (3, C) of the centre of mass (m) to every cable's rest length (m);
+    with ``include_rods`` (3, C + R): then to every rod's length (m) as well (a telescoping rod's length
+    change enters the rod's constraint, ``J dx = dL``).
 
     Linearises the static balance of the current pose with the ground-contact nodes pinned
     (friction holds them) and rigid rods. Nodes and the payload are point masses (half a rod's
@@ -178,7 +184,8 @@ def com_sensitivity(env: gym.Env) -> np.ndarray:
     site_ids = np.array([[model.site(s).id for s in pair] for pair in sites])
     points, mass = np.zeros((n_points, 3)), np.zeros(n_points)
     points[:n] = ph.node_positions()
-    np.add.at(mass, topo.rods.ravel(), np.repeat(model.body_mass[ph.rod_bodies] / 2, 2))
+    rod_mass = np.array([model.body_mass[model.body_rootid == b].sum() for b in ph.rod_bodies])  # both halves of a telescoping rod
+    np.add.at(mass, topo.rods.ravel(), np.repeat(rod_mass / 2, 2))
     if has_payload:
         points[n], mass[n] = data.xpos[ph.payload], model.body_mass[ph.payload]
 
@@ -233,11 +240,14 @@ def com_sensitivity(env: gym.Env) -> np.ndarray:
     kkt[:nf, :nf] = stiff[np.ix_(f, f)]
     kkt[nf:, :nf] = constraint.reshape(n_rods, -1)[:, f]
     kkt[:nf, nf:] = kkt[nf:, :nf].T
-    rhs = np.zeros((nf + n_rods, n_cables))
-    rhs[:nf] = forcing.reshape(3 * n_points, n_cables)[f]
-    disp = np.zeros((3 * n_points, n_cables))
+    n_cols = n_cables + (n_rods if include_rods else 0)
+    rhs = np.zeros((nf + n_rods, n_cols))
+    rhs[:nf, :n_cables] = forcing.reshape(3 * n_points, n_cables)[f]
+    if include_rods:
+        rhs[nf:, n_cables:] = np.eye(n_rods)
+    disp = np.zeros((3 * n_points, n_cols))
     disp[f] = np.linalg.lstsq(kkt, rhs, rcond=None)[0][:nf]  # lstsq: singular with < 3 contacts
-    return np.einsum("p,pkc->kc", mass, disp.reshape(n_points, 3, n_cables)) / mass.sum()
+    return np.einsum("p,pkc->kc", mass, disp.reshape(n_points, 3, n_cols)) / mass.sum()
 
 
 __all__ = ["RollingGait", "com_sensitivity"]

@@ -77,6 +77,46 @@ def rest_length_bounds(topology: Topology, params: Params) -> tuple[np.ndarray, 
     return lo, hi
 
 
+# Telescoping rods (rod-actuated variant): each half is a capsule ROD_HALF_FRACTION x rod length
+# long, so the halves overlap at every length up to 1.2 x nominal; the length servo is critically
+# damped at ROD_SERVO_BANDWIDTH (rad/s) on the two halves' reduced mass (rod_mass / 4).
+ROD_HALF_FRACTION = 0.6
+ROD_SERVO_BANDWIDTH = 300.0
+
+
+def rod_length_bounds(topology: Topology, params: Params) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper length bounds (m) of the actuated rods, (R_a,) each."""
+    n = len(topology.actuated_rods)
+    lo, hi = params.rod_length_range
+    return np.full(n, lo * params.rod_length), np.full(n, hi * params.rod_length)
+
+
+def neutral_act(topology: Topology, params: Params) -> np.ndarray:
+    """MuJoCo ``act`` (na,) at the neutral pose: rest lengths (m) of the actuated cables, then
+    the lengths (m) of the actuated rods."""
+    rest = neutral_rest_lengths(topology, params)[topology.actuated_cables]
+    return np.concatenate([rest, np.full(len(topology.actuated_rods), params.rod_length)])
+
+
+def act_bounds(topology: Topology, params: Params) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds (na,) of ``act`` (m), in the order of :func:`neutral_act`."""
+    lo, hi = rest_length_bounds(topology, params)
+    rlo, rhi = rod_length_bounds(topology, params)
+    a = topology.actuated_cables
+    return np.concatenate([lo[a], rlo]), np.concatenate([hi[a], rhi])
+
+
+def motor_rate_map(topology: Topology, params: Params) -> np.ndarray:
+    """(na, n_motors) map from motor inputs in [-1, 1] to ``act`` rates (m/s): the actuated cables'
+    rest-length rates (``actuation * max_cable_speed``), then the actuated rods' length rates
+    (one motor each, ``max_rod_speed``)."""
+    a, n_rods = topology.actuated_cables, len(topology.actuated_rods)
+    rate = np.zeros((len(a) + n_rods, topology.n_motors))
+    rate[: len(a), : topology.n_cable_motors] = topology.actuation[a] * params.max_cable_speed
+    rate[len(a) :, topology.n_cable_motors :] = np.eye(n_rods) * params.max_rod_speed
+    return rate
+
+
 def cable_stiffness(topology: Topology, params: Params) -> np.ndarray:
     """Stiffness (N/m) of every cable, outer then inner."""
     k = np.full(topology.n_cables, params.stiffness)
@@ -92,8 +132,12 @@ def _chord_frame(chord: np.ndarray, mid: np.ndarray) -> np.ndarray:
     return np.column_stack([x, np.cross(z, x), z])
 
 
-def _rod_body(topology: Topology, params: Params, rod: int, nodes: np.ndarray) -> str:
-    """A free body whose local z axis runs along the rod's chord from its first to its second node."""
+def _rod_body(topology: Topology, params: Params, rod: int, nodes: np.ndarray, solref: str = "") -> str:
+    """A free body whose local z axis runs along the rod's chord from its first to its second node.
+
+    An actuated rod is two capsules: the free body holds the first node's half, and a child body
+    on a slide joint ``rod<i>_length`` along z (0 at the nominal length, limited to
+    ``rod_length_range``) holds the second node's half; the rod's mass is split equally."""
     a, b = topology.rods[rod]
     pa, pb = nodes[a], nodes[b]
     mid = (pa + pb) / 2
@@ -122,6 +166,8 @@ def _rod_body(topology: Topology, params: Params, rod: int, nodes: np.ndarray) -
         f'<site name="n{n + 1}" pos="{_vec(p)}" size="{1.3 * r}" rgba="0.1 0.1 0.1 1"/>'
         for n, p in ((a, la), (b, lb))
     )
+    if rod in topology.actuated_rods:
+        return _telescoping_rod_body(params, rod, a, b, mid, quat, solref)
     if topology.has_payload:
         # Inner cables hold on a short bracket on the inside of the bend: the inward pull then
         # keeps a bent rod's kink pointing outward (a bent rod tied only at its chord ends could
@@ -134,6 +180,25 @@ def _rod_body(topology: Topology, params: Params, rod: int, nodes: np.ndarray) -
     return (
         f'<body name="rod{rod + 1}" pos="{_vec(mid + [0, 0, BUILD_HEIGHT])}" quat="{_vec(quat)}">'
         f'<freejoint name="rod{rod + 1}"/>{"".join(geoms)}{sites}</body>'
+    )
+
+
+def _telescoping_rod_body(params: Params, rod: int, a: int, b: int, mid: np.ndarray, quat: np.ndarray,
+                          solref: str) -> str:  # fmt: skip
+    """Two-part rod body (see :func:`_rod_body`): outer half with node ``a``, sliding half with ``b``."""
+    r, half, part = params.rod_radius, params.rod_length / 2, ROD_HALF_FRACTION * params.rod_length
+    mass = params.rod_mass / 2
+    lo, hi = (f * params.rod_length - params.rod_length for f in params.rod_length_range)
+    site = '<site name="n{}" pos="0 0 {:.10g}" size="{}" rgba="0.1 0.1 0.1 1"/>'
+    return (
+        f'<body name="rod{rod + 1}" pos="{_vec(mid + [0, 0, BUILD_HEIGHT])}" quat="{_vec(quat)}">'
+        f'<freejoint name="rod{rod + 1}"/>'
+        f'<geom name="rod{rod + 1}_0" type="capsule" fromto="0 0 {-half + r:.10g} 0 0 {-half + part:.10g}" '
+        f'size="{r}" mass="{mass}" material="rod"/>{site.format(a + 1, -half, 1.3 * r)}'
+        f'<body name="rod{rod + 1}_slider"><joint name="rod{rod + 1}_length" type="slide" axis="0 0 1" '
+        f'range="{lo:.10g} {hi:.10g}" solreflimit="{solref}"/>'
+        f'<geom name="rod{rod + 1}_1" type="capsule" fromto="0 0 {half - part:.10g} 0 0 {half - r:.10g}" '
+        f'size="{r}" mass="{mass}" material="rod_inner"/>{site.format(b + 1, half, 1.3 * r)}</body></body>'
     )
 
 
@@ -152,8 +217,10 @@ def _payload_body(topology: Topology, params: Params, nodes: np.ndarray) -> str:
 
 # Largest physics step (s) at which the settle and random-action rolls stay finite, measured per
 # variant on its default preset: 10 ms for the six-bars (peak penetration 3.7 mm there); the
-# centre payload's light rods on its 0.9 kg payload blow up at 10 ms and are fine at 8 ms.
-MAX_STABLE_TIMESTEP = {"center_payload": 0.008}
+# centre payload's light rods on its 0.9 kg payload blow up at 10 ms and are fine at 8 ms. The
+# rod-actuated six-bar's stiff length servos blow up at 10 ms; at 8 ms bang-bang rod motions sink
+# 8 mm into the floor, at 5 ms 2.3 mm (2 ms: 0.7 mm), so 5 ms is its limit.
+MAX_STABLE_TIMESTEP = {"center_payload": 0.008, "six_bar_rod_actuated": 0.005}
 DEFAULT_MAX_TIMESTEP = 0.01
 
 
@@ -181,7 +248,7 @@ def build_mjcf(
     active = set(topology.actuated_cables.tolist())
     solref = f"{2 * timestep:.10g} 1"
 
-    bodies = [_rod_body(topology, params, i, nodes) for i in range(topology.n_rods)]
+    bodies = [_rod_body(topology, params, i, nodes, solref) for i in range(topology.n_rods)]
     if topology.has_payload:
         bodies.append(_payload_body(topology, params, nodes))
 
@@ -208,6 +275,8 @@ def build_mjcf(
                 f'biasprm="{k * rest[j]:.10g} {-k} {-d}" ctrllimited="false" {limits}/>'
             )
 
+    actuators += _rod_actuators(topology, params)
+
     return f"""<mujoco model="tensegrity_{topology.name}">
   <compiler angle="degree" autolimits="true"/>
   <option timestep="{timestep}" integrator="implicitfast" gravity="0 0 -9.81"/>
@@ -221,6 +290,7 @@ def build_mjcf(
     <material name="grid" texture="grid" texrepeat="40 40" reflectance="0.05"/>
     <material name="rod" rgba="0.75 0.3 0.75 1"/>
     <material name="payload" rgba="0.2 0.45 0.85 1"/>
+    <material name="rod_inner" rgba="0.85 0.25 0.2 1"/>
     {terrain.asset_xml()}
   </asset>
   <worldbody>
@@ -235,6 +305,23 @@ def build_mjcf(
     <subtreelinvel name="com_velocity" body="world"/></sensor>
 </mujoco>
 """
+
+
+def _rod_actuators(topology: Topology, params: Params) -> list[str]:
+    """Length servos of the actuated rods, named ``r<i>``, after the cable actuators: ``ctrl`` =
+    length rate (m/s, within ``max_rod_speed``), ``act`` = commanded rod length (m, integrated and
+    bounded by ``rod_length_range``), force ``kp (act - length) - kv * lengthdot`` on the slide
+    joint (length = rod_length + joint position); the same integrator recipe as the cable motors."""
+    m = params.rod_mass / 4  # reduced mass of the two halves
+    kp, kv = m * ROD_SERVO_BANDWIDTH**2, 2 * m * ROD_SERVO_BANDWIDTH
+    lo, hi = rod_length_bounds(topology, params)
+    v, L = params.max_rod_speed, params.rod_length
+    return [
+        f'<general name="r{rod + 1}" joint="rod{rod + 1}_length" dyntype="integrator" gainprm="{kp:.10g}" '
+        f'biastype="affine" biasprm="{-kp * L:.10g} {-kp:.10g} {-kv:.10g}" ctrllimited="true" ctrlrange="{-v} {v}" '
+        f'actlimited="true" actrange="{lo[i]:.10g} {hi[i]:.10g}"/>'
+        for i, rod in enumerate(topology.actuated_rods)
+    ]
 
 
 def _track_camera_pos(rod_length: float) -> np.ndarray:

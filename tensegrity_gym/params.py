@@ -35,6 +35,10 @@ class Params:
     inner_stiffness: float = 150.0  # N/m
     inner_pretension: float = 20.0  # N
     inner_rest_length_range: tuple[float, float] = (0.01, 0.15)  # m (thesis sec. 4.9.2)
+    # Telescoping rods (rod-actuated variant only, thesis sec. 4.9.1): length bounds as fractions of
+    # rod_length, and the largest rate of change of a rod's length.
+    rod_length_range: tuple[float, float] = (0.75, 1.15)
+    max_rod_speed: float = 0.10  # m/s
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):  # JSON gives lists, and a str is no number: normalise or name it
@@ -48,7 +52,7 @@ class Params:
             object.__setattr__(self, f.name, value)  # frozen: hashable tuples and floats, as the caches need
         positive = (
             "rod_length", "rod_mass", "stiffness", "max_cable_speed", "rod_radius",
-            "max_tension", "payload_mass", "payload_radius", "inner_stiffness",
+            "max_tension", "payload_mass", "payload_radius", "inner_stiffness", "max_rod_speed",
         )  # fmt: skip
         for name in positive:
             value = getattr(self, name)
@@ -75,6 +79,9 @@ class Params:
         ilo, ihi = self.inner_rest_length_range
         if not 0 < ilo < ihi:
             raise ValueError(f"inner_rest_length_range must satisfy 0 < low < high, got {self.inner_rest_length_range}")
+        rlo, rhi = self.rod_length_range
+        if not 0.5 <= rlo <= 1.0 <= rhi <= 1.5:
+            raise ValueError(f"rod_length_range must satisfy 0.5 <= low <= 1 <= high <= 1.5, got {self.rod_length_range}")
         if self.payload_radius >= 0.25 * self.rod_length:
             raise ValueError(
                 f"payload_radius must be < 0.25 * rod_length = {0.25 * self.rod_length:.3f} m, got {self.payload_radius}"
@@ -130,6 +137,10 @@ PRESETS: dict[str, Params] = {
     # bound is 35 cm here: far cables may then go slack and the payload can reach an edge.
     "center_payload": Params(rod_length=0.60, rod_mass=0.1, stiffness=400.0, pretension=20.0,
                              max_cable_speed=0.20, payload_mass=0.9, inner_rest_length_range=(0.01, 0.35)),
+    # Rod-actuated six-bar (sec. 4.9.1): Table 4.1's 1 m robot with telescoping rods, 0.75-1.15 m
+    # long and at most 10 cm/s; the 24 cables are passive (max_cable_speed is unused).
+    "rod_actuated": Params(rod_length=1.0, rod_mass=1.1, stiffness=515.0, pretension=22.0, max_cable_speed=0.02,
+                           rod_length_range=(0.75, 1.15), max_rod_speed=0.10),
 }  # fmt: skip
 
 DEFAULT_PRESET = "table_4_3"

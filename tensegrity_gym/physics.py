@@ -56,16 +56,17 @@ class TensegrityPhysics:
     def refresh(self) -> None:
         """Re-read the model constants used by the read-outs (call after editing masses or cables)."""
         model, topology = self.model, self.topology
+        nc = topology.n_cables  # cable actuators come first; rod-length servos (if any) follow
         self.body_mass = model.body_mass[self.bodies].copy()
         self.total_mass = float(self.body_mass.sum())
         self.passive_rest = np.zeros(topology.n_cables)
         passive = np.setdiff1d(np.arange(topology.n_cables), self.actuated)
         self.passive_rest[passive] = model.actuator_biasprm[passive, 0] / -model.actuator_biasprm[passive, 1]
         self.stiffness = np.where(
-            model.actuator_gainprm[:, 0] > 0, model.actuator_gainprm[:, 0], -model.actuator_biasprm[:, 1]
+            model.actuator_gainprm[:nc, 0] > 0, model.actuator_gainprm[:nc, 0], -model.actuator_biasprm[:nc, 1]
         )
-        self.damping = -model.actuator_biasprm[:, 2]
-        self.max_tension = -model.actuator_forcerange[:, 0]
+        self.damping = -model.actuator_biasprm[:nc, 2]
+        self.max_tension = -model.actuator_forcerange[:nc, 0]
 
     # --- kinematics (sensors and kinematics as of the last mj_step1 / mj_forward) ---------
     def node_positions(self) -> np.ndarray:
@@ -88,6 +89,11 @@ class TensegrityPhysics:
         """(R, 3) unit vectors from the first to the second node of every rod (body z axes)."""
         return self.data.xmat[self.rod_bodies][:, 2::3]
 
+    def rod_lengths(self) -> np.ndarray:
+        """(R,) node-to-node length of every rod (m); constant unless the rods telescope."""
+        p = self.node_positions()
+        return np.linalg.norm(p[self.rod_nodes[:, 1]] - p[self.rod_nodes[:, 0]], axis=1)
+
     # --- cables ---------------------------------------------------------------------------
     def cable_tensions(self, rest_lengths: np.ndarray | None = None) -> np.ndarray:
         """(C,) tension of every cable, outer then inner (N, in [0, max_tension]).
@@ -104,7 +110,7 @@ class TensegrityPhysics:
         if self._all_actuated:
             return self.data.act.copy()
         rest = self.passive_rest.copy()
-        rest[self.actuated] = self.data.act
+        rest[self.actuated] = self.data.act[: len(self.actuated)]
         return rest
 
     def cable_energy(self) -> float:

@@ -66,6 +66,8 @@ class Topology:
             are zero.
         rod_bend_deg: angle at the kink of bent rods in degrees (180 = straight).
         description: one line for documentation.
+        actuated_rods: 0-based rods whose length a motor changes (thesis sec. 4.9.1); their
+            motors come after the M cable motors, one per rod, in this order.
     """
 
     name: str
@@ -75,6 +77,7 @@ class Topology:
     inner_cables: tuple[int, ...] = ()
     rod_bend_deg: float = 180.0
     description: str = ""
+    actuated_rods: tuple[int, ...] = ()
     _unit_nodes: np.ndarray = field(default_factory=six_bar_nodes, repr=False)
 
     def __post_init__(self) -> None:
@@ -82,6 +85,12 @@ class Topology:
             raise ValueError(
                 f"actuation has {self.actuation.shape[0]} rows, expected one per cable ({self.n_cables})"
             )
+        if any(not 0 <= r < len(self.rods) for r in self.actuated_rods) or len(set(self.actuated_rods)) != len(
+            self.actuated_rods
+        ):
+            raise ValueError(f"actuated_rods must be distinct rod indices in [0, {len(self.rods) - 1}], got {self.actuated_rods}")
+        if self.actuated_rods and self.rod_bend_deg < 180.0:
+            raise ValueError("actuated_rods needs straight rods (rod_bend_deg 180)")
         if not 90.0 < self.rod_bend_deg <= 180.0:
             raise ValueError(f"rod_bend_deg must be in (90, 180], got {self.rod_bend_deg}")
 
@@ -104,6 +113,11 @@ class Topology:
 
     @property
     def n_motors(self) -> int:
+        """Cable motors (columns of ``actuation``) plus rod motors (``actuated_rods``)."""
+        return self.actuation.shape[1] + len(self.actuated_rods)
+
+    @property
+    def n_cable_motors(self) -> int:
         return self.actuation.shape[1]
 
     @property
@@ -186,11 +200,24 @@ def center_payload(rod_bend_deg: float = 135.0) -> Topology:
     )
 
 
+def six_bar_rod_actuated() -> Topology:
+    """Six-bar with 6 telescoping rods (thesis sec. 4.9.1): one motor per rod length, all 24 cables passive."""
+    return Topology(
+        name="six_bar_rod_actuated",
+        rods=np.array(SIX_BAR_RODS) - 1,
+        cables=np.array(SIX_BAR_CABLES) - 1,
+        actuation=np.zeros((len(SIX_BAR_CABLES), 0)),
+        actuated_rods=tuple(range(len(SIX_BAR_RODS))),
+        description="six-bar, 6 rod-length motors, 24 passive cables",
+    )
+
+
 TOPOLOGIES = {
     "six_bar": six_bar,
     "six_bar_paired": six_bar_paired,
     "six_bar_underactuated": six_bar_underactuated,
     "center_payload": center_payload,
+    "six_bar_rod_actuated": six_bar_rod_actuated,
 }
 
 

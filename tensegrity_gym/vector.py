@@ -113,7 +113,9 @@ class TensegrityVectorEnv(VectorEnv):
         n_vel = 3 * e0.topology.n_nodes
         self._vel_adr = slice(e0.model.sensor("v1").adr[0], e0.model.sensor("v1").adr[0] + n_vel)
         self._com_vel_adr = slice(e0.model.sensor("com_velocity").adr[0], e0.model.sensor("com_velocity").adr[0] + 3)
-        self._actuated, self._all_actuated = ph.actuated, ph._all_actuated
+        # ctrl indices of the integrator actuators (act order), and the actuated cables among all cables
+        self._ctrl_index, self._actuated, self._all_actuated = e0._actuated, ph.actuated, ph._all_actuated
+        self._linear_dofs = e0._linear_dofs  # None: every joint is free (qvel in blocks of 6)
         # Plain heading tasks keep their command for the whole episode: no per-env task calls per step.
         self._fixed_command = isinstance(e0.task, HeadingTask) and e0.task.line_tolerance is None
         # Views into every MjData (MuJoCo updates them in place), stacked once per step.
@@ -205,7 +207,8 @@ class TensegrityVectorEnv(VectorEnv):
         com = s["com"]
         # Divergence: a new bad qpos/qvel/qacc warning, or a free-body linear velocity that is not <= MAX_SPEED.
         bad = s["warnings"].sum(axis=1)
-        speed_max = np.abs(s["qvel"]).reshape(n, -1, 6)[:, :, :3].max(axis=(1, 2))
+        qvel = s["qvel"] if self._linear_dofs is None else s["qvel"][:, self._linear_dofs]
+        speed_max = np.abs(qvel).reshape(n, -1, 6)[:, :, :3].max(axis=(1, 2))
         diverged = ((bad > self._bad_count) | ~(speed_max <= MAX_SPEED)) & active
         self._bad_count[active] = bad[active]
 
@@ -336,7 +339,7 @@ class TensegrityVectorEnv(VectorEnv):
     def _run_physics(self, rows: np.ndarray, ctrl: np.ndarray, penetration: np.ndarray) -> None:
         """Set the controls of the envs of ``rows``, run TensegrityEnv._do_substeps and read their ground
         penetration; chunks of envs in parallel threads (MuJoCo releases the GIL while it steps)."""
-        envs, ctrls, actuated = self.envs, self._ctrl, self._actuated
+        envs, ctrls, actuated = self.envs, self._ctrl, self._ctrl_index
 
         def work(chunk: np.ndarray) -> None:
             for i in chunk:
@@ -386,7 +389,7 @@ class TensegrityVectorEnv(VectorEnv):
         if self._all_actuated:
             return act.copy()
         rest = self._passive_rest.copy()
-        rest[:, self._actuated] = act
+        rest[:, self._actuated] = act[:, : len(self._actuated)]  # rod lengths (if any) follow in act
         return rest
 
     def _tensions(self, s: dict[str, np.ndarray], rest: np.ndarray) -> np.ndarray:

@@ -32,11 +32,12 @@ class MujocoModel:
         self.nx = m.nq + m.nv + m.na
         self.ndx = 2 * m.nv + m.na
         self.nu = self.nw = self.topology.n_motors  # nw: a disturbance on every motor (DynamicsModel)
-        actuated = self.topology.actuated_cables
+        # The env's integrator actuators (actuated cables, then rod-length servos): act order.
+        actuated = u._actuated
         self.actuated = actuated
         # ctrl = ctrl_map @ u: motor inputs (fractions of max speed) -> actuator controls (m/s).
         self.ctrl_map = np.zeros((m.nu, self.nu))
-        self.ctrl_map[actuated] = self.topology.actuation[actuated] * u.params.max_cable_speed
+        self.ctrl_map[actuated] = u._ctrl_map
         self.rest_lo, self.rest_hi = m.actuator_actrange[actuated].T
         self.fd_eps, self.centered = fd_eps, centered
 
@@ -107,7 +108,7 @@ class MujocoModel:
     def input_bounds(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Motor bounds in [-1, 1] that keep rest lengths sitting on a bound from moving past it."""
         rest = x[self.nq + self.nv :]
-        return input_bounds(rest, self.rest_lo, self.rest_hi, self.topology.actuation[self.actuated])
+        return input_bounds(rest, self.rest_lo, self.rest_hi, self.ctrl_map[self.actuated])
 
     # --- features ---------------------------------------------------------------------------
     def _com_jacobian(self, x: np.ndarray) -> np.ndarray:

@@ -27,7 +27,11 @@ State ``x = [p (3P), v (3P), l0 (A)]``: point positions (m) and velocities (m/s)
 the A actuated cables (``topology.actuated_cables``): 96 values for the 24-motor six-bar. Input
 ``u`` in [-1, 1]^nu, the env's action: rest lengths move at ``actuation[actuated] @ u *
 max_cable_speed`` and stay within ``rest_length_bounds``; passive cables keep their neutral rest
-lengths (``neutral_rest_lengths``).
+lengths (``neutral_rest_lengths``). With telescoping rods (``topology.actuated_rods``, the
+rod-actuated six-bar) the R_a rod lengths (m) follow the rest lengths in the state, move at
+``max_rod_speed`` per unit input within ``rod_length_range`` and replace ``L`` in their rods'
+constraints (``rate_map`` and the bounds are the env's, ``mjcf.motor_rate_map`` / ``act_bounds``):
+78 values for that robot, whose 24 cables are passive.
 
 **Integration.** ``substeps`` steps of ``h = dt / substeps`` per control step. In every substep
 the rest lengths move linearly from ``l0`` to ``l1 = clip(l0 + h K clip(u))`` and the point
@@ -89,7 +93,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..mjcf import cable_stiffness, neutral_rest_lengths, rest_length_bounds
+from ..mjcf import act_bounds, cable_stiffness, motor_rate_map, neutral_rest_lengths
 from ..params import Params
 from ..terrain import Terrain
 from ..topology import Topology
@@ -189,10 +193,12 @@ class PointMassModel:
         self.cable_offset = np.where(np.arange(topology.n_cables) < topology.n_outer_cables, 0.0, params.payload_radius)
         self.stiffness = cable_stiffness(topology, params)  # (C,) N/m
         self.actuated = topology.actuated_cables  # (A,) cable indices
+        # Telescoping rods (rod-actuated variant): their lengths are state entries after the A rest lengths.
+        self.actuated_rods = np.array(topology.actuated_rods, dtype=int)  # (R_a,) rod indices
         self.neutral_rest = neutral_rest_lengths(topology, params)  # (C,) m
-        lo, hi = rest_length_bounds(topology, params)
-        self.rest_low, self.rest_high = lo[self.actuated], hi[self.actuated]  # (A,) m
-        self.rate_map = topology.actuation[self.actuated] * params.max_cable_speed  # (A, nu) m/s
+        # (A + R_a,) m bounds and (A + R_a, nu) m/s rates of the driven lengths, as the env's act
+        self.rest_low, self.rest_high = act_bounds(topology, params)
+        self.rate_map = motor_rate_map(topology, params)
         self._intact_rate_map = self.rate_map.copy()
         # (C,) tension scale of every cable, a runtime input of the compiled functions (set_faults);
         # the evaluation buffers point at this array, so it is only ever changed in place.
@@ -212,7 +218,7 @@ class PointMassModel:
         self.smoothing = float(smoothing)
         self.constraint_bandwidth = float(constraint_bandwidth)
 
-        self.n_act = len(self.actuated)
+        self.n_act = len(self.actuated) + len(self.actuated_rods)
         self.nx = self.ndx = 6 * self.n_points + self.n_act
         self.nu = self.nw = topology.n_motors  # nw: a disturbance on every motor (DynamicsModel)
         m = 3 * self.n_points
@@ -363,7 +369,7 @@ class PointMassModel:
     def all_rest_lengths(self, x: np.ndarray) -> np.ndarray:
         """Rest lengths (C,) m of all cables, outer then inner (passive ones at neutral)."""
         rest = self.neutral_rest.copy()
-        rest[self.actuated] = np.asarray(x)[self._r]
+        rest[self.actuated] = np.asarray(x)[self._r][: len(self.actuated)]
         return rest
 
     def cable_tensions(self, x: np.ndarray) -> np.ndarray:
@@ -558,7 +564,10 @@ class PointMassModel:
         rest = ca.SX(self.neutral_rest)
         for k, c in enumerate(self.actuated):
             rest[int(c)] = x[2 * m + k]
-        tensions, acc = self._forces_and_accel(p, v, rest, scale)
+        rod_length = [ca.SX(self.params.rod_length) for _ in range(self.topology.n_rods)]
+        for k, rod in enumerate(self.actuated_rods):
+            rod_length[int(rod)] = x[2 * m + len(self.actuated) + k]
+        tensions, acc = self._forces_and_accel(p, v, rest, scale, rod_length)
         a = ca.reshape(acc, m, 1)
         return {
             "accel": ca.Function("accel", [x, scale], [a]),
@@ -566,9 +575,11 @@ class PointMassModel:
             "tensions": ca.Function("tensions", [x, scale], [tensions]),
         }
 
-    def _forces_and_accel(self, p: ca.SX, v: ca.SX, rest: ca.SX, scale: ca.SX) -> tuple[ca.SX, ca.SX]:
+    def _forces_and_accel(self, p: ca.SX, v: ca.SX, rest: ca.SX, scale: ca.SX,
+                          rod_length: list | None = None) -> tuple[ca.SX, ca.SX]:  # fmt: skip
         """Cable tensions (C,) N and constrained accelerations (3, P) m/s^2 at positions and
-        velocities (3, P) with all rest lengths (C,) and tension scales (C,)."""
+        velocities (3, P) with all rest lengths (C,), tension scales (C,) and rod lengths (R, m;
+        ``None``: all ``rod_length``)."""
         beta, npt = self.smoothing, self.n_points
         force = [ca.SX.zeros(3) for _ in range(npt)]
         tensions = []
@@ -601,10 +612,12 @@ class PointMassModel:
         w = 1.0 / self.masses
         acc = [force[i] * w[i] for i in range(npt)]
         ks, kd = self.constraint_bandwidth**2, 2.0 * self.constraint_bandwidth
-        length2 = self.params.rod_length**2
-        for ia, ib in self.topology.rods:  # 3.26-3.31, 3.39: J W J^T is diagonal
+        # A telescoping rod's length is a state entry; its rate (the input) is left out of G' and G'',
+        # so the drift correction tracks a moving length with a lag of k_d L L' / (k_s L) = 2 L'/w (2 mm at 10 cm/s).
+        lengths = rod_length or [self.params.rod_length] * self.topology.n_rods
+        for (ia, ib), length in zip(self.topology.rods, lengths):  # 3.26-3.31, 3.39: J W J^T is diagonal
             e, dv = p[:, ib] - p[:, ia], v[:, ib] - v[:, ia]
-            g, g_dot = ca.dot(e, e) - length2, 2 * ca.dot(e, dv)
+            g, g_dot = ca.dot(e, e) - length * length, 2 * ca.dot(e, dv)
             rhs = -2 * ca.dot(dv, dv) - 2 * ca.dot(e, acc[ib] - acc[ia]) - ks * g - kd * g_dot
             lam = rhs / (4 * ca.dot(e, e) * (w[ia] + w[ib]))
             acc[ia] = acc[ia] - 2 * w[ia] * lam * e
@@ -663,7 +676,7 @@ class PointMassModel:
         t = self.topology
         spec = {
             "rods": t.rods.tolist(), "cables": t.cables.tolist(), "inner": list(t.inner_cables),
-            "actuated": self.actuated.tolist(), "neutral_rest": self.neutral_rest.tolist(), "params": repr(self.params),
+            "actuated": self.actuated.tolist(), "actuated_rods": self.actuated_rods.tolist(), "neutral_rest": self.neutral_rest.tolist(), "params": repr(self.params),
             "contact": [self.contact_stiffness, self.contact_damping, self.friction_damping, self.smoothing,
                         self.constraint_bandwidth],
             "terrain": self.terrain.spec(),

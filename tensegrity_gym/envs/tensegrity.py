@@ -13,6 +13,16 @@ non-finite value raises ``ValueError``. Motors map to cables through the topolog
 matrix (the 12-motor variant drives 24 cables in pairs, +u on one cable and -u on its partner).
 Rest lengths stop at their bounds (``rest_length_range``).
 
+``SixBarRodActuated-v0`` (thesis sec. 4.9.1, preset ``rod_actuated``: Table 4.1's 1 m robot) has
+6 motors, one per telescoping rod: the action is each rod's length rate as a fraction of
+``max_rod_speed`` (0.10 m/s), lengths stop at ``rod_length_range`` (0.75-1.15 x nominal), and all
+24 cables are passive. Each rod is two bodies on a slide joint driven by an integrator length
+servo (``mjcf._rod_actuators``), which gives 2.4 mm under the cables' compression at rest and up
+to 5.4 mm at full extension. Its observations hold the 6 commanded rod lengths (``act``, m) where
+the other variants hold rest lengths: ``rod_lengths`` in the state, ``rod_length_deviation`` (from
+nominal) in the sensors (:meth:`TensegrityEnv.obs_layout`); ``shape_cost`` is the mean |rod
+length - nominal|. Its physics step is at most 5 ms (``mjcf.MAX_STABLE_TIMESTEP``).
+
 ## Observation space
 ``obs_mode="state"`` (privileged, full state), concatenated:
 
@@ -78,7 +88,7 @@ from gymnasium import spaces, utils
 from gymnasium.envs.mujoco import MujocoEnv
 
 from ..equilibrium import rest_states, transform_free_bodies
-from ..mjcf import build_mjcf
+from ..mjcf import build_mjcf, motor_rate_map
 from ..params import DEFAULT_PRESET, Params, get_preset
 from ..rendering import prepare_rendering
 from ..physics import TensegrityPhysics, cable_tensions
@@ -223,12 +233,18 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
             default_camera_config=default_camera_config or DEFAULT_CAMERA_CONFIG,
         )
         self.physics = TensegrityPhysics(self.model, self.data, self.topology)
-        actuated = self.topology.actuated_cables
-        self._actuated = actuated
-        self._ctrl_map = self.topology.actuation[actuated] * self.params.max_cable_speed
+        # Integrator actuators, in act order: the actuated cables, then the rod-length servos (after
+        # all cable actuators). ``_ctrl_map`` (na, n_motors) takes a motor input to their ctrl (m/s).
+        topo = self.topology
+        actuated = np.concatenate([topo.actuated_cables, topo.n_cables + np.arange(len(topo.actuated_rods))])
+        self._actuated = actuated.astype(int)
+        self._ctrl_map = motor_rate_map(topo, self.params)
         contiguous = np.array_equal(actuated, np.arange(actuated[0], actuated[0] + len(actuated)))
         self._ctrl_view = self.data.ctrl[actuated[0] : actuated[0] + len(actuated)] if contiguous else None
-        self._neutral_rest = self.rest.rest_lengths[actuated]
+        self._neutral_rest = self.rest.act.copy()  # neutral act: cable rest lengths / rod lengths (m)
+        free = [self.model.jnt_dofadr[j] for j in range(self.model.njnt)
+                if self.model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]  # fmt: skip
+        self._linear_dofs = None if len(free) == self.model.njnt else [a + i for a in free for i in range(6)]
         self.action_space = spaces.Box(-1.0, 1.0, (self.topology.n_motors,), dtype=np.float32)
         self._action_shape = self.action_space.shape
         self._action = np.zeros(self.topology.n_motors)
@@ -372,6 +388,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         s = self._reset_noise_scale
         qpos, qvel = self.data.qpos.copy(), self.data.qvel.copy()
         for j in range(self.model.njnt):
+            if self.model.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE:
+                continue  # a telescoping rod's slide joint keeps its length
             a = self.model.jnt_qposadr[j]
             qpos[a : a + 3] += self.np_random.uniform(-s, s, 3)
             quat = qpos[a + 3 : a + 7] + self.np_random.uniform(-s, s, 4)
@@ -410,20 +428,27 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         ``"state"``: ``node_positions`` (3N, m), ``node_velocities`` (3N, m/s), with a payload
         ``payload_position`` (3, m) and ``payload_velocity`` (3, m/s), ``rest_lengths`` (A, m),
         ``command`` (2). R rods, N nodes, A actuated cables. For ``obs_mode="both"`` pass the key.
+        Telescoping rods (``SixBarRodActuated``) have ``rod_lengths`` (R_a, m) in place of
+        ``rest_lengths`` and ``rod_length_deviation`` (R_a, m, from nominal) in place of ``rest_deviation``.
         """
         mode = self._obs_mode if mode is None else mode
         if mode not in ("state", "sensors"):
             raise ValueError(f"mode must be 'state' or 'sensors' (the keys of a 'both' observation), got {mode!r}")
-        topo, n_act = self.topology, len(self._actuated)
+        topo = self.topology
+        n_act, n_rods = len(topo.actuated_cables), len(topo.actuated_rods)
+        cables = [("rest_lengths", n_act)] if n_act else []
+        cable_dev = [("rest_deviation", n_act)] if n_act else []
+        rods = [("rod_lengths", n_rods)] if n_rods else []
+        rod_dev = [("rod_length_deviation", n_rods)] if n_rods else []
         if mode == "sensors":
-            sizes = [("rod_vectors", 3 * topo.n_rods), ("rest_deviation", n_act)]
+            sizes = [("rod_vectors", 3 * topo.n_rods), *cable_dev, *rod_dev]
             if self._sensor_velocities:
                 sizes += [("node_velocities", 3 * topo.n_nodes)]
         else:
             sizes = [("node_positions", 3 * topo.n_nodes), ("node_velocities", 3 * topo.n_nodes)]
             if topo.has_payload:
                 sizes += [("payload_position", 3), ("payload_velocity", 3)]
-            sizes += [("rest_lengths", n_act)]
+            sizes += [*cables, *rods]
         layout, start = {}, 0
         for name, size in [*sizes, ("command", 2)]:
             layout[name] = slice(start, start + size)
@@ -530,7 +555,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         # component is within sqrt(3) of the speed, and cheaper). Angular velocities are left out: a
         # thin rod may legitimately spin fast about its own axis.
         bad = sum(self._bad_view.tolist())
-        diverged = bad > self._bad_count or not _linear_speeds_ok(self._qvel.tolist())
+        qvel = self._qvel.tolist() if self._linear_dofs is None else self._qvel[self._linear_dofs].tolist()
+        diverged = bad > self._bad_count or not _linear_speeds_ok(qvel)
         self._bad_count = bad
         if diverged:  # the last finite observation and read-outs, flagged
             zero = {"reward_forward": 0.0, "reward_shape": 0.0, "reward_ctrl": 0.0, "reward_survive": 0.0,
@@ -651,7 +677,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
 
 def _linear_speeds_ok(qvel: list[float]) -> bool:
     """Whether every free-body linear velocity component (the first 3 of each 6 dofs) is finite and within
-    MAX_SPEED in magnitude. A NaN or inf makes the sum non-finite (Python's max would skip a NaN)."""
+    MAX_SPEED in magnitude. A NaN or inf makes the sum non-finite (Python's max would skip a NaN).
+    Models with other joints (telescoping rods) pass the free joints' dofs only, 6 per body."""
     lin = qvel[0::6] + qvel[1::6] + qvel[2::6]
     return max(map(abs, lin)) <= MAX_SPEED and math.isfinite(sum(lin))
 

@@ -19,6 +19,7 @@ SHAPES = {  # (state obs, sensor obs, motors)
     "Tensegrity/SixBarPaired-v0": (98, 44, 12),
     "Tensegrity/SixBarUnderactuated-v0": (80, 26, 6),
     "Tensegrity/CenterPayload-v0": (92, 32, 12),
+    "Tensegrity/SixBarRodActuated-v0": (80, 26, 6),  # rod lengths in place of rest lengths
 }
 
 
@@ -161,7 +162,8 @@ def test_sensor_velocities_add_the_state_node_velocities_before_the_command(env_
     obs, *_ = env.step(env.action_space.sample())
     u = env.unwrapped
     sensors, state = u.obs_layout("sensors"), u.obs_layout("state")
-    assert list(sensors) == ["rod_vectors", "rest_deviation", "node_velocities", "command"]
+    lengths = "rod_length_deviation" if u.topology.actuated_rods else "rest_deviation"
+    assert list(sensors) == ["rod_vectors", lengths, "node_velocities", "command"]
     n = 3 * u.topology.n_nodes
     assert obs["sensors"].shape == (sensors["command"].stop,) == (SHAPES[env_id][1] + n,)
     np.testing.assert_array_equal(obs["sensors"][sensors["node_velocities"]], obs["state"][state["node_velocities"]])
@@ -390,7 +392,7 @@ def test_default_view_follows_the_robot(env_id, terrain):
     u = env.unwrapped
     x, y, _ = u.physics.com()
     shift = [7.0, -5.0, u.terrain.height_at(x + 7.0, y - 5.0) - u.terrain.height_at(x, y)]  # stay on the ground
-    for j in range(u.model.njnt):
+    for j in np.flatnonzero(u.model.jnt_type == mujoco.mjtJoint.mjJNT_FREE):  # not the rods' slide joints
         u.data.qpos[u.model.jnt_qposadr[j] : u.model.jnt_qposadr[j] + 3] += shift
     mujoco.mj_forward(u.model, u.data)
     assert _robot_pixels(env) > 0.01
