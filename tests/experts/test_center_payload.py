@@ -73,3 +73,18 @@ def test_center_payload_default_steers_and_keeps_the_com_up():
     expert = experts.make("ilqr", env)
     assert expert.cost.w.tip_steer == 1.0
     assert expert.cost.min_height == pytest.approx(env.unwrapped.rest_com_height)
+
+
+def test_default_ilqr_tips_the_centre_payload_over_its_edges():
+    # Tuning heading and seed (not held out). 3 s: the default expert moved the CoM 0.363 m along
+    # the command with its CoM >= 0.84 x rest; the old default (no steer, shape 0.5, floor 0.9)
+    # stopped short of the support edge after 0.122 m (benchmarks/center_payload.md).
+    heading = math.radians(200.0)
+    env = gym.make("Tensegrity/CenterPayload-v0", heading=heading, max_episode_steps=300)
+    record = run_episode(env, experts.make("ilqr", env), seed=100)
+    com = np.array(record.com)
+    along = float((com[-1, :2] - com[0, :2]) @ [math.cos(heading), math.sin(heading)])
+    s = record.summary(env)
+    assert not record.terminated
+    assert along > 0.25
+    assert s["min_com_height_ratio"] > 0.75 and s["peak_penetration_m"] < 5e-3
