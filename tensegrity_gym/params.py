@@ -132,9 +132,10 @@ PRESETS: dict[str, Params] = {
     # State estimation (noise in Table 5.2).
     "table_5_1": Params(rod_length=0.60, rod_mass=0.3, stiffness=800.0, pretension=30.0, max_cable_speed=0.10),
     # Centre payload (sec. 4.9.2): 1.5 kg in all, 60 cm robot. The thesis bounds inner rest
-    # lengths to 1-15 cm; in this geometry (12.2 cm neutral) that caps the payload's travel near
-    # (15 - 1) / 2 = 7 cm, too little to tip the robot (iLQR measured 0.8 cm/s), so the upper
-    # bound is 35 cm here: far cables may then go slack and the payload can reach an edge.
+    # lengths to 1-15 cm; in this geometry (12.2 cm neutral, 23-24 cm long inner cables, all taut)
+    # the payload's travel grows with the range alone: 6.6 cm of payload, 4.2 cm of CoM for 1-15 cm,
+    # where a tip needs 10.2 cm of CoM (16.9 cm of payload) toward an edge; 1-30 cm: 9.1 cm; 1-35 cm
+    # tips (benchmarks/center_payload.md: the thesis range rolls at 0.2 cm/s, this one 15-24 cm/s).
     "center_payload": Params(rod_length=0.60, rod_mass=0.1, stiffness=400.0, pretension=20.0,
                              max_cable_speed=0.20, payload_mass=0.9, inner_rest_length_range=(0.01, 0.35)),
     # Rod-actuated six-bar (sec. 4.9.1): Table 4.1's 1 m robot with telescoping rods, 0.75-1.15 m
