@@ -82,9 +82,9 @@ def table(rows: list[dict]) -> str:
         groups.setdefault((r["variant"], r["expert"], r["model"]), []).append(r)
     lines = [
         "| variant | expert | model | runs | speed along cmd (cm/s) | thesis (cm/s) | normalised | |heading err| (deg) | "
-        "min CoM / rest | max rest dev (cm) | mean / peak total tension (N) | CoT (J/(m kg)) | thesis CoT | "
+        "min CoM / rest | max rest dev (cm) | mean / peak total tension (N) | CoT (J/(m kg)) | CoT, tension model | thesis CoT | "
         "peak penetration (mm) | solve median / p95 (ms) | terminated |",
-        "|" + "---|" * 16,
+        "|" + "---|" * 17,
     ]
     for (variant, expert, model), rs in groups.items():
         m = lambda k: float(np.nanmean([r[k] for r in rs]))  # noqa: E731
@@ -95,7 +95,7 @@ def table(rows: list[dict]) -> str:
             f"{m('normalized_speed'):.3f} | {np.nanmean([abs(r['heading_error_deg']) for r in rs]):.0f} | "
             f"{min(r['min_com_height_ratio'] for r in rs):.2f} | {m('max_rest_deviation_m') * 100:.1f} | "
             f"{m('mean_total_tension_N'):.0f} / {max(r['peak_total_tension_N'] for r in rs):.0f} | "
-            f"{m('cost_of_transport_J_per_m_kg'):.1f} | {ref['cot'] or '-'} | "
+            f"{m('cost_of_transport_J_per_m_kg'):.1f} | {m('cost_of_transport_tension_J_per_m_kg'):.1f} | {ref['cot'] or '-'} | "
             f"{max(r['peak_penetration_m'] for r in rs) * 1000:.1f} | {m('solve_ms_median'):.1f} / {m('solve_ms_p95'):.1f} | "
             f"{sum(int(r['terminated']) for r in rs)} |"
         )
