@@ -229,6 +229,7 @@ def plot(summary: list[dict], path: Path) -> None:
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for ax, p in zip(axes, PARAMS):
+        marked = False
         for e, colour in zip(sorted({s["expert"] for s in summary}), ["tab:red", "tab:blue", "tab:green"]):
             ss = [s for s in summary if (s["expert"], s["param"]) == (e, p)]
             if not ss:
@@ -238,12 +239,14 @@ def plot(summary: list[dict], path: Path) -> None:
             ax.errorbar(x, y, yerr=[s["se"] for s in ss], fmt="o", color=colour, capsize=3, label=f"{e} (± s.e.)")
             bad = [s for s in ss if s["kept"] < s["runs"]]
             ax.plot([s["value"] for s in bad], [s["speed"] for s in bad], "x", color="k", ms=9,
-                    label="rules broken in some runs" if e == ss[0]["expert"] and bad else None)  # fmt: skip
+                    label=None if marked or not bad else "rules broken in some runs")  # fmt: skip
+            marked = marked or bool(bad)
             if len(ss) >= 3:
                 xs = np.linspace(x.min(), x.max(), 100)
                 ax.plot(xs, np.polyval(fit(x, y, 1), xs), "--", color=colour, lw=1, label=f"{e} linear fit")
                 ax.plot(xs, np.polyval(fit(x, y, 2), xs), ":", color=colour, lw=1, label=f"{e} quadratic fit")
         ax.set(xlabel=PARAMS[p], ylabel="speed along command (cm/s)", title=f"speed vs {p} (24 motors)")
+        ax.text(0.01, 0.01, "thesis: " + THESIS_TREND[p], transform=ax.transAxes, fontsize=6, va="bottom")
         ax.grid(alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7)
