@@ -44,6 +44,10 @@ MODELS = ("mujoco", "point_mass")
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
     "center_payload": {"weights": RollingWeights(shape=0.0, height=6000.0, tip_steer=1.0), "min_height_ratio": 1.0},
     "six_bar_underactuated": {"weights": RollingWeights(shape=2.0), "horizon": 20, "min_height_ratio": 0.95},
+    # Rod-actuated (10 cm/s rods on a 1 m robot: slow shape changes need a longer look-ahead). Tuning
+    # headings 0/90/180/270 deg, seeds 100-103, 10 s: horizon 10 -> 0.9-11.5 cm/s (6 s runs), 20 ->
+    # 17-27 (mean 23.7), 30 -> 21-33 (mean 27.1, 1.9x the compute); shape 10 at horizon 20: mean 21.6.
+    "six_bar_rod_actuated": {"horizon": 20},
 }
 # Cost while a cable is snapped (fault-aware experts): min CoM height as a fraction of the damaged
 # robot's own rest height, and the height weight. At the 8 held-out headings (SixBar-v0, one random
