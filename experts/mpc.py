@@ -404,6 +404,18 @@ class LinearMPC:
         )  # fmt: skip
 
 
+# Per-variant defaults of MPCExpert (benchmarks/mpc.md; tuned at 0/90/200/300 deg, seeds 100-103,
+# 5 s): a light shape term with a tighter rest-length box. The old defaults (neutral 0.5, box
+# +-0.11 m) kept the robot so round that the LP mostly rocked it (30.6 cm/s at the tuning
+# headings); neutral 0.1 alone rolls at 68 cm/s but flattens the robot below 0.75 x rest height
+# in every run, and neither the CoM-height constraint (a 0.1 s linear prediction does not see a
+# tip coming) nor its weight (50 -> 1000) stops that; the box does: it bounds the flattening.
+VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
+    "six_bar": {"weights": MPCWeights(neutral=0.1), "max_rest_deviation": 0.07},
+    "six_bar_paired": {"weights": MPCWeights(neutral=0.1), "max_rest_deviation": 0.07},
+}
+
+
 # --- the tensegrity expert --------------------------------------------------------------------
 def ground_contact_depth(model: Any) -> float:
     """Depth (m) at which the point-mass ground (softPlus, thesis 3.32) carries a third of the
@@ -463,12 +475,14 @@ class MPCExpert:
         horizon: N knots of one control step (thesis Table 4.1: 10 of 10 ms).
         discount: psi of eq. 4.4a (Table 4.1: 0.95); overrides ``weights.discount``.
         min_height_ratio: CoM height kept, as a fraction of the env's settled rest height.
-        weights: :class:`MPCWeights`.
+        weights: :class:`MPCWeights`; default the variant's entry in ``VARIANT_DEFAULTS``, else
+            ``MPCWeights()``.
         solver: ``"highs"`` (LP), ``"osqp"`` / ``"qpoases"`` (QP with ``weights.input > 0``).
         input_trust, rest_trust: optional trust regions (see :class:`LinearMPC`).
         max_rest_deviation: the LP keeps every rest length within this many m of neutral (on
             top of the env's bounds); without it the robot lands flattened after fast tumbles
-            and drops below the env's healthy height. None: the env's bounds only.
+            and drops below the env's healthy height. None: the env's bounds only; ``"variant"``:
+            the variant's entry in ``VARIANT_DEFAULTS``, else 0.11.
         snap: point-mass model only: move the state onto the model's ground before linearising
             (:func:`snap_to_ground`); without it the LP has no authority over the CoM at all.
         slip_limit: point-mass model only: soft bound (m/s) on the horizontal velocity of the
@@ -495,7 +509,7 @@ class MPCExpert:
         solver: str = "highs",
         input_trust: float | None = None,
         rest_trust: float | None = None,
-        max_rest_deviation: float | None = 0.11,
+        max_rest_deviation: float | None | str = "variant",
         snap: bool = True,
         slip_limit: float | None = None,
         n_contacts: int = 4,
@@ -508,6 +522,11 @@ class MPCExpert:
     ) -> None:
         self.env = env
         u = env.unwrapped
+        defaults = VARIANT_DEFAULTS.get(u.topology.name, {})
+        if weights is None:
+            weights = defaults.get("weights")
+        if max_rest_deviation == "variant":
+            max_rest_deviation = defaults.get("max_rest_deviation", 0.11)
         model_kwargs = dict(model_kwargs or {})
         if model == "point_mass":
             model_kwargs.setdefault("friction_damping", POINT_MASS_FRICTION)
@@ -607,6 +626,6 @@ class MPCExpert:
 
 
 __all__ = [
-    "LinearMPC", "MPCExpert", "MPCSolution", "MPCWeights", "SOLVERS",
+    "LinearMPC", "MPCExpert", "MPCSolution", "MPCWeights", "SOLVERS", "VARIANT_DEFAULTS",
     "feasible_input", "ground_contact_depth", "snap_to_ground",
 ]  # fmt: skip

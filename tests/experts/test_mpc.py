@@ -314,6 +314,27 @@ def test_expert_on_every_env(env_id):
     assert expert.solve_times == [] and not expert.u_prev.any()
 
 
+def test_expert_variant_defaults_and_overrides():
+    """SixBar-v0 / SixBarPaired-v0 take VARIANT_DEFAULTS (light shape term, tighter rest box);
+    other variants keep MPCWeights() and the 0.11 m box; explicit arguments win."""
+    from experts.mpc import VARIANT_DEFAULTS
+
+    kw = {"horizon": 2, "model_kwargs": {"compile": False}}
+    for env_id, name in (("Tensegrity/SixBar-v0", "six_bar"), ("Tensegrity/SixBarPaired-v0", "six_bar_paired")):
+        env = gym.make(env_id)
+        expert = MPCExpert(env, **kw)
+        d = VARIANT_DEFAULTS[name]
+        assert expert.mpc.weights.neutral == d["weights"].neutral
+        np.testing.assert_allclose(expert.mpc.rest_high, np.minimum(expert.rest_high, expert.neutral + d["max_rest_deviation"]))
+        custom = MPCExpert(env, weights=MPCWeights(neutral=0.7), max_rest_deviation=None, **kw)
+        assert custom.mpc.weights.neutral == 0.7
+        np.testing.assert_allclose(custom.mpc.rest_high, custom.rest_high)
+    env = gym.make("Tensegrity/SixBarUnderactuated-v0")
+    expert = MPCExpert(env, **kw)
+    assert expert.mpc.weights.neutral == MPCWeights().neutral
+    np.testing.assert_allclose(expert.mpc.rest_high, np.minimum(expert.rest_high, expert.neutral + 0.11))
+
+
 def test_expert_respects_rest_length_bounds_and_mujoco_model():
     env = gym.make("Tensegrity/SixBar-v0", heading=0.0)
     obs, _ = env.reset(seed=0)
