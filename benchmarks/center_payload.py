@@ -101,7 +101,8 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(r)
             print(f"range {lo:.2f}-{hi:.2f} m toward {target:6s}: CoM must move {100 * r['com_shift_to_tip_m']:.1f} cm "
                   f"(payload {100 * r['payload_shift_to_tip_m']:.1f}); "
-                  f"reached CoM {100 * r['max_com_shift_m']:.1f} cm, payload {100 * r['max_payload_shift_m']:.1f} cm, min CoM {r['min_com_height_ratio']:.2f} x rest, "
+                  f"reached CoM {100 * r['max_com_shift_m']:.1f} cm, payload {100 * r['max_payload_shift_m']:.1f} cm, "
+                  f"min CoM {r['min_com_height_ratio']:.2f} x rest, "
                   f"tipped {r['tipped']}")  # fmt: skip
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2) + "\n")
