@@ -9,7 +9,7 @@ For ``Tensegrity/CenterPayload-v0`` with a given inner rest-length range this me
   fixed toward the middle of a support edge or toward a support vertex; the CoM's largest shift
   along it in ``--seconds`` and whether the robot tipped (the CoM passed the edge by 5 cm).
 
-    python -m benchmarks.center_payload --range 0.01 0.35 --range 0.01 0.15
+    python benchmarks/center_payload.py --range 0.01 0.35 --range 0.01 0.15
 
 prints one line per range and push direction (``--json`` writes them too).
 """
