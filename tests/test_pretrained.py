@@ -19,7 +19,7 @@ from training import load_policy  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1] / "pretrained" / "SixBar-v0"
 SHIPPED = ["bc", "dagger_state", "ppo"]
-PIPELINES = ["sensors"]  # estimator + a shipped policy (pipeline.json), built by make_env
+PIPELINES = ["sensors", "robust"]  # estimator + a shipped policy (pipeline.json), built by make_env
 
 
 @pytest.fixture(params=SHIPPED)
@@ -59,6 +59,30 @@ def test_sensors_only_pipeline_rolls_from_noisy_sensors(name):
     s = rec.summary(env)
     assert s["speed_along_command_m_s"] > 0.15, s
     assert s["peak_penetration_m"] <= 0.005 and not rec.diverged
+
+
+def test_robust_pipeline_rolls_under_actuator_disturbance_from_noisy_sensors():
+    pytest.importorskip("casadi")
+    from tensegrity_gym.wrappers import ActuatorDisturbance
+
+    p = load_policy(ROOT / "robust")
+    env = ActuatorDisturbance(p.make_env(sensor_noise=True, heading=math.radians(-60.0)), magnitude=0.1)
+    rec = run_episode(env, p, seed=3, max_steps=200)
+    s = rec.summary(env)
+    assert s["speed_along_command_m_s"] > 0.15, s
+    assert s["peak_penetration_m"] <= 0.005 and not rec.diverged and not rec.terminated
+
+
+@pytest.mark.slow
+def test_robust_pipeline_meets_its_acceptance_under_disturbance_and_noise():
+    # Issue 12: 8 of 8 held-out episodes within the rules at >= 25 cm/s, 10 % white disturbance, Table 5.2 noise.
+    pytest.importorskip("casadi")
+    from training.evaluate import evaluate
+
+    p = load_policy(ROOT / "robust")
+    r = evaluate(p, p.env_id, p.env_kwargs, square=False, sensor_noise=True, disturbance=0.1)
+    assert r["summary"]["pass_fraction"] == 1.0
+    assert min(run["speed_along_command_cm_s"] for run in r["runs"]) >= 25.0
 
 
 def test_shipped_policy_rolls_along_a_commanded_heading(policy):
