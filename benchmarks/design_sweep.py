@@ -113,7 +113,8 @@ def summarise(rows: list[dict]) -> list[dict]:
                 m = lambda k, rr=rs: float(np.nanmean([r[k] for r in rr]))  # noqa: E731
                 out.append({
                     "expert": e, "param": p, "level_pct": lvl, "value": rs[0]["value"], "runs": len(rs),
-                    "speed": float(v.mean()), "se": float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else float("nan"),
+                    "speed": float(v.mean()),
+                    "se": float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else float("nan"),
                     "kept": len(kept), "speed_kept": float(vk.mean()) if len(vk) else float("nan"),
                     "cot": m("cost_of_transport_J_per_m_kg"), "cot_tension": m("cost_of_transport_tension_J_per_m_kg"),
                     "min_com": min(r["min_com_height_ratio"] for r in rs),
@@ -173,8 +174,11 @@ def shape_compliance(param: str, level_pct: float, dl: float = 0.01, hold_s: flo
 
 
 def compliance_table(rows: list[dict]) -> str:
-    lines = ["| parameter | % of preset | value | shape change per cm reel-in (cm/cm) | tension rise of the reeled cable (N per cm) "
-             "| reel-in headroom (cm) |", "|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "| parameter | % of preset | value | shape change per cm reel-in (cm/cm) | "
+        "tension rise of the reeled cable (N per cm) | reel-in headroom (cm) |",
+        "|---|---|---|---|---|---|",
+    ]
     for r in rows:
         lines.append(f"| {r['param']} | {r['level_pct']:.0f} | {r['value']:.0f} | {r['shape_cm_per_cm']:.3f} | "
                      f"{r['tension_change_N']:.2f} | {r['headroom_cm']:.1f} |")  # fmt: skip
@@ -197,16 +201,17 @@ def table(summary: list[dict]) -> str:
         lines.append(
             f"| {s['expert']} | {s['param']} | {s['level_pct']:.0f} | {s['value']:.0f} | {s['runs']} | "
             f"{s['speed']:.1f} ± {s['se']:.1f} | {s['kept']}/{s['runs']} | {s['speed_kept']:.1f} | {s['cot']:.0f} | "
-            f"{s['cot_tension']:.0f} | {s['min_com']:.2f} | {s['pen_mm']:.1f} | {s['terminated']} | {s['duration']:.1f} | "
-            f"{s['mean_tension']:.0f} | {s['at_lower']:.1%} | {s['sat']:.1%} | {s['slack']:.1%} | {s['headroom_cm']:.1f} |"
+            f"{s['cot_tension']:.0f} | {s['min_com']:.2f} | {s['pen_mm']:.1f} | {s['terminated']} | "
+            f"{s['duration']:.1f} | {s['mean_tension']:.0f} | {s['at_lower']:.1%} | {s['sat']:.1%} | "
+            f"{s['slack']:.1%} | {s['headroom_cm']:.1f} |"
         )
     return "\n".join(lines)
 
 
 def trends(summary: list[dict]) -> str:
     """Fitted trends per expert and parameter: linear slope (cm/s per 100 % of preset) and quadratic vertex."""
-    lines = ["| expert | parameter | linear fit: slope (cm/s per +100 %) | quadratic fit: peak at (% of preset) | thesis |",
-             "|---|---|---|---|---|"]  # fmt: skip
+    lines = ["| expert | parameter | linear fit: slope (cm/s per +100 %) | quadratic fit: peak at (% of preset) | "
+             "thesis |", "|---|---|---|---|---|"]  # fmt: skip
     for e in sorted({s["expert"] for s in summary}):
         for p in PARAMS:
             ss = [s for s in summary if (s["expert"], s["param"]) == (e, p)]
@@ -285,12 +290,14 @@ def main(argv: list[str] | None = None) -> None:
                    help="a count or angles in degrees, as rolling.py (default the held-out 22.5 + k 45, k = 0..7)")
     p.add_argument("--seconds", type=float, default=10.0, help="episode length (s)")
     p.add_argument("--seed", type=int, default=0, help="first seed; heading i uses seed + i (initial face and yaw)")
-    p.add_argument("--out", default="benchmarks/results/design_sweep", help="folder for runs.csv, table.md, fig_4_8.png")
+    p.add_argument("--out", default="benchmarks/results/design_sweep",
+                   help="folder for runs.csv, table.md, fig_4_8.png")  # fmt: skip
     p.add_argument("--resume", action="store_true", help="keep runs.csv and skip the runs already in it")
     p.add_argument("--overwrite", action="store_true", help="start runs.csv afresh")
     p.add_argument("--report-only", action="store_true", help="only rebuild table.md and fig_4_8.png from runs.csv")
     p.add_argument("--compliance", action="store_true",
-                   help="only the quasi-static diagnostic: shape change per cm of reel-in at every level (compliance.md)")
+                   help="only the quasi-static diagnostic: shape change per cm of reel-in at every level "
+                   "(compliance.md)")
     args = p.parse_args(argv)
     try:
         headings = rolling.parse_headings(args.headings)

@@ -1,11 +1,13 @@
 """Rolling benchmark: every variant x expert x model over several headings, beside thesis Table 4.4.
 
 Each run is one 10 s episode (preset Table 4.3, flat ground) from a seeded initial face and yaw.
-Prints a markdown table (means over headings) and writes per-run CSV, the table and a plot of
-the centre-of-mass tracks (thesis Fig. 4.2 / 4.10 style) to ``--out``.
+Prints a markdown table (means over headings) and writes per-run CSV, the table, the cost of
+transport under every motor-power model (``cot_definitions.md``, see benchmarks/rolling.md) and a
+plot of the centre-of-mass tracks (thesis Fig. 4.2 / 4.10 style) to ``--out``.
 
     python benchmarks/rolling.py --variants SixBar --experts ilqr --models point_mass --headings 8
-    python benchmarks/rolling.py --variants SixBarPaired --experts mpc --models point_mass --headings 17.2 108.9 200.5 297.9
+    python benchmarks/rolling.py --variants SixBarPaired --experts mpc --models point_mass \
+        --headings 17.2 108.9 200.5 297.9
 """
 
 from __future__ import annotations
@@ -82,7 +84,8 @@ def table(rows: list[dict]) -> str:
         groups.setdefault((r["variant"], r["expert"], r["model"]), []).append(r)
     lines = [
         "| variant | expert | model | runs | speed along cmd (cm/s) | thesis (cm/s) | normalised | |heading err| (deg) | "
-        "min CoM / rest | max rest dev (cm) | mean / peak total tension (N) | CoT (J/(m kg)) | CoT, tension model | thesis CoT | "
+        "min CoM / rest | max rest dev (cm) | mean / peak total tension (N) | CoT (J/(m kg)) | CoT, tension model | "
+        "thesis CoT | "
         "peak penetration (mm) | solve median / p95 (ms) | terminated |",
         "|" + "---|" * 17,
     ]
@@ -95,7 +98,8 @@ def table(rows: list[dict]) -> str:
             f"{m('normalized_speed'):.3f} | {np.nanmean([abs(r['heading_error_deg']) for r in rs]):.0f} | "
             f"{min(r['min_com_height_ratio'] for r in rs):.2f} | {m('max_rest_deviation_m') * 100:.1f} | "
             f"{m('mean_total_tension_N'):.0f} / {max(r['peak_total_tension_N'] for r in rs):.0f} | "
-            f"{m('cost_of_transport_J_per_m_kg'):.1f} | {m('cost_of_transport_tension_J_per_m_kg'):.1f} | {ref['cot'] or '-'} | "
+            f"{m('cost_of_transport_J_per_m_kg'):.1f} | {m('cost_of_transport_tension_J_per_m_kg'):.1f} | "
+            f"{ref['cot'] or '-'} | "
             f"{max(r['peak_penetration_m'] for r in rs) * 1000:.1f} | {m('solve_ms_median'):.1f} / {m('solve_ms_p95'):.1f} | "
             f"{sum(int(r['terminated']) for r in rs)} |"
         )
@@ -118,15 +122,14 @@ def cot_table(rows: list[dict]) -> str:
     for (variant, expert, model), rs in groups.items():
         means[(variant, expert)] = [float(np.nanmean([r[f"cot_{n}"] for r in rs])) for n in names]
         speed = np.mean([r["speed_along_command_m_s"] for r in rs]) * 100
-        lines.append(
-            f"| {variant} | {expert} | {len(rs)} | {speed:.1f} | " + " | ".join(f"{v:.1f}" for v in means[(variant, expert)])
-            + f" | {THESIS[variant]['cot'] or '-'} |"
-        )
+        cells = " | ".join(f"{v:.1f}" for v in means[(variant, expert)])
+        lines.append(f"| {variant} | {expert} | {len(rs)} | {speed:.1f} | {cells} | {THESIS[variant]['cot'] or '-'} |")
     ref = THESIS["SixBar"]["cot"] / THESIS["SixBarPaired"]["cot"]
     for expert in sorted({e for _, e in means}):
         if ("SixBar", expert) in means and ("SixBarPaired", expert) in means:
             ratio = np.array(means[("SixBar", expert)]) / np.array(means[("SixBarPaired", expert)])
-            lines.append(f"| 24 / 12 motors | {expert} | | | " + " | ".join(f"{v:.2f}" for v in ratio) + f" | {ref:.2f} |")
+            cells = " | ".join(f"{v:.2f}" for v in ratio)
+            lines.append(f"| 24 / 12 motors | {expert} | | | {cells} | {ref:.2f} |")
     return "\n".join(lines)
 
 

@@ -18,7 +18,7 @@ class Policy(Protocol):
 
 # Motor-power models compared in benchmarks/rolling.md (EpisodeRecord.energy_by_definition):
 ENERGY_DEFINITIONS = {
-    "mechanical_abs": "|F_m s_m| / eta: work against the spool force at the commanded speed, no regeneration (default key)",
+    "mechanical_abs": "|F_m s_m| / eta: work against the spool force at the commanded speed, no regeneration (default)",
     "mechanical_positive": "max(-F_m s_m, 0) / eta: only the work the motor does (paying out under tension is free)",
     "mechanical_net": "sum(-F_m s_m) / eta: net work (full regeneration)",
     "mechanical_achieved_abs": "sum_j |T_j dl_j/dt| / eta: per cable, at the achieved rest-length rate (0 at a limit)",
@@ -173,7 +173,9 @@ class EpisodeRecord:
             "cost_of_transport_J_per_m_kg": energy / (mass * path) if path > 1e-6 else float("nan"),
             # Thesis sec. 4.9.3 reading: power follows cable tension (current ~ torque), see energy_by_definition.
             "energy_tension_J": energies["tension_current"],
-            "cost_of_transport_tension_J_per_m_kg": energies["tension_current"] / (mass * path) if path > 1e-6 else float("nan"),
+            "cost_of_transport_tension_J_per_m_kg": (
+                energies["tension_current"] / (mass * path) if path > 1e-6 else float("nan")
+            ),
             "return": float(np.sum(self.rewards)),
             "terminated": float(self.terminated),
             "diverged": float(self.diverged),

@@ -69,7 +69,8 @@ def test_energy_definitions_on_a_hand_computed_paired_episode():
 
     env = gym.make("Tensegrity/SixBarPaired-v0")
     u = env.unwrapped
-    assert u.dt == pytest.approx(0.01) and u.params.max_cable_speed == pytest.approx(0.2) and u.physics.total_mass == 3.0
+    assert u.dt == pytest.approx(0.01) and u.params.max_cable_speed == pytest.approx(0.2)
+    assert u.physics.total_mass == 3.0
     rec = _hand_episode(env, steps=3)
     e = rec.energy_by_definition(env)
     assert set(e) == set(ENERGY_DEFINITIONS)
