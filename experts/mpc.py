@@ -412,7 +412,11 @@ class LinearMPC:
 # tip coming) nor its weight (50 -> 1000) stops that; the box does: it bounds the flattening.
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
     "six_bar": {"weights": MPCWeights(neutral=0.1), "max_rest_deviation": 0.07},
-    "six_bar_paired": {"weights": MPCWeights(neutral=0.1), "max_rest_deviation": 0.07},
+    # 12 motors: neutral 0.1 with the 0.07 m box dipped to 0.74 x rest in 2 of 4 runs (60.6 cm/s);
+    # 0.3 / 0.07 m kept 4 of 4 (46.4), 0.15 / 0.04 m too and faster (63.1, CoM >= 0.77 x rest)
+    "six_bar_paired": {"weights": MPCWeights(neutral=0.15), "max_rest_deviation": 0.04},
+    # 6 motors: a tip needs a longer plan (as for iLQR): 7.3 cm/s with 20 knots, 5.8 with 10
+    "six_bar_underactuated": {"weights": MPCWeights(neutral=0.1), "max_rest_deviation": 0.07, "horizon": 20},
 }
 
 
@@ -472,7 +476,8 @@ class MPCExpert:
         env: a ``Tensegrity/*`` env (wrapped or not).
         model: ``"point_mass"`` (casadi, exact Jacobians, ~0.3 ms) or ``"mujoco"`` (the env's
             own physics by finite differences, ~10 ms).
-        horizon: N knots of one control step (thesis Table 4.1: 10 of 10 ms).
+        horizon: N knots of one control step (thesis Table 4.1: 10 of 10 ms); default the
+            variant's entry in ``VARIANT_DEFAULTS``, else 10.
         discount: psi of eq. 4.4a (Table 4.1: 0.95); overrides ``weights.discount``.
         min_height_ratio: CoM height kept, as a fraction of the env's settled rest height.
         weights: :class:`MPCWeights`; default the variant's entry in ``VARIANT_DEFAULTS``, else
@@ -483,6 +488,9 @@ class MPCExpert:
             top of the env's bounds); without it the robot lands flattened after fast tumbles
             and drops below the env's healthy height. None: the env's bounds only; ``"variant"``:
             the variant's entry in ``VARIANT_DEFAULTS``, else 0.11.
+        recover_height_ratio, recover_neutral: while the CoM is below this fraction of the rest
+            height, the shape weight theta_2 is ``recover_neutral`` instead of ``weights.neutral``
+            (None: off; ``"variant"``: the variant's entry in ``VARIANT_DEFAULTS``, else off).
         snap: point-mass model only: move the state onto the model's ground before linearising
             (:func:`snap_to_ground`); without it the LP has no authority over the CoM at all.
         slip_limit: point-mass model only: soft bound (m/s) on the horizontal velocity of the
@@ -502,7 +510,7 @@ class MPCExpert:
         self,
         env: gym.Env,
         model: str = "point_mass",
-        horizon: int = 10,
+        horizon: int | None = None,
         discount: float = 0.95,
         min_height_ratio: float = 0.85,
         weights: MPCWeights | None = None,
@@ -510,6 +518,8 @@ class MPCExpert:
         input_trust: float | None = None,
         rest_trust: float | None = None,
         max_rest_deviation: float | None | str = "variant",
+        recover_height_ratio: float | None | str = "variant",
+        recover_neutral: float = 1.0,
         snap: bool = True,
         slip_limit: float | None = None,
         n_contacts: int = 4,
@@ -525,8 +535,12 @@ class MPCExpert:
         defaults = VARIANT_DEFAULTS.get(u.topology.name, {})
         if weights is None:
             weights = defaults.get("weights")
+        if horizon is None:
+            horizon = defaults.get("horizon", 10)
         if max_rest_deviation == "variant":
             max_rest_deviation = defaults.get("max_rest_deviation", 0.11)
+        if recover_height_ratio == "variant":
+            recover_height_ratio = defaults.get("recover_height_ratio")
         model_kwargs = dict(model_kwargs or {})
         if model == "point_mass":
             model_kwargs.setdefault("friction_damping", POINT_MASS_FRICTION)
@@ -541,8 +555,11 @@ class MPCExpert:
         self.rate = u._ctrl_map * u.dt  # (A, nu) m per control step (mjcf.motor_rate_map)
         self.actuation = np.sign(u._ctrl_map)  # (A, nu): the actuation matrix (rods: one motor each)
         self.min_height = float(min_height_ratio * u.rest_com_height)
+        self.recover_height = None if recover_height_ratio is None else float(recover_height_ratio * u.rest_com_height)
+        self.recover_neutral = float(recover_neutral)
         w = weights or MPCWeights()
         w = MPCWeights(**{**w.__dict__, "discount": discount})
+        self._neutral_weight = w.neutral
         self.snap = snap and model == "point_mass"
         if self.snap:
             self._depth = ground_contact_depth(self.model)
@@ -608,6 +625,9 @@ class MPCExpert:
             self.rate = self._intact_rate * self.fault_plan.model_motor_scale()
         x = self.source.state(observation)
         self.mpc.min_height = self.min_height
+        if self.recover_height is not None:  # a flattened robot first rounds up (the LP cannot see a tip coming)
+            low = self.model.com_position(x)[0][2] < self.recover_height
+            self.mpc.weights.neutral = self.recover_neutral if low else self._neutral_weight
         if self.snap:
             x, shift = snap_to_ground(self.model, x, self._depth, self._reach)
             self.mpc.min_height = self.min_height - shift

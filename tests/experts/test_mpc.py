@@ -315,23 +315,26 @@ def test_expert_on_every_env(env_id):
 
 
 def test_expert_variant_defaults_and_overrides():
-    """SixBar-v0 / SixBarPaired-v0 take VARIANT_DEFAULTS (light shape term, tighter rest box);
-    other variants keep MPCWeights() and the 0.11 m box; explicit arguments win."""
+    """The six-bar variants take VARIANT_DEFAULTS (light shape term, tighter rest box; 6 motors a
+    longer horizon); other variants keep MPCWeights(), the 0.11 m box and 10 knots; explicit
+    arguments win."""
     from experts.mpc import VARIANT_DEFAULTS
 
-    kw = {"horizon": 2, "model_kwargs": {"compile": False}}
-    for env_id, name in (("Tensegrity/SixBar-v0", "six_bar"), ("Tensegrity/SixBarPaired-v0", "six_bar_paired")):
+    kw = {"model_kwargs": {"compile": False}}
+    for env_id, name in (("Tensegrity/SixBar-v0", "six_bar"), ("Tensegrity/SixBarPaired-v0", "six_bar_paired"),
+                         ("Tensegrity/SixBarUnderactuated-v0", "six_bar_underactuated")):  # fmt: skip
         env = gym.make(env_id)
         expert = MPCExpert(env, **kw)
         d = VARIANT_DEFAULTS[name]
         assert expert.mpc.weights.neutral == d["weights"].neutral
+        assert expert.mpc.horizon == d.get("horizon", 10)
         np.testing.assert_allclose(expert.mpc.rest_high, np.minimum(expert.rest_high, expert.neutral + d["max_rest_deviation"]))
-        custom = MPCExpert(env, weights=MPCWeights(neutral=0.7), max_rest_deviation=None, **kw)
-        assert custom.mpc.weights.neutral == 0.7
+        custom = MPCExpert(env, horizon=3, weights=MPCWeights(neutral=0.7), max_rest_deviation=None, **kw)
+        assert custom.mpc.weights.neutral == 0.7 and custom.mpc.horizon == 3
         np.testing.assert_allclose(custom.mpc.rest_high, custom.rest_high)
-    env = gym.make("Tensegrity/SixBarUnderactuated-v0")
+    env = gym.make("Tensegrity/CenterPayload-v0")
     expert = MPCExpert(env, **kw)
-    assert expert.mpc.weights.neutral == MPCWeights().neutral
+    assert expert.mpc.weights.neutral == MPCWeights().neutral and expert.mpc.horizon == 10
     np.testing.assert_allclose(expert.mpc.rest_high, np.minimum(expert.rest_high, expert.neutral + 0.11))
 
 
