@@ -212,17 +212,22 @@ def plot(rows: list[dict[str, Any]], path: Path) -> Path:
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
     inc = [r for r in rows if r["group"] == "incline"]
-    for (variant, model, direction) in sorted({(r["variant"], r["model"], r["direction"]) for r in inc}):
-        rs = [r for r in inc if (r["variant"], r["model"], r["direction"]) == (variant, model, direction)]
+    lines = sorted({(r["variant"], r["model"], r["direction"], str(r["horizon"])) for r in inc})
+    for (variant, model, direction, horizon) in lines:
+        rs = [r for r in inc if (r["variant"], r["model"], r["direction"], str(r["horizon"])) == (variant, model, direction, horizon)]
         angles = sorted({r["angle_deg"] for r in rs})
         speeds = [np.mean([r["speed_along_command_cm_s"] for r in rs if r["angle_deg"] == a]) for a in angles]
         ok = [all(r["passed"] for r in rs if r["angle_deg"] == a) for a in angles]
         line, = ax.plot(angles, speeds, "o-" if direction == "up" else "s--",
-                        label=f"{variant} ({MOTORS[variant]} motors), {model} model, {direction}")  # fmt: skip
+                        label=f"{variant} ({MOTORS[variant]} motors), {model} model, horizon {horizon}, {direction}")  # fmt: skip
         ax.plot([a for a, k in zip(angles, ok) if not k], [s for s, k in zip(speeds, ok) if not k], "x",
                 color=line.get_color(), ms=10)  # fmt: skip
     for a, t in TARGETS_CM_S.items():
         ax.plot([a], [t], "k*", ms=9)
+    low = min(s for r in inc for s in [r["speed_along_command_cm_s"]]) if inc else 0.0
+    if low < -60:  # a robot that tumbles down the slope would flatten every other line
+        ax.set_ylim(bottom=-60)
+        ax.annotate(f"off scale: {low:.0f} cm/s", xy=(0.02, 0.02), xycoords="axes fraction", fontsize=7)
     ax.axvline(REFERENCE_CLIMB_DEG, color="gray", ls=":", label="prior work climbs 24 deg (thesis ref. [23])")
     ax.set(xlabel="incline (deg)", ylabel="speed along the command (cm/s), mean over seeds",
            title="iLQR on inclines, 10 s episodes (x: some episode broke a rule; *: issue-16 target)")  # fmt: skip
