@@ -24,7 +24,7 @@ CenterPayload, the payload's inner cables scaled too) and a timestep check (2 ms
 contact time constant is two steps). Writes ``runs.csv``, ``table.md``, ``summary.json`` and
 plots (``com_tracks.png`` like Fig. 3.9, ``peaks_vs_height.png``, ``stiffness.png``) to ``--out``.
 
-    python benchmarks/drop_test.py                       # the committed results (~15 min on a loaded core)
+    python benchmarks/drop_test.py                       # the committed results (380 drops: 4-5 min on a loaded core)
     python benchmarks/drop_test.py --drops 2 --heights 0.5 2 --variants SixBar --no-stiffness --no-timestep
 """
 
