@@ -173,6 +173,24 @@ def shape_compliance(param: str, level_pct: float, dl: float = 0.01, hold_s: flo
             "tension_change_N": float(np.mean(dt)), "headroom_cm": headroom * 100}  # fmt: skip
 
 
+FLOOR = {"min_height_ratio": 1.0, "weights": {"height": 8000.0}}  # iLQR's stiffer CoM floor (experts.SNAPPED_COST)
+
+
+def floor_check(headings: list[float], seeds: list[int], seconds: float, level_pct: float = 200.0) -> str:
+    """iLQR at ``level_pct`` % pretension with its default CoM floor (0.9 x rest, 2000 per m^2) and with
+    ``FLOOR``, on the same headings and seeds: speed (cm/s), min CoM / rest and terminations."""
+    value = get_preset(PRESET).pretension * level_pct / 100.0
+    lines = ["| iLQR CoM floor | heading (deg) | seed | speed (cm/s) | min CoM / rest | terminated | run (s) |",
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for name, kw in (("default (0.9 x rest, 2000 / m^2)", None), ("1.0 x rest, 8000 / m^2", FLOOR)):
+        for h, seed in tqdm(list(zip(headings, seeds)), desc=f"floor {name}", unit="run"):
+            s = rolling.run_one("SixBar", "ilqr", "point_mass", h, seed, seconds, params={"pretension": value},
+                                expert_kwargs=kw)  # fmt: skip
+            lines.append(f"| {name} | {h:g} | {seed} | {s['speed_along_command_m_s'] * 100:.1f} | "
+                         f"{s['min_com_height_ratio']:.2f} | {int(s['terminated'])} | {s['duration_s']:.1f} |")  # fmt: skip
+    return "\n".join(lines)
+
+
 def compliance_table(rows: list[dict]) -> str:
     lines = [
         "| parameter | % of preset | value | shape change per cm reel-in (cm/cm) | "
@@ -298,6 +316,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--compliance", action="store_true",
                    help="only the quasi-static diagnostic: shape change per cm of reel-in at every level "
                    "(compliance.md)")
+    p.add_argument("--floor-check", action="store_true",
+                   help="only iLQR at 200 %% pretension with its default and a stiffer CoM floor (floor_check.md)")
     args = p.parse_args(argv)
     try:
         headings = rolling.parse_headings(args.headings)
@@ -310,6 +330,11 @@ def main(argv: list[str] | None = None) -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     csv_path = out / "runs.csv"
+    if args.floor_check:
+        md = floor_check(headings, [args.seed + i for i in range(len(headings))], args.seconds)
+        (out / "floor_check.md").write_text(md + "\n")
+        print(md + f"\n\nwrote {out / 'floor_check.md'}")
+        return
     if args.compliance:
         jobs = [(p_, lvl) for p_ in args.params for lvl in args.levels]
         md = compliance_table([shape_compliance(p_, lvl) for p_, lvl in tqdm(jobs, desc="compliance", unit="setting")])

@@ -44,19 +44,20 @@ THESIS = {
 
 
 def run_one(
-    variant: str, expert: str, model: str, heading_deg: float, seed: int, seconds: float, params: dict | None = None
+    variant: str, expert: str, model: str, heading_deg: float, seed: int, seconds: float, params: dict | None = None,
+    expert_kwargs: dict | None = None,
 ) -> dict:
     """One ``seconds``-long episode of ``expert`` on ``variant`` commanded along ``heading_deg`` (degrees).
 
     ``params``: Params fields to change from the preset (e.g. ``{"stiffness": 800.0}``). Returns the
     episode summary (``EpisodeRecord.summary``) plus run labels, solve times (ms), wall time (s) and the
-    centre-of-mass track (``track``, (T, 2) m).
+    centre-of-mass track (``track``, (T, 2) m). ``expert_kwargs``: extra keywords for ``experts.make``.
     """
     env = gym.make(
         VARIANTS[variant], heading=math.radians(heading_deg), max_episode_steps=int(round(seconds * 100)),
         **({"params": params} if params else {}),
     )  # fmt: skip
-    kwargs = {} if expert == "gait" else {"model": model}
+    kwargs = ({} if expert == "gait" else {"model": model}) | (expert_kwargs or {})
     policy = experts.make(expert, env, **kwargs)
     start = time.perf_counter()
     record = run_episode(env, policy, seed=seed)
