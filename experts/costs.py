@@ -4,7 +4,8 @@ Per knot k (discounted by ``discount**k``):
 
     l = - w_velocity * command . v_com,xy            (reward the CoM velocity along the command)
         + w_shape  * sum (rest - neutral)^2          (stay near the neutral, spherical pose)
-        + w_height * max(0, h_min - z_com)^2         (never collapse below h_min: roll, don't crawl)
+        + w_height * max(0, h_min - z_com)^2         (never collapse below h_min: roll, don't crawl;
+                                                      z_com above the ground below it on terrain)
         + w_input  * sum u^2                         (small motor inputs)
 
 Every term is built from the model's features (``com_velocity``, ``com_position``,
@@ -47,7 +48,8 @@ class RollingCost:
     Args:
         model: a :class:`tensegrity_gym.dynamics.DynamicsModel`.
         neutral: (A,) neutral rest lengths of the actuated cables (m).
-        min_height: CoM height (m) below which the height penalty acts.
+        min_height: CoM height (m) below which the height penalty acts; on an incline or heightfield
+            measured above the ground below the CoM (``model.com_height``), as the env's health check.
         weights: term weights.
     """
 
@@ -82,11 +84,14 @@ class RollingCost:
         l += w.shape * float(d @ d)
         g = g + 2 * w.shape * (d @ Jr)
         H = 2 * w.shape * (Jr.T @ Jr)
-        below = self.min_height - c[2]
+        z, Jz = c[2], Jc[2]
+        if getattr(getattr(self.model, "terrain", None), "kind", "flat") != "flat":
+            z, Jz = self.model.com_height(x)  # above the ground below the CoM, as the env's health check
+        below = self.min_height - z
         if below > 0:
             l += w.height * below**2
-            g = g - 2 * w.height * below * Jc[2]
-            H = H + 2 * w.height * np.outer(Jc[2], Jc[2])
+            g = g - 2 * w.height * below * Jz
+            H = H + 2 * w.height * np.outer(Jz, Jz)
         return scale * l, scale * g, scale * H
 
     def stage(self, x: np.ndarray, u: np.ndarray, k: int) -> StageCost:
