@@ -220,7 +220,8 @@ class StateEstimate(gym.Wrapper, RecordConstructorArgs):
     layout, from the simulator), to measure the estimation error.
 
     Args:
-        env: the sensor-observation env (see above); flat terrain (the point-mass model's ground).
+        env: the sensor-observation env (see above). The estimators' point-mass model takes the
+            env's terrain (``PointMassModel.from_env``); they have been checked on flat ground only.
         estimator: ``"ekf"``, ``"ukf"`` or an estimator object (``reset(obs, info)``,
             ``update(obs, action)``, ``state_observation()``), e.g. from
             :func:`~tensegrity_gym.estimation.make_estimator`.
