@@ -404,17 +404,16 @@ class LinearMPC:
         )  # fmt: skip
 
 
-# Per-variant defaults of MPCExpert (benchmarks/mpc.md; tuned at 0/90/200/300 deg, seeds 100-103,
-# 5 s): a light shape term with a tighter rest-length box. The old defaults (neutral 0.5, box
-# +-0.11 m) kept the robot so round that the LP mostly rocked it (30.6 cm/s at the tuning
-# headings); neutral 0.1 alone rolls at 68 cm/s but flattens the robot below 0.75 x rest height
-# in every run, and neither the CoM-height constraint (a 0.1 s linear prediction does not see a
-# tip coming) nor its weight (50 -> 1000) stops that; the box does: it bounds the flattening.
+# Per-variant defaults of MPCExpert (benchmarks/mpc.md; tuned at headings 0/90/200/300 and
+# 10 + 45 k deg, seeds 100+, 5 s; never at the reported 22.5 + 45 k): a lighter shape term with a
+# tighter rest-length box. The old defaults (theta_2 0.5, box +-0.11 m) kept the robot so round
+# that the LP mostly rocked it (30.6 cm/s); theta_2 0.1 alone rolls at 68 cm/s but flattens the
+# robot below 0.75 x rest height in every run, and neither the CoM-height floor (a 0.1 s linear
+# prediction does not see a tip coming) nor its weight (50 -> 1000) stops that. The box bounds
+# the flattening; theta_2 0.1 with a 0.07 m box still dipped below 0.75 in 3 of 8 runs, 0.3 in none.
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
-    "six_bar": {"weights": MPCWeights(neutral=0.1), "max_rest_deviation": 0.07},
-    # 12 motors: neutral 0.1 with the 0.07 m box dipped to 0.74 x rest in 2 of 4 runs (60.6 cm/s);
-    # 0.3 / 0.07 m kept 4 of 4 (46.4), 0.15 / 0.04 m too and faster (63.1, CoM >= 0.77 x rest)
-    "six_bar_paired": {"weights": MPCWeights(neutral=0.15), "max_rest_deviation": 0.04},
+    "six_bar": {"weights": MPCWeights(neutral=0.3), "max_rest_deviation": 0.07},
+    "six_bar_paired": {"weights": MPCWeights(neutral=0.3), "max_rest_deviation": 0.07},
     # 6 motors: a tip needs a longer plan (as for iLQR): 7.3 cm/s with 20 knots, 5.8 with 10
     "six_bar_underactuated": {"weights": MPCWeights(neutral=0.1), "max_rest_deviation": 0.07, "horizon": 20},
 }
@@ -488,9 +487,6 @@ class MPCExpert:
             top of the env's bounds); without it the robot lands flattened after fast tumbles
             and drops below the env's healthy height. None: the env's bounds only; ``"variant"``:
             the variant's entry in ``VARIANT_DEFAULTS``, else 0.11.
-        recover_height_ratio, recover_neutral: while the CoM is below this fraction of the rest
-            height, the shape weight theta_2 is ``recover_neutral`` instead of ``weights.neutral``
-            (None: off; ``"variant"``: the variant's entry in ``VARIANT_DEFAULTS``, else off).
         snap: point-mass model only: move the state onto the model's ground before linearising
             (:func:`snap_to_ground`); without it the LP has no authority over the CoM at all.
         slip_limit: point-mass model only: soft bound (m/s) on the horizontal velocity of the
@@ -518,8 +514,6 @@ class MPCExpert:
         input_trust: float | None = None,
         rest_trust: float | None = None,
         max_rest_deviation: float | None | str = "variant",
-        recover_height_ratio: float | None | str = "variant",
-        recover_neutral: float = 1.0,
         snap: bool = True,
         slip_limit: float | None = None,
         n_contacts: int = 4,
@@ -539,8 +533,6 @@ class MPCExpert:
             horizon = defaults.get("horizon", 10)
         if max_rest_deviation == "variant":
             max_rest_deviation = defaults.get("max_rest_deviation", 0.11)
-        if recover_height_ratio == "variant":
-            recover_height_ratio = defaults.get("recover_height_ratio")
         model_kwargs = dict(model_kwargs or {})
         if model == "point_mass":
             model_kwargs.setdefault("friction_damping", POINT_MASS_FRICTION)
@@ -555,11 +547,8 @@ class MPCExpert:
         self.rate = u._ctrl_map * u.dt  # (A, nu) m per control step (mjcf.motor_rate_map)
         self.actuation = np.sign(u._ctrl_map)  # (A, nu): the actuation matrix (rods: one motor each)
         self.min_height = float(min_height_ratio * u.rest_com_height)
-        self.recover_height = None if recover_height_ratio is None else float(recover_height_ratio * u.rest_com_height)
-        self.recover_neutral = float(recover_neutral)
         w = weights or MPCWeights()
         w = MPCWeights(**{**w.__dict__, "discount": discount})
-        self._neutral_weight = w.neutral
         self.snap = snap and model == "point_mass"
         if self.snap:
             self._depth = ground_contact_depth(self.model)
@@ -625,9 +614,6 @@ class MPCExpert:
             self.rate = self._intact_rate * self.fault_plan.model_motor_scale()
         x = self.source.state(observation)
         self.mpc.min_height = self.min_height
-        if self.recover_height is not None:  # a flattened robot first rounds up (the LP cannot see a tip coming)
-            low = self.model.com_position(x)[0][2] < self.recover_height
-            self.mpc.weights.neutral = self.recover_neutral if low else self._neutral_weight
         if self.snap:
             x, shift = snap_to_ground(self.model, x, self._depth, self._reach)
             self.mpc.min_height = self.min_height - shift
