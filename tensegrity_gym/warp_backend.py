@@ -36,6 +36,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+import mujoco
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -155,7 +156,8 @@ class WarpTensegrityVectorEnv(VectorEnv):
         def T(x: Any, dtype: Any = f32) -> torch.Tensor:
             return torch.as_tensor(np.asarray(x), dtype=dtype, device=dev)
 
-        self._actuated = T(ph.actuated, torch.long)
+        self._actuated = T(ph.actuated, torch.long)  # actuated cables among all cables
+        self._ctrl_index = T(host._actuated, torch.long)  # integrator actuators (act order; rod servos after the cables)
         self._ctrl_map_t = T(host._ctrl_map.T)  # (n_motors, A)
         self._neutral_rest = T(host._neutral_rest)
         self._node_sites, self._rod_bodies = T(ph.node_sites, torch.long), T(ph.rod_bodies, torch.long)
@@ -176,7 +178,10 @@ class WarpTensegrityVectorEnv(VectorEnv):
         # Reset material: the rest qpos of every face, the rest activations, the free joints' qpos addresses.
         self._rest_qpos, self._rest_act = T(host.rest.qpos), T(host.rest.act)
         self._n_faces = len(host.rest.faces)
-        adr = np.asarray(mjm.jnt_qposadr)
+        free = np.asarray(mjm.jnt_type) == int(mujoco.mjtJoint.mjJNT_FREE)
+        adr = np.asarray(mjm.jnt_qposadr)[free]
+        dofs = (np.asarray(mjm.jnt_dofadr)[free][:, None] + np.arange(6)).ravel()
+        self._free_dofs = None if free.all() else T(dofs, torch.long)
         self._pos_idx = T((adr[:, None] + np.arange(3)).ravel(), torch.long)
         self._quat_idx = T((adr[:, None] + 3 + np.arange(4)).ravel(), torch.long)
         # Task: a heading (fixed or drawn per episode) or a waypoint route.
@@ -238,13 +243,14 @@ class WarpTensegrityVectorEnv(VectorEnv):
         active = ~resetting
         a = a.clamp(-1.0, 1.0)
         ctrl = a @ self._ctrl_map_t
-        t["ctrl"][:, self._actuated] = ctrl
+        t["ctrl"][:, self._ctrl_index] = ctrl
         com0 = t["subtree_com"][:, 0, :2].clone()
         self._substeps(resetting)
 
         com = t["subtree_com"][:, 0]
         qvel = t["qvel"]
-        lin = qvel.reshape(n, -1, 6)[:, :, :3].abs().amax(dim=(1, 2))
+        free_qvel = qvel if self._free_dofs is None else qvel[:, self._free_dofs]  # not the rods' slide joints
+        lin = free_qvel.reshape(n, -1, 6)[:, :, :3].abs().amax(dim=(1, 2))
         finite = torch.isfinite(t["qpos"]).all(dim=1) & torch.isfinite(qvel).all(dim=1)
         diverged = ~(finite & (lin <= MAX_SPEED)) & active
 
@@ -453,7 +459,7 @@ class WarpTensegrityVectorEnv(VectorEnv):
             rest = act.clone()
         else:
             rest = self._passive_rest.expand(n, -1).clone()
-            rest[:, self._actuated] = act
+            rest[:, self._actuated] = act[:, : self._actuated.numel()]  # rod lengths (if any) follow
         tension = self._stiffness * (t["ten_length"] - rest) + self._damping * t["ten_velocity"]
         tension = torch.minimum(tension.clamp(min=0.0), self._max_tension)
         info = {

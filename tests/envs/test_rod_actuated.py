@@ -128,3 +128,33 @@ def test_gait_rolls_it_with_rod_lengths():
     assert s["distance_m"] > 0.2 and abs(s["heading_error_deg"]) < 45
     assert s["min_com_height_ratio"] > 0.75 and s["peak_penetration_m"] < 5e-3
     assert np.isnan(s["cost_of_transport_J_per_m_kg"])  # rod-motor power is not recorded
+
+
+@pytest.mark.slow
+def test_warp_backend_steps_the_telescoping_rods_like_c_mujoco():
+    from tensegrity_gym import warp_backend
+
+    if not warp_backend.available():
+        pytest.skip('install the gpu extra: pip install "tensegrity-gym[gpu]"')
+    try:
+        warp_backend.require_warp()
+    except ImportError as error:
+        pytest.skip(str(error))
+    warp_backend.wp.config.quiet = True
+    kwargs = {"num_envs": 2, "vectorization_mode": "vector_entry_point"}
+    warp = gym.make_vec(ROD, backend="warp", device="cpu", **kwargs)
+    c = gym.make_vec(ROD, **kwargs)
+    options = {"face": 1, "yaw": -0.7, "heading": 0.5}
+    ow, _ = warp.reset(seed=0, options=options)
+    oc, _ = c.reset(seed=0, options=options)
+    np.testing.assert_allclose(ow.numpy(), oc, atol=1e-6)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        a = rng.uniform(-1, 1, (2, 6)).astype(np.float32)
+        ow, _, tw, _, iw = warp.step(a)
+        oc, _, tc, _, ic = c.step(a)
+    ow = ow.numpy()
+    assert not tw.numpy().any() and not tc.any()
+    np.testing.assert_allclose(ow[:, 72:78], oc[:, 72:78], atol=1e-5)  # commanded rod lengths (act)
+    np.testing.assert_allclose(ow[:, :36], oc[:, :36], atol=5e-3)  # node positions: float32 vs float64
+    np.testing.assert_allclose(iw["rest_lengths"].numpy(), ic["rest_lengths"], atol=1e-5)  # passive cables
