@@ -416,6 +416,9 @@ VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
     "six_bar_paired": {"weights": MPCWeights(neutral=0.3), "max_rest_deviation": 0.07},
     # 6 motors: a tip needs a longer plan (as for iLQR): 7.3 cm/s with 20 knots, 5.8 with 10
     "six_bar_underactuated": {"weights": MPCWeights(neutral=0.1), "max_rest_deviation": 0.07, "horizon": 20},
+    # 10 cm/s rods on a 1 m robot (benchmarks/rod_actuated.md; tuning headings 0/90/180/270, 10 s):
+    # horizon 10 -> 3.1 cm/s on the held-out set, 30 -> mean 9.8, 50 -> mean 18.9 (held out: 17.7, 8/8)
+    "six_bar_rod_actuated": {"horizon": 50},
 }
 
 

@@ -22,3 +22,12 @@ def test_ilqr_rolls_the_rod_actuated_robot_along_the_command():
     assert s["min_com_height_ratio"] > 0.75 and s["peak_penetration_m"] < 5e-3
     rods = np.array([a for a in record.actions])
     assert np.abs(rods).max() <= 1.0 and np.abs(rods).mean() > 0.1  # the rods do the work
+
+
+def test_mpc_plans_50_knots_on_the_rod_actuated_robot():
+    env = gym.make(ROD, heading=0.3)
+    obs, _ = env.reset(seed=1)
+    expert = experts.make("mpc", env)
+    assert expert.mpc.horizon == 50  # benchmarks/rod_actuated.md: 10 knots gave 3.1 cm/s, 50 gave 17.7
+    action, _ = expert.predict(obs)
+    assert action.shape == (6,) and env.action_space.contains(action) and expert.solution.success
