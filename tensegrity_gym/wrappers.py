@@ -99,7 +99,8 @@ class SensorNoise(gym.ObservationWrapper, RecordConstructorArgs):
     Args:
         env: env with a TensegrityEnv underneath and its unmodified observation.
         orientation_deg: rod orientation noise (degrees, per perpendicular axis), default 5.
-        rest_length: cable rest-length noise (m), default 0.05.
+        rest_length: cable rest-length noise (m), default 0.05; the rod-actuated six-bar's rod
+            lengths get the same noise (Table 5.2 has no rod-length entry).
         node_velocity: node velocity noise (m/s), default 1.
         node_position: node position noise (m, state mode only), default 0.
         noised: with ``obs_mode="both"``, the parts that get noise, a subset of ``("state",
@@ -147,14 +148,15 @@ class SensorNoise(gym.ObservationWrapper, RecordConstructorArgs):
 
     def _additive_parts(self, mode: str, L: dict[str, slice]) -> list[tuple[slice, float]]:
         if mode == "sensors":
-            parts = [(L["rest_deviation"], self.rest_length_std)]
+            lengths = "rest_deviation" if "rest_deviation" in L else "rod_length_deviation"
+            parts = [(L[lengths], self.rest_length_std)]
             if "node_velocities" in L:  # env kwarg sensor_velocities=True
                 parts.append((L["node_velocities"], self.node_velocity_std))
         else:
             parts = [
                 (L["node_positions"], self.node_position_std),
                 (L["node_velocities"], self.node_velocity_std),
-                (L["rest_lengths"], self.rest_length_std),
+                (L["rest_lengths" if "rest_lengths" in L else "rod_lengths"], self.rest_length_std),
             ]
             if "payload_position" in L:
                 parts += [(L["payload_position"], self.node_position_std), (L["payload_velocity"], self.node_velocity_std)]

@@ -130,6 +130,18 @@ def test_gait_rolls_it_with_rod_lengths():
     assert np.isnan(s["cost_of_transport_J_per_m_kg"])  # rod-motor power is not recorded
 
 
+def test_sensor_noise_noises_the_rod_lengths():
+    from tensegrity_gym.wrappers import SensorNoise
+
+    env = SensorNoise(gym.make(ROD, obs_mode="sensors"), rest_length=0.01)
+    obs, _ = env.reset(seed=0)
+    layout = env.unwrapped.obs_layout("sensors")
+    truth = env.unwrapped._sensor_obs()
+    dev = obs[layout["rod_length_deviation"]] - truth[layout["rod_length_deviation"]]
+    assert 0 < np.abs(dev).max() < 0.06  # N(0, 1 cm)
+    np.testing.assert_array_equal(obs[layout["command"]], truth[layout["command"]])
+
+
 @pytest.mark.slow
 def test_warp_backend_steps_the_telescoping_rods_like_c_mujoco():
     from tensegrity_gym import warp_backend
