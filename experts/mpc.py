@@ -71,7 +71,9 @@ SOLVERS = ("highs", "osqp", "qpoases")
 # (they spin up instead). 30 rolled best and steadiest of 10-99 tried on SixBar-v0.
 POINT_MASS_FRICTION = 30.0
 _DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
-    "highs": {"highs": {"output_flag": False}},
+    # dual simplex without presolve: the same optimum as HiGHS's defaults (choose + presolve) in a
+    # third of the time on these small dense LPs (benchmarks/mpc.md: 3.8 vs 11.2 ms median)
+    "highs": {"highs": {"output_flag": False, "solver": "simplex", "simplex_strategy": 1, "presolve": "off"}},
     # OSQP's defaults (eps 1e-3, rho 0.1) stop far from the optimum of these badly scaled problems
     "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-5, "eps_rel": 1e-5, "rho": 1.0, "adaptive_rho_interval": 25,
                       "polish": True, "max_iter": 20000}},
