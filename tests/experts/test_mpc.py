@@ -328,7 +328,8 @@ def test_expert_variant_defaults_and_overrides():
         d = VARIANT_DEFAULTS[name]
         assert expert.mpc.weights.neutral == d["weights"].neutral
         assert expert.mpc.horizon == d.get("horizon", 10)
-        np.testing.assert_allclose(expert.mpc.rest_high, np.minimum(expert.rest_high, expert.neutral + d["max_rest_deviation"]))
+        box = np.minimum(expert.rest_high, expert.neutral + d["max_rest_deviation"])
+        np.testing.assert_allclose(expert.mpc.rest_high, box)
         custom = MPCExpert(env, horizon=3, weights=MPCWeights(neutral=0.7), max_rest_deviation=None, **kw)
         assert custom.mpc.weights.neutral == 0.7 and custom.mpc.horizon == 3
         np.testing.assert_allclose(custom.mpc.rest_high, custom.rest_high)
