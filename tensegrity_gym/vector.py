@@ -44,6 +44,16 @@ from .tasks import HeadingTask
 REWARD_KEYS = ("reward_forward", "reward_shape", "reward_ctrl", "reward_survive", "reward_low_com")
 
 
+def check_batch_arguments(num_envs: Any, max_episode_steps: Any) -> None:
+    """ValueError unless ``num_envs`` is an integer >= 1 and ``max_episode_steps`` None or one (every backend)."""
+    if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
+        raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+    if max_episode_steps is not None and (isinstance(max_episode_steps, bool) or
+                                          not isinstance(max_episode_steps, int | np.integer) or
+                                          max_episode_steps < 1):  # fmt: skip
+        raise ValueError(f"max_episode_steps must be None or an integer >= 1, got {max_episode_steps!r}")
+
+
 class TensegrityVectorEnv(VectorEnv):
     """N tensegrity envs stepped in C threads; see the module docstring for the keywords."""
 
@@ -70,12 +80,7 @@ class TensegrityVectorEnv(VectorEnv):
         backend: str = "c",
         **env_kwargs: Any,
     ) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-        if max_episode_steps is not None and (isinstance(max_episode_steps, bool) or
-                                              not isinstance(max_episode_steps, int | np.integer) or
-                                              max_episode_steps < 1):  # fmt: skip
-            raise ValueError(f"max_episode_steps must be None or an integer >= 1, got {max_episode_steps!r}")
+        check_batch_arguments(num_envs, max_episode_steps)
         if num_threads is None:
             num_threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
         elif isinstance(num_threads, bool) or not isinstance(num_threads, int | np.integer) or num_threads < 1:

@@ -44,6 +44,7 @@ from gymnasium.vector.utils import batch_space
 
 from .envs.tensegrity import MAX_SPEED, TensegrityEnv
 from .tasks import HeadingTask
+from .vector import check_batch_arguments
 
 # The gpu extra, imported on first use (importing mujoco_warp and warp takes seconds): see require_warp().
 mjw: Any = None
@@ -91,12 +92,7 @@ class WarpTensegrityVectorEnv(VectorEnv):
         njmax: int | None = None,
         **env_kwargs: Any,
     ) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-        if max_episode_steps is not None and (isinstance(max_episode_steps, bool) or
-                                              not isinstance(max_episode_steps, int | np.integer) or
-                                              max_episode_steps < 1):  # fmt: skip
-            raise ValueError(f"max_episode_steps must be None or an integer >= 1, got {max_episode_steps!r}")
+        check_batch_arguments(num_envs, max_episode_steps)
         try:
             mode = AutoresetMode(autoreset_mode)
         except ValueError:
