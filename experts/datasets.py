@@ -80,6 +80,7 @@ class GenerationConfig:
 
     def __post_init__(self) -> None:
         import tensegrity_gym
+        from tensegrity_gym.wrappers import check_random_disturbance
 
         if self.env_id not in tensegrity_gym.ENV_IDS:
             raise ValueError(f"env_id must be one of {sorted(tensegrity_gym.ENV_IDS)}, got {self.env_id!r}")
@@ -92,10 +93,7 @@ class GenerationConfig:
             raise ValueError(f"seconds must be > 0, got {self.seconds!r}")
         if not 0 <= self.rod_mass < 1:
             raise ValueError(f"rod_mass must be a fraction in [0, 1), got {self.rod_mass!r}")
-        if not (isinstance(self.disturbance, int | float) and 0 <= self.disturbance <= 1):
-            raise ValueError(f"disturbance must be a fraction of max_cable_speed in [0, 1], got {self.disturbance!r}")
-        if self.disturbance_mode not in ("white", "smooth"):
-            raise ValueError(f"disturbance_mode must be 'white' or 'smooth', got {self.disturbance_mode!r}")
+        check_random_disturbance(self.disturbance, self.disturbance_mode)
         _check_dataset_id(self.dataset_id)
 
     @property
@@ -627,6 +625,7 @@ def build_parser(parser: Any = None) -> Any:
     import argparse
 
     import tensegrity_gym
+    from tensegrity_gym.wrappers import DISTURBANCE_MODES
 
     p = parser or argparse.ArgumentParser(prog="python -m experts.datasets", description=__doc__.split("\n")[0])
     p.add_argument("--dataset-id", required=True,
@@ -656,7 +655,7 @@ def build_parser(parser: Any = None) -> Any:
     p.add_argument("--disturbance", type=float, default=0.0,
                    help="random disturbance on every motor's rest-length velocity during recording, a fraction of "
                         "max_cable_speed in [0, 1] (thesis sec. 6.4: 0.1); 0 disables (default 0)")  # fmt: skip
-    p.add_argument("--disturbance-mode", default="white", choices=["white", "smooth"],
+    p.add_argument("--disturbance-mode", default="white", choices=list(DISTURBANCE_MODES),
                    help="the disturbance: white (independent per step) or smooth (Ornstein-Uhlenbeck, 1 s) "
                         "(default white)")  # fmt: skip
     p.add_argument("--workers", type=int, default=1,

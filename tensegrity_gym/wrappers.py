@@ -50,6 +50,18 @@ _FAULT_KEY = 0xFA
 FAULT_INFO_KEY = "faults"
 
 
+def check_random_disturbance(disturbance: Any, mode: Any) -> None:
+    """ValueError unless ``disturbance`` is a fraction of max cable speed in [0, 1] and ``mode`` one of
+    :data:`DISTURBANCE_MODES`: the settings of a seeded random ``ActuatorDisturbance`` given by value
+    (dataset configs, ``evaluate``)."""
+    if isinstance(disturbance, bool) or not isinstance(disturbance, int | float | np.number) or not (
+        math.isfinite(disturbance) and 0 <= disturbance <= 1
+    ):
+        raise ValueError(f"disturbance must be a fraction of max_cable_speed in [0, 1], got {disturbance!r}")
+    if mode not in DISTURBANCE_MODES:
+        raise ValueError(f"disturbance_mode must be one of {list(DISTURBANCE_MODES)}, got {mode!r}")
+
+
 def _tensegrity(env: gym.Env, wrapper: str) -> Any:
     """The wrapped TensegrityEnv, or a ValueError saying what ``wrapper`` needs."""
     base = env.unwrapped

@@ -183,15 +183,13 @@ def evaluate(
 
     from tensegrity_gym.episode import run_episode
     from tensegrity_gym.tasks import SQUARE_ROUTE
+    from tensegrity_gym.wrappers import check_random_disturbance
 
     if not (math.isfinite(seconds) and seconds > 0) or not (math.isfinite(square_seconds) and square_seconds > 0):
         raise ValueError(f"seconds and square_seconds must be positive, got {seconds}, {square_seconds}")
     if not len(headings_deg) and not square:
         raise ValueError("nothing to evaluate: no headings and no square route")
-    if not (math.isfinite(disturbance) and 0 <= disturbance <= 1):
-        raise ValueError(f"disturbance must be a fraction of max_cable_speed in [0, 1], got {disturbance}")
-    if disturbance_mode not in ("white", "smooth"):
-        raise ValueError(f"disturbance_mode must be 'white' or 'smooth', got {disturbance_mode!r}")
+    check_random_disturbance(disturbance, disturbance_mode)
     disturbed = (float(disturbance), disturbance_mode)
     make_policy, label = _policy_factory(policy, expert_kwargs)
     name = name or label
@@ -458,6 +456,8 @@ _positive, _positive_metres, _finite = _number("number of seconds"), _number("di
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     """The ``evaluate`` arguments (pass a subparser to add them to another CLI)."""
+    from tensegrity_gym.wrappers import DISTURBANCE_MODES
+
     p = parser or argparse.ArgumentParser(prog="python -m training.evaluate", description=__doc__.split("\n")[0])
     p.add_argument("policy", metavar="POLICY",
                    help="a saved policy folder (anything training.load_policy loads), or expert:ilqr|mpc|minimax|gait")
@@ -474,7 +474,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--disturbance", type=float, default=0.0, metavar="FRACTION",
                    help="random disturbance on every motor's rest-length velocity, a fraction of max_cable_speed in "
                         "[0, 1] (thesis sec. 6.4: 0.1), seeded with each episode; 0 disables (default 0)")
-    p.add_argument("--disturbance-mode", default="white", choices=["white", "smooth"],
+    p.add_argument("--disturbance-mode", default="white", choices=list(DISTURBANCE_MODES),
                    help="the disturbance: white (independent per step) or smooth (Ornstein-Uhlenbeck, 1 s) "
                         "(default white)")
     p.add_argument("--headings", type=_finite, nargs="+", default=list(DEFAULT_HEADINGS_DEG), metavar="DEG",
