@@ -16,6 +16,15 @@ keyed by the dataset id; the Minari dataset is built only when all episodes exis
 folder renamed into place, so a dataset is never half-written. An interrupted run keeps every
 finished episode and ``resume=True`` (``--resume``) generates only the missing ones.
 
+Terrain randomisation (``terrains``, ``--terrains``): a pool of ground surfaces; episode ``i`` gets
+the one drawn uniformly from the pool by its seed (:func:`episode_terrain_index`; repeat an entry to
+weight it). Each worker builds one env and one expert per terrain it meets (the expert's point-mass
+model takes the env's terrain, ``PointMassModel.from_env``); ``generate`` compiles every terrain's
+model before the workers start. Inclines rise along +x; the heading and yaw are drawn per episode,
+so an incline's direction relative to the command is uniform too. The episode's terrain is recorded
+at every step in ``infos["terrain"]`` (``index`` into the pool, ``kind`` index into
+:data:`tensegrity_gym.terrain.TERRAINS`, ``incline_deg``, ``height`` m, ``seed``).
+
 The same episode collector labels the states a learner visits for DAgger (``actor``, ``beta``).
 """
 
@@ -42,6 +51,59 @@ from tqdm import tqdm
 
 FORMAT_VERSION = 1
 STEPS_PER_SECOND = 100  # the envs' 10 ms control step
+# Env kwargs a terrain spec sets (and ``env_kwargs`` may not, with ``terrains``).
+TERRAIN_KWARGS = ("terrain", "incline_deg", "rough_height", "hill_height", "terrain_seed")
+TERRAIN_STREAM = 0x7E44A1  # seeds the per-episode terrain draw apart from the env's own draws
+
+
+def parse_terrain(spec: str | dict[str, Any]) -> dict[str, Any]:
+    """One terrain of a ``terrains`` pool as env kwargs, checked by building its
+    :class:`~tensegrity_gym.terrain.Terrain`.
+
+    ``spec`` is ``"flat"``, ``"incline:DEG"``, ``"rough:HEIGHT_M[:SEED]"``, ``"hills:HEIGHT_M[:SEED]"``
+    (e.g. ``"incline:5"``, ``"rough:0.03:2"``; seed default 0) or a dict of env kwargs among
+    :data:`TERRAIN_KWARGS` (``{"terrain": "rough", "rough_height": 0.03, "terrain_seed": 2}``).
+    Raises ``ValueError`` naming the spec for anything else or out of range.
+    """
+    from tensegrity_gym.terrain import TERRAINS, Terrain
+
+    if isinstance(spec, str):
+        kind, *args = spec.strip().split(":")
+        arity = {"flat": (0, 0), "incline": (1, 1), "rough": (1, 2), "hills": (1, 2)}
+        if kind not in arity:
+            raise ValueError(f"terrain spec {spec!r}: kind must be one of {TERRAINS} "
+                             "(flat, incline:DEG, rough:HEIGHT_M[:SEED], hills:HEIGHT_M[:SEED])")  # fmt: skip
+        lo, hi = arity[kind]
+        if not lo <= len(args) <= hi:
+            raise ValueError(f"terrain spec {spec!r}: {kind} takes {lo}-{hi} ':'-separated values "
+                             "(flat, incline:DEG, rough:HEIGHT_M[:SEED], hills:HEIGHT_M[:SEED])")  # fmt: skip
+        try:
+            values = [float(args[0])] if args else []
+            seed = int(args[1]) if len(args) > 1 else 0
+        except ValueError:
+            raise ValueError(f"terrain spec {spec!r}: the values must be numbers (the seed an integer)") from None
+        out: dict[str, Any] = {"terrain": kind}
+        if kind == "incline":
+            out["incline_deg"] = values[0]
+        elif kind in ("rough", "hills"):
+            out.update({"rough_height" if kind == "rough" else "hill_height": values[0], "terrain_seed": seed})
+    elif isinstance(spec, dict):
+        unknown = sorted(set(spec) - set(TERRAIN_KWARGS))
+        if unknown or "terrain" not in spec:
+            raise ValueError(f"terrain spec {spec!r}: needs 'terrain' and only keys among {TERRAIN_KWARGS}"
+                             + (f" (unknown: {unknown})" if unknown else ""))  # fmt: skip
+        out = dict(spec)
+    else:
+        raise ValueError(f"terrain spec must be a string or a dict of env kwargs, got {spec!r}")
+    kw = {"incline_deg": "incline_deg", "rough_height": "rough_height", "hill_height": "hill_height",
+          "terrain_seed": "rough_seed"}  # fmt: skip
+    try:
+        Terrain(out["terrain"], **{kw[k]: v for k, v in out.items() if k in kw})
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"terrain spec {spec!r}: {exc}") from None
+    if "terrain_seed" in out and not (isinstance(out["terrain_seed"], int) and out["terrain_seed"] >= 0):
+        raise ValueError(f"terrain spec {spec!r}: terrain_seed must be an integer >= 0")
+    return out
 
 
 @dataclass(frozen=True)
@@ -62,6 +124,9 @@ class GenerationConfig:
         disturbance: bound of a random disturbance on every motor's rest-length velocity, a
             fraction of ``max_cable_speed`` in [0, 1] (``ActuatorDisturbance``; 0 disables).
         disturbance_mode: its ``ActuatorDisturbance`` mode, ``"white"`` or ``"smooth"``.
+        terrains: None (the ground of ``env_kwargs``), or a pool of terrains (:func:`parse_terrain`
+            specs, stored as env-kwarg dicts); each episode draws one uniformly by its seed
+            (:func:`episode_terrain`). ``env_kwargs`` may not set terrain kwargs then.
     """
 
     dataset_id: str
@@ -77,6 +142,7 @@ class GenerationConfig:
     obs_noise: bool = False
     disturbance: float = 0.0
     disturbance_mode: str = "white"
+    terrains: tuple[dict[str, Any], ...] | None = None
 
     def __post_init__(self) -> None:
         import tensegrity_gym
@@ -95,6 +161,13 @@ class GenerationConfig:
             raise ValueError(f"rod_mass must be a fraction in [0, 1), got {self.rod_mass!r}")
         check_random_disturbance(self.disturbance, self.disturbance_mode)
         _check_dataset_id(self.dataset_id)
+        if self.terrains is not None:
+            if isinstance(self.terrains, str | dict) or len(self.terrains) == 0:
+                raise ValueError(f"terrains must be None or a non-empty list of terrain specs, got {self.terrains!r}")
+            clash = sorted(set(self.env_kwargs) & set(TERRAIN_KWARGS))
+            if clash:
+                raise ValueError(f"env_kwargs may not set {clash} together with terrains: each episode draws its terrain")
+            object.__setattr__(self, "terrains", tuple(parse_terrain(t) for t in self.terrains))
 
     @property
     def max_steps(self) -> int:
@@ -118,13 +191,44 @@ def _check_dataset_id(dataset_id: str) -> None:
 # --- env and episodes ----------------------------------------------------------------------------
 
 
-def make_env(config: GenerationConfig) -> gym.Env:
-    """The generation env: ``obs_mode="both"``, corrective headings, rod-mass randomisation, noise, disturbance."""
+def episode_terrain_index(config: GenerationConfig, seed: int) -> int | None:
+    """Index into ``config.terrains`` of the terrain of the episode reset with ``seed`` (None without a pool).
+
+    Uniform over the pool, from ``seed`` alone (its own random stream): the same seed always gets
+    the same terrain, in every worker and in every run.
+    """
+    if config.terrains is None:
+        return None
+    rng = np.random.default_rng(np.random.SeedSequence([TERRAIN_STREAM, int(seed)]))
+    return int(rng.integers(len(config.terrains)))
+
+
+def episode_terrain(config: GenerationConfig, seed: int) -> dict[str, Any] | None:
+    """The terrain env kwargs of the episode reset with ``seed`` (None: ``config.env_kwargs``' ground)."""
+    index = episode_terrain_index(config, seed)
+    return None if index is None else dict(config.terrains[index])
+
+
+def terrain_info(env: gym.Env, index: int, rows: int) -> dict[str, np.ndarray]:
+    """``info/terrain/*`` arrays (``rows`` each) describing ``env``'s ground, pool entry ``index``."""
+    from tensegrity_gym.terrain import TERRAINS
+
+    t = env.unwrapped.terrain
+    values = {"index": np.int64(index), "kind": np.int64(TERRAINS.index(t.kind)),
+              "incline_deg": float(t.incline_deg if t.kind == "incline" else 0.0),
+              "height": float(t.height_scale if t.is_heightfield else 0.0),
+              "seed": np.int64(t.rough_seed if t.is_heightfield else 0)}  # fmt: skip
+    return {f"info/terrain/{k}": np.full(rows, v) for k, v in values.items()}
+
+
+def make_env(config: GenerationConfig, terrain: dict[str, Any] | None = None) -> gym.Env:
+    """The generation env: ``obs_mode="both"``, corrective headings, rod-mass randomisation, noise,
+    disturbance; on ``terrain`` (env kwargs, e.g. :func:`episode_terrain`) if given."""
     import tensegrity_gym  # noqa: F401  (registers the envs)
     from tensegrity_gym.wrappers import ActuatorDisturbance, DomainRandomization, SensorNoise
 
     env = gym.make(config.env_id, max_episode_steps=config.max_steps, obs_mode="both",
-                   heading_correction=config.heading_correction, **config.env_kwargs)  # fmt: skip
+                   heading_correction=config.heading_correction, **config.env_kwargs, **(terrain or {}))  # fmt: skip
     if config.rod_mass > 0:
         env = DomainRandomization(env, rod_mass=config.rod_mass)
     if config.obs_noise:  # on what the robot measures; the state stays the privileged truth
@@ -212,32 +316,55 @@ def episode_path(folder: Path, index: int) -> Path:
     return folder / f"episode_{index:05d}.npz"
 
 
-# Worker state: one env and one expert (and actor) per process, built once.
+# Worker state: one env and one expert (and estimator) per terrain, and the actor, per process, built once.
 _WORKER: dict[str, Any] = {}
 
 
 def _init_worker(config: GenerationConfig, actor_path: str | None, beta: float) -> None:
-    import experts
-
-    env = make_env(config)
-    actor = estimator = None
+    actor = None
     if actor_path is not None:
         from training import load_policy
 
         actor = load_policy(actor_path)
+    _WORKER.update(config=config, actor=actor, beta=beta, grounds={})
+    _ground(None if config.terrains is None else episode_terrain_index(config, config.seed))
+
+
+def _ground(index: int | None) -> dict[str, Any]:
+    """This worker's env, expert and estimator on pool terrain ``index`` (None: no pool), built on first use."""
+    import experts
+
+    w = _WORKER
+    if index not in w["grounds"]:
+        config, actor = w["config"], w["actor"]
+        env = make_env(config, None if index is None else config.terrains[index])
+        estimator = None
         if isinstance(getattr(actor, "estimator", None), str):  # a sensors pipeline: it acts on a filter's estimate
             from tensegrity_gym.estimation import make_estimator
 
             estimator = make_estimator(actor.estimator, env, **actor.estimator_kwargs)
-    _WORKER.update(config=config, env=env, expert=experts.make(config.expert, env, **config.expert_kwargs),
-                   actor=actor, beta=beta, estimator=estimator)  # fmt: skip
+        w["grounds"][index] = {"env": env, "expert": experts.make(config.expert, env, **config.expert_kwargs),
+                               "estimator": estimator}  # fmt: skip
+    w.update(w["grounds"][index])
+    return w["grounds"][index]
+
+
+def _close_worker() -> None:
+    for ground in _WORKER.get("grounds", {}).values():
+        ground["env"].close()
+    _WORKER.clear()
 
 
 def _record_one(index: int) -> dict[str, np.ndarray]:
-    """Episode ``index`` of this worker's config (``_init_worker`` first)."""
+    """Episode ``index`` of this worker's config (``_init_worker`` first), on its drawn terrain."""
     w = _WORKER
-    return record_episode(w["env"], w["expert"], w["config"].seed + index, actor=w["actor"], beta=w["beta"],
-                          estimator=w["estimator"])  # fmt: skip
+    seed = w["config"].seed + index
+    pool_index = episode_terrain_index(w["config"], seed)
+    g = _ground(pool_index)
+    data = record_episode(g["env"], g["expert"], seed, actor=w["actor"], beta=w["beta"], estimator=g["estimator"])
+    if pool_index is not None:
+        data.update(terrain_info(g["env"], pool_index, len(data["obs/state"])))
+    return data
 
 
 def write_episode(folder: Path, index: int, data: dict[str, np.ndarray]) -> Path:
@@ -302,8 +429,7 @@ def collect_episodes(
                 times.append(_run_one(job)[1])
                 bar.update()
         finally:
-            _WORKER["env"].close()
-            _WORKER.clear()
+            _close_worker()
     else:
         with mp.get_context("spawn").Pool(min(workers, len(todo)), _init_worker, (config, actor_path, beta)) as pool:
             for _, seconds in pool.imap_unordered(_run_one, jobs):
@@ -357,8 +483,9 @@ def generate(
     # workers start, which would otherwise all compile it at once).
     import experts
 
-    with make_env(config) as env:
-        experts.make(config.expert, env, **config.expert_kwargs)
+    for terrain in config.terrains or [None]:
+        with make_env(config, terrain) as env:
+            experts.make(config.expert, env, **config.expert_kwargs)
     stage = staging_dir(config.dataset_id)
     with _exclusive(stage), session:
         return _generate_staged(config, stage, workers, resume, progress, backend, address)
@@ -492,6 +619,7 @@ def _description(config: GenerationConfig) -> str:
             f"rod mass +-{100 * config.rod_mass:g} %, corrective headings beyond {config.heading_correction} m, "
             f"{'Table 5.2 sensor noise' if config.obs_noise else 'noise-free sensors'}, "
             f"{f'{100 * config.disturbance:g} % {config.disturbance_mode} actuator disturbance, ' if config.disturbance else ''}"
+            f"{f'terrain drawn per episode from {len(config.terrains)} (infos terrain), ' if config.terrains else ''}"
             "observations hold the 'state' (the simulator's truth) and 'sensors' vectors (tensegrity-gym "
             "obs_mode='both').")  # fmt: skip
 
@@ -658,6 +786,11 @@ def build_parser(parser: Any = None) -> Any:
     p.add_argument("--disturbance-mode", default="white", choices=list(DISTURBANCE_MODES),
                    help="the disturbance: white (independent per step) or smooth (Ornstein-Uhlenbeck, 1 s) "
                         "(default white)")  # fmt: skip
+    p.add_argument("--terrains", nargs="+", default=None, metavar="SPEC",
+                   help="terrain randomisation: a pool of terrains, each episode draws one uniformly by its seed "
+                        "(repeat a spec to weight it); SPEC is flat, incline:DEG, rough:HEIGHT_M[:SEED] or "
+                        "hills:HEIGHT_M[:SEED], e.g. --terrains flat incline:5 rough:0.03:1 hills:0.2:1 "
+                        "(default: the ground of --env-kwargs, flat)")  # fmt: skip
     p.add_argument("--workers", type=int, default=1,
                    help="parallel episode-recording processes, or Ray actors with --backend ray (default 1)")
     p.add_argument("--backend", default="multiprocessing", choices=BACKENDS,
@@ -687,7 +820,7 @@ def run(args: Any, parser: Any) -> int:
             expert_kwargs=expert_kwargs, episodes=args.episodes,
             seconds=args.seconds, seed=args.seed, rod_mass=args.rod_mass,
             heading_correction=args.heading_correction or None, obs_noise=args.obs_noise,
-            disturbance=args.disturbance, disturbance_mode=args.disturbance_mode,
+            disturbance=args.disturbance, disturbance_mode=args.disturbance_mode, terrains=args.terrains,
         )  # fmt: skip
         if not args.workers >= 1:
             raise ValueError(f"--workers must be >= 1, got {args.workers}")

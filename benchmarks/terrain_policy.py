@@ -1,0 +1,172 @@
+"""The terrain-robust learned policy beside its teacher expert on the same episodes (issue 16 item 4).
+
+Each group rolls ``Tensegrity/SixBar-v0`` (default preset, nominal masses) for ``--seconds`` on one
+ground, episode ``i`` reset with seed ``--seed + i``, once with the policy
+(``pretrained/SixBar-v0/terrain`` by default) and once with its teacher, the receding-horizon iLQR
+on the terrain-aware point-mass model with the settings the policy's data were recorded with
+(:data:`TEACHER_KWARGS`): same seeds, same headings, same ground. Groups (``--groups``):
+
+- ``uphill5``: the 5 deg incline (rises along +x), commanded straight uphill (+x), seeds 0-7
+  (``benchmarks/terrain.py``'s ``up`` convention, with 8 seeds);
+- ``incline5``: the 5 deg incline on the 8 held-out headings 22.5 + 45 k deg (half climb, half
+  descend, 22.5-67.5 deg off the fall line);
+- ``rough3``: rough ground, 3 cm peak to valley, heightfield seed 0 (the policy's data used seeds
+  1-3), held-out headings;
+- ``flat``: flat ground, held-out headings (reference).
+
+Columns: mean speed along the command (cm/s, horizontal), slowest episode, episodes within the
+rules (CoM never below 0.75 x rest height above the ground below it, penetration <= 5 mm, no
+termination), lowest CoM / rest, peak penetration, and policy / expert speed. Acceptance (issue
+16): the policy keeps >= 80 % of the expert's speed on ``uphill5`` and on ``rough3`` and is within
+the rules in >= 7 of 8 episodes on each. Each (controller, group) is one ``evaluate`` call whose
+rows are kept in ``--out/runs.csv`` (a rerun skips the groups already there); ``table.md`` is
+rewritten from all of them.
+
+    python benchmarks/terrain_policy.py                                   # every group, 2 processes
+    python benchmarks/terrain_policy.py --groups rough3 --controllers policy --seed 100 --out /tmp/val
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import multiprocessing as mp
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from training.evaluate import DEFAULT_HEADINGS_DEG, evaluate
+
+ENV_ID = "Tensegrity/SixBar-v0"
+POLICY = Path(__file__).resolve().parent.parent / "pretrained" / "SixBar-v0" / "terrain"
+OUT = Path(__file__).parent / "results" / "terrain_policy"
+# The teacher: iLQR, point-mass model on the env's terrain, 20 knots (climbing needs the longer look
+# ahead, benchmarks/terrain.md), CoM margin 0.95 x rest and speed weight 0.4 (as dagger_state's).
+TEACHER_KWARGS: dict[str, Any] = {"model": "point_mass", "horizon": 20, "min_height_ratio": 0.95,
+                                  "weights": {"velocity": 0.4}}  # fmt: skip
+GROUPS: dict[str, tuple[dict[str, Any], tuple[float, ...]]] = {
+    "uphill5": ({"terrain": "incline", "incline_deg": 5.0}, (0.0,) * 8),
+    "incline5": ({"terrain": "incline", "incline_deg": 5.0}, DEFAULT_HEADINGS_DEG),
+    "rough3": ({"terrain": "rough", "rough_height": 0.03, "terrain_seed": 0}, DEFAULT_HEADINGS_DEG),
+    "flat": ({}, DEFAULT_HEADINGS_DEG),
+}
+ACCEPTANCE_GROUPS = ("uphill5", "rough3")
+MIN_SPEED_FRACTION = 0.8  # of the expert's speed
+MIN_PASSED = 7  # of 8 episodes
+CONTROLLERS = ("policy", "expert")
+FIELDS = ["group", "controller", "heading_deg", "seed", "speed_along_command_cm_s", "passed", "min_com_height_ratio",
+          "peak_penetration_mm", "terminated", "heading_error_deg", "duration_s"]  # fmt: skip
+
+
+def run_group(job: tuple[str, str, str, int, float]) -> list[dict[str, Any]]:
+    """Rows of one (group, controller): ``evaluate`` on the group's ground, headings and seeds."""
+    group, controller, policy_path, seed, seconds = job
+    terrain, headings = GROUPS[group]
+    if controller == "policy":
+        from training import load_policy
+
+        policy: Any = load_policy(policy_path)
+        kwargs, expert_kwargs = {**policy.env_kwargs, **terrain}, None
+    else:
+        policy, kwargs, expert_kwargs = "expert:ilqr", {"obs_mode": "state", **terrain}, TEACHER_KWARGS
+    result = evaluate(policy, ENV_ID, env_kwargs=kwargs, headings_deg=headings, seconds=seconds, square=False,
+                      seed=seed, expert_kwargs=expert_kwargs)  # fmt: skip
+    return [{"group": group, "controller": controller, **{k: r[k] for k in FIELDS[2:]}} for r in result["runs"]]
+
+
+def _load(path: Path) -> list[dict[str, Any]]:
+    if not path.exists():
+        return []
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def summarise(rows: list[dict[str, Any]]) -> dict[tuple[str, str], dict[str, float]]:
+    """Per (group, controller): mean and slowest speed (cm/s), episodes, within rules, lowest CoM ratio, peak penetration."""
+    out: dict[tuple[str, str], dict[str, float]] = {}
+    for key in sorted({(r["group"], r["controller"]) for r in rows}):
+        sel = [r for r in rows if (r["group"], r["controller"]) == key]
+        speed = np.array([float(r["speed_along_command_cm_s"]) for r in sel])
+        out[key] = {"speed": float(speed.mean()), "slowest": float(speed.min()), "episodes": len(sel),
+                    "passed": sum(str(r["passed"]) == "True" for r in sel),
+                    "min_com": min(float(r["min_com_height_ratio"]) for r in sel),
+                    "penetration_mm": max(float(r["peak_penetration_mm"]) for r in sel)}  # fmt: skip
+    return out
+
+
+def acceptance(summary: dict[tuple[str, str], dict[str, float]]) -> dict[str, bool | None]:
+    """Per acceptance group: policy >= 80 % of the expert's speed and >= 7 episodes within the rules (None: not run)."""
+    verdict: dict[str, bool | None] = {}
+    for g in ACCEPTANCE_GROUPS:
+        p, e = summary.get((g, "policy")), summary.get((g, "expert"))
+        verdict[g] = None if p is None or e is None else bool(
+            p["speed"] >= MIN_SPEED_FRACTION * e["speed"] and p["passed"] >= MIN_PASSED)
+    return verdict
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    """Markdown: policy beside expert per group, the ratio, and the acceptance verdicts."""
+    summary = summarise(rows)
+    lines = ["| ground | controller | speed along command (cm/s) | slowest | within rules | lowest CoM / rest "
+             "| peak penetration (mm) | policy / expert |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for g in [g for g in GROUPS if any(k[0] == g for k in summary)]:
+        e = summary.get((g, "expert"))
+        for c in CONTROLLERS:
+            s = summary.get((g, c))
+            if s is None:
+                continue
+            ratio = f"{100 * s['speed'] / e['speed']:.0f} %" if c == "policy" and e and e["speed"] > 0 else ""
+            lines.append(f"| {g} | {c} | {s['speed']:.1f} | {s['slowest']:.1f} | {s['passed']}/{s['episodes']} "
+                         f"| {s['min_com']:.3f} | {s['penetration_mm']:.2f} | {ratio} |")  # fmt: skip
+    for g, ok in acceptance(summary).items():
+        word = "not run" if ok is None else "met" if ok else "NOT met"
+        lines.append(f"\n{g}: policy >= {100 * MIN_SPEED_FRACTION:.0f} % of the expert's speed and >= {MIN_PASSED}/8 "
+                     f"within the rules: **{word}**")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--policy", default=str(POLICY), help=f"policy folder for training.load_policy (default {POLICY})")
+    p.add_argument("--groups", nargs="+", default=list(GROUPS), choices=list(GROUPS),
+                   help="grounds to run: uphill5, incline5, rough3, flat (default all)")  # fmt: skip
+    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=list(CONTROLLERS),
+                   help="the learned policy and/or its teacher expert (default both)")
+    p.add_argument("--seed", type=int, default=0, help="episode i is reset with seed + i (default 0: held-out seeds)")
+    p.add_argument("--seconds", type=float, default=10.0, help="episode length in seconds (default 10)")
+    p.add_argument("--workers", type=int, default=2, help="parallel processes, one (group, controller) each (default 2)")
+    p.add_argument("--out", type=Path, default=OUT, help=f"folder for runs.csv and table.md (default {OUT})")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = build_parser()
+    args = p.parse_args(argv)
+    if args.workers < 1:
+        p.error(f"--workers must be >= 1, got {args.workers}")
+    if not args.seconds > 0:
+        p.error(f"--seconds must be > 0, got {args.seconds}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / "runs.csv"
+    rows = _load(path)
+    done = {(r["group"], r["controller"]) for r in rows}
+    jobs = [(g, c, args.policy, args.seed, args.seconds) for g in args.groups for c in args.controllers
+            if (g, c) not in done]  # experts first: they are the slow ones, so both processes stay busy
+    jobs.sort(key=lambda j: j[1] != "expert")
+    with mp.get_context("spawn").Pool(min(args.workers, max(1, len(jobs)))) as pool:
+        for new in tqdm(pool.imap_unordered(run_group, jobs), total=len(jobs), desc="groups", unit="group"):
+            rows += new
+            with path.open("w", newline="") as fh:
+                w = csv.DictWriter(fh, fieldnames=FIELDS)
+                w.writeheader()
+                w.writerows(rows)
+    text = table(rows)
+    (args.out / "table.md").write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
