@@ -3,13 +3,18 @@
 Each parameter is varied alone at ``--levels`` percent of the preset (Table 4.3: 400 N/m, 50 N; the
 thesis's range is 50-200 %), the other kept at the preset; the 24-motor SixBar robot, the experts'
 point-mass model, ``--headings`` held-out headings (default 22.5 + k 45 deg, k = 0..7), 10 s each.
-Every finished run is appended to ``runs.csv`` at once, so ``--resume`` continues an interrupted
+Every finished run is written to ``runs.csv`` at once, so ``--resume`` continues an interrupted
 grid. The table (speed +- standard error over headings, CoT, rules kept) and the plot with fitted
 trends (``fig_4_8.png``) are rebuilt from the CSV at the end (or alone with ``--report-only``).
 
     python benchmarks/design_sweep.py                       # the full grid (160 ten-second runs)
     python benchmarks/design_sweep.py --experts mpc --headings 22.5 112.5 202.5 292.5 --resume
     python benchmarks/design_sweep.py --report-only
+    python benchmarks/design_sweep.py --workers 16 --backend ray --address auto --resume
+
+``--workers N`` runs the episodes on N local processes (or Ray actors, ``--backend ray``); this
+process alone writes ``runs.csv`` (atomically, as each run finishes), so a killed worker's run is
+run again and a killed sweep keeps every finished run for ``--resume``.
 """
 
 from __future__ import annotations
@@ -17,15 +22,15 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import os
 import sys
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import rolling  # noqa: E402  (benchmarks/ is not a package: the episode runner of rolling.py)
 
+from experts.distributed import add_arguments, check_backend, run_jobs  # noqa: E402
 from tensegrity_gym.mjcf import rest_length_bounds  # noqa: E402
 from tensegrity_gym.params import get_preset  # noqa: E402
 
@@ -67,37 +72,71 @@ def read_rows(path: Path) -> list[dict]:
     return rows
 
 
-def run_grid(runs: list[dict], csv_path: Path, seconds: float) -> None:
-    """Run ``runs`` one by one, appending each result row to ``csv_path`` (header written once)."""
+def _write_rows(path: Path, fieldnames: list[str], rows: list[dict]) -> None:
+    """``rows`` into ``path`` at once: a temporary file renamed over it, so a kill never leaves half a CSV."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fieldnames, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, path)
+
+
+def run_grid(runs: list[dict], csv_path: Path, seconds: float, workers: int = 1, backend: str = "process",
+             address: str | None = None) -> None:  # fmt: skip
+    """Run ``runs`` on ``workers`` workers (:func:`experts.distributed.run_jobs`); ``csv_path`` is rewritten
+    atomically, by this process only, as each run finishes: the rows already there, then the finished
+    runs in grid order. A killed worker's run is run again; a killed sweep loses no finished run."""
     preset = get_preset(PRESET)
-    fieldnames = None
+    fieldnames, kept = None, []
     if csv_path.exists() and csv_path.stat().st_size:
         with open(csv_path, newline="") as f:
-            fieldnames = next(csv.reader(f))
-    # 100 % of either parameter is the preset itself: run it once, copy it to the other parameter.
+            reader = csv.DictReader(f)
+            fieldnames, kept = reader.fieldnames, list(reader)
+    # 100 % of either parameter is the preset itself: simulated once, its row copied to the other parameter.
     preset_runs = {(r["expert"], float(r["heading_deg"]), int(r["seed"])): r for r in read_rows(csv_path)
                    if float(r["level_pct"]) == 100.0}  # fmt: skip
-    for run in tqdm(runs, desc="design sweep", unit="run"):
-        value = getattr(preset, run["param"]) * run["level_pct"] / 100.0
-        same = preset_runs.get((run["expert"], float(run["heading_deg"]), int(run["seed"])))
-        if run["level_pct"] == 100.0 and same is not None:
-            row = {**same, **run, "value": value}
-        else:
-            s = rolling.run_one("SixBar", run["expert"], "point_mass", run["heading_deg"], run["seed"], seconds,
-                                params={run["param"]: value})  # fmt: skip
-            s.pop("track")
-            row = {**run, "value": value, **{k: v for k, v in s.items() if k not in run}}
-            if run["level_pct"] == 100.0:
-                preset_runs[(run["expert"], float(run["heading_deg"]), int(run["seed"]))] = row
+    sims: list[dict] = []  # rolling.run_one keywords, one per episode to simulate
+    serves: list[list[int]] = []  # the runs each simulation gives its row to
+    twins: dict[tuple, int] = {}  # preset key -> its simulation
+    finished: dict[int, dict] = {}  # run index -> row
+    values = [getattr(preset, run["param"]) * run["level_pct"] / 100.0 for run in runs]
+
+    def finish(k: int, result: dict) -> None:
+        run = runs[k]
+        row = {**run, "value": values[k], **{key: v for key, v in result.items() if key not in run and key != "value"}}
         row["rules_kept"] = float(
             row["min_com_height_ratio"] >= RULE_COM and row["peak_penetration_m"] <= RULE_PEN and not row["terminated"]
         )
-        if fieldnames is None:
-            fieldnames = list(row)
-            with open(csv_path, "w", newline="") as f:
-                csv.DictWriter(f, fieldnames=fieldnames).writeheader()
-        with open(csv_path, "a", newline="") as f:
-            csv.DictWriter(f, fieldnames=fieldnames, extrasaction="ignore").writerow(row)
+        finished[k] = row
+
+    for k, run in enumerate(runs):
+        key = (run["expert"], float(run["heading_deg"]), int(run["seed"]))
+        if run["level_pct"] == 100.0 and key in preset_runs:
+            finish(k, preset_runs[key])
+            continue
+        if run["level_pct"] == 100.0 and key in twins:
+            serves[twins[key]].append(k)
+            continue
+        if run["level_pct"] == 100.0:
+            twins[key] = len(sims)
+        sims.append({"variant": "SixBar", "expert": run["expert"], "model": "point_mass",
+                     "heading_deg": run["heading_deg"], "seed": run["seed"], "seconds": seconds,
+                     "params": {run["param"]: values[k]}})  # fmt: skip
+        serves.append([k])
+
+    def save(j: int | None = None, result: dict | None = None) -> None:
+        nonlocal fieldnames
+        if j is not None:
+            result = {k: v for k, v in result.items() if k != "track"}
+            for k in serves[j]:
+                finish(k, result)
+        if finished:
+            fieldnames = fieldnames or list(next(iter(finished.values())))
+            _write_rows(csv_path, fieldnames, kept + [finished[k] for k in sorted(finished)])
+
+    save()
+    run_jobs(rolling.run_job, sims, workers, backend, address, on_result=save, progress=True, desc="design sweep")
 
 
 def summarise(rows: list[dict]) -> list[dict]:
@@ -176,19 +215,28 @@ def shape_compliance(param: str, level_pct: float, dl: float = 0.01, hold_s: flo
 FLOOR = {"min_height_ratio": 1.0, "weights": {"height": 8000.0}}  # iLQR's stiffer CoM floor (experts.SNAPPED_COST)
 
 
-def floor_check(headings: list[float], seeds: list[int], seconds: float, level_pct: float = 200.0) -> str:
+def floor_check(headings: list[float], seeds: list[int], seconds: float, level_pct: float = 200.0,
+                **parallel: object) -> str:  # fmt: skip
     """iLQR at ``level_pct`` % pretension with its default CoM floor (0.9 x rest, 2000 per m^2) and with
-    ``FLOOR``, on the same headings and seeds: speed (cm/s), min CoM / rest and terminations."""
+    ``FLOOR``, on the same headings and seeds: speed (cm/s), min CoM / rest and terminations.
+    ``parallel``: ``workers``, ``backend``, ``address`` of :func:`experts.distributed.run_jobs`."""
     value = get_preset(PRESET).pretension * level_pct / 100.0
     lines = ["| iLQR CoM floor | heading (deg) | seed | speed (cm/s) | min CoM / rest | terminated | run (s) |",
              "|---|---|---|---|---|---|---|"]  # fmt: skip
-    for name, kw in (("default (0.9 x rest, 2000 / m^2)", None), ("1.0 x rest, 8000 / m^2", FLOOR)):
-        for h, seed in tqdm(list(zip(headings, seeds)), desc=f"floor {name}", unit="run"):
-            s = rolling.run_one("SixBar", "ilqr", "point_mass", h, seed, seconds, params={"pretension": value},
-                                expert_kwargs=kw)  # fmt: skip
-            lines.append(f"| {name} | {h:g} | {seed} | {s['speed_along_command_m_s'] * 100:.1f} | "
-                         f"{s['min_com_height_ratio']:.2f} | {int(s['terminated'])} | {s['duration_s']:.1f} |")  # fmt: skip
+    floors = (("default (0.9 x rest, 2000 / m^2)", None), ("1.0 x rest, 8000 / m^2", FLOOR))
+    labels = [(name, h, seed) for name, _ in floors for h, seed in zip(headings, seeds)]
+    jobs = [{"variant": "SixBar", "expert": "ilqr", "model": "point_mass", "heading_deg": h, "seed": seed,
+             "seconds": seconds, "params": {"pretension": value}, "expert_kwargs": kw}
+            for _, kw in floors for h, seed in zip(headings, seeds)]  # fmt: skip
+    for (name, h, seed), s in zip(labels, run_jobs(rolling.run_job, jobs, progress=True, desc="floor check",
+                                                   **parallel)):  # fmt: skip
+        lines.append(f"| {name} | {h:g} | {seed} | {s['speed_along_command_m_s'] * 100:.1f} | "
+                     f"{s['min_com_height_ratio']:.2f} | {int(s['terminated'])} | {s['duration_s']:.1f} |")  # fmt: skip
     return "\n".join(lines)
+
+
+def _compliance_job(job: tuple[str, float]) -> dict:
+    return shape_compliance(*job)
 
 
 def compliance_table(rows: list[dict]) -> str:
@@ -318,9 +366,11 @@ def main(argv: list[str] | None = None) -> None:
                    "(compliance.md)")
     p.add_argument("--floor-check", action="store_true",
                    help="only iLQR at 200 %% pretension with its default and a stiffer CoM floor (floor_check.md)")
+    add_arguments(p, "runs")
     args = p.parse_args(argv)
     try:
         headings = rolling.parse_headings(args.headings)
+        check_backend(args.workers, args.backend, args.address)
     except ValueError as e:
         p.error(str(e))
     if not (math.isfinite(args.seconds) and args.seconds > 0):
@@ -330,14 +380,15 @@ def main(argv: list[str] | None = None) -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     csv_path = out / "runs.csv"
+    parallel = {"workers": args.workers, "backend": args.backend, "address": args.address}
     if args.floor_check:
-        md = floor_check(headings, [args.seed + i for i in range(len(headings))], args.seconds)
+        md = floor_check(headings, [args.seed + i for i in range(len(headings))], args.seconds, **parallel)
         (out / "floor_check.md").write_text(md + "\n")
         print(md + f"\n\nwrote {out / 'floor_check.md'}")
         return
     if args.compliance:
         jobs = [(p_, lvl) for p_ in args.params for lvl in args.levels]
-        md = compliance_table([shape_compliance(p_, lvl) for p_, lvl in tqdm(jobs, desc="compliance", unit="setting")])
+        md = compliance_table(run_jobs(_compliance_job, jobs, progress=True, desc="compliance", **parallel))
         (out / "compliance.md").write_text(md + "\n")
         print(md + f"\n\nwrote {out / 'compliance.md'}")
         return
@@ -349,7 +400,7 @@ def main(argv: list[str] | None = None) -> None:
         done = {_key(r) for r in read_rows(csv_path)}
         runs = [r for r in grid(args.params, args.levels, args.experts, headings, args.seed) if _key(r) not in done]
         print(f"{len(runs)} runs to go ({len(done)} already in {csv_path})")
-        run_grid(runs, csv_path, args.seconds)
+        run_grid(runs, csv_path, args.seconds, **parallel)
     print(report(csv_path, out))
     print(f"\nwrote {out / 'table.md'}, {out / 'fig_4_8.png'} (runs in {csv_path})")
 

@@ -8,6 +8,10 @@ plot of the centre-of-mass tracks (thesis Fig. 4.2 / 4.10 style) to ``--out``.
     python benchmarks/rolling.py --variants SixBar --experts ilqr --models point_mass --headings 8
     python benchmarks/rolling.py --variants SixBarPaired --experts mpc --models point_mass \
         --headings 17.2 108.9 200.5 297.9
+    python benchmarks/rolling.py --experts mpc --workers 8 --backend ray --address auto
+
+``--workers N`` runs the episodes on N local processes (or Ray actors, ``--backend ray``); the
+numbers are those of one worker (solve and wall times aside).
 """
 
 from __future__ import annotations
@@ -22,10 +26,9 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from tqdm import tqdm
-
 import experts
 import tensegrity_gym  # noqa: F401
+from experts.distributed import add_arguments, check_backend, run_jobs
 from tensegrity_gym.episode import ENERGY_DEFINITIONS, run_episode
 
 VARIANTS = {
@@ -77,6 +80,11 @@ def run_one(
     )  # fmt: skip
     env.close()
     return s
+
+
+def run_job(spec: dict) -> dict:
+    """:func:`run_one` with keyword arguments ``spec``: the job of :func:`experts.distributed.run_jobs`."""
+    return run_one(**spec)
 
 
 def table(rows: list[dict]) -> str:
@@ -195,20 +203,22 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seconds", type=float, default=10.0, help="episode length (s)")
     p.add_argument("--seed", type=int, default=0, help="first seed; run i uses seed + i (initial face and yaw)")
     p.add_argument("--out", default="benchmarks/results/rolling", help="folder for runs.csv, table.md, tracks.png")
+    add_arguments(p, "runs")
     args = p.parse_args(argv)
     try:
         headings = parse_headings(args.headings)
+        check_backend(args.workers, args.backend, args.address)
     except ValueError as e:
         p.error(str(e))
     if not (math.isfinite(args.seconds) and args.seconds > 0):
         p.error(f"--seconds must be a finite number > 0, got {args.seconds}")
     os.makedirs(args.out, exist_ok=True)
-    combos = [
-        (v, e, m, h, args.seed + i)
+    jobs = [
+        {"variant": v, "expert": e, "model": m, "heading_deg": h, "seed": args.seed + i, "seconds": args.seconds}
         for v in args.variants for e in args.experts for m in (args.models if e != "gait" else ["-"])
         for i, h in enumerate(headings)
     ]  # fmt: skip
-    rows = [run_one(*c, seconds=args.seconds) for c in tqdm(combos, desc="runs", unit="run")]
+    rows = run_jobs(run_job, jobs, args.workers, args.backend, args.address, progress=True, desc="runs")
     out = Path(args.out)
     keys = [k for k in rows[0] if k != "track"]
     with open(out / "runs.csv", "w", newline="") as f:

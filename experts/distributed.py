@@ -1,37 +1,51 @@
-"""Episode recording on a Ray cluster: the ``backend="ray"`` of :func:`experts.datasets.collect_episodes`.
+"""Independent episode jobs on this process, a local process pool or a Ray cluster.
 
     tensegrity-gym generate --dataset-id tensegrity/sixbar-ilqr-v0 --backend ray --workers 8 --address auto
+    tensegrity-gym evaluate expert:ilqr --workers 4                        # 4 local processes
+    tensegrity-gym evaluate expert:ilqr --workers 8 --backend ray --address auto
+    python benchmarks/design_sweep.py --workers 8 --backend ray --address auto --resume
 
-Only the scheduling lives here. Each of the ``workers`` Ray actors (one CPU each) builds the
-generation env and expert once with :func:`experts.datasets._init_worker` and records episodes with
-:func:`experts.datasets._record_one`, exactly as a multiprocessing worker does; the actor returns the
-episode's arrays and the driver writes them with :func:`experts.datasets.write_episode` (the same
-atomic ``.npz`` rename), so a cluster needs no shared file system and the staging folder, the
-lock and ``--resume`` work as on one machine. An episode is on disk as soon as it is finished:
-a worker that dies loses only the episode it was recording, which goes back into the queue for a
-fresh actor (up to :data:`MAX_WORKER_FAILURES` deaths per run; then the run stops with an error and
-``--resume`` finishes it).
+:func:`run_jobs` (or :func:`imap_jobs`, its generator) calls ``fn(job)`` for every job and returns
+the results in job order. ``workers=1`` runs the jobs here, one after the other; ``backend="process"``
+(the default) runs them on ``workers`` spawned local processes, ``backend="ray"`` on ``workers`` Ray
+actors (one CPU each). Each worker calls ``initializer(*initargs)`` once and then runs jobs one at a
+time, so state it builds (an env, an expert) serves all of its jobs. ``fn``, ``initializer`` and
+``initargs`` travel once per worker with cloudpickle (lambdas and closures are fine; a function of
+a module that is not installed, e.g. a ``benchmarks/`` script, travels by value, so the cluster
+needs only the tensegrity-gym install); jobs and results travel with pickle. A worker that dies
+(killed, out of memory, its node lost) loses only the jobs it had not finished: they are run again
+on a fresh worker, up to :data:`MAX_WORKER_FAILURES` deaths per run, after which :class:`WorkersLost`
+is raised. Results come back to the driver as they finish (``on_result``), so a caller that writes
+each one there at once (atomically) loses no finished job when a worker, or the driver, is killed.
+An exception raised by ``fn`` is not a death: it stops the run and is raised here.
 
 ``address=None`` starts a private local Ray instance with ``workers`` CPUs for the run; ``"auto"``
 joins the cluster of this machine (``ray start --head``), ``HOST:PORT`` (or ``ray://HOST:10001``)
 a remote one. A Ray session that is already initialised (e.g. ``ray.init`` in a notebook) is used
 as it is. Every node needs the same tensegrity-gym install (and, for DAgger, the actor policy
-path).
+path). Generate's Ray backend (:func:`collect_ray`) records its episodes through the same layer.
 """
 
 from __future__ import annotations
 
+import argparse
 import contextlib
-from collections.abc import Iterator, Sequence
+import importlib.metadata
+import multiprocessing as mp
+import re
+import sys
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-MAX_WORKER_FAILURES = 3  # worker deaths a run survives (each re-queues its unfinished episode)
+MAX_WORKER_FAILURES = 3  # worker deaths a run survives (each re-runs the jobs it had not finished)
 INSTALL_HINT = "the ray backend needs Ray: pip install 'tensegrity-gym[cluster]'"
+BACKENDS = ("process", "ray")
+_ADDRESS = re.compile(r"(?:ray://)?(?:[A-Za-z0-9_.-]+|\[[0-9A-Fa-f:.]+\]):(\d{1,5})")
 
 
 class WorkersLost(RuntimeError):
-    """More than :data:`MAX_WORKER_FAILURES` Ray workers died; the finished episodes are on disk."""
+    """More than :data:`MAX_WORKER_FAILURES` workers died; the jobs that finished were handed back."""
 
 
 def require_ray() -> Any:
@@ -41,6 +55,44 @@ def require_ray() -> Any:
     except ImportError:
         raise ValueError(INSTALL_HINT) from None
     return ray
+
+
+def check_address(address: str) -> str:
+    """``address`` if it is ``"auto"``, ``HOST:PORT`` or ``ray://HOST:PORT`` (port 1-65535), else ``ValueError``."""
+    match = _ADDRESS.fullmatch(address) if isinstance(address, str) else None
+    if address != "auto" and not (match and 1 <= int(match.group(1)) <= 65535):
+        raise ValueError(f"address (--address) must be 'auto', HOST:PORT or ray://HOST:PORT with a port in 1-65535, "
+                         f"got {address!r}")  # fmt: skip
+    return address
+
+
+def check_backend(workers: int, backend: str, address: str | None) -> None:
+    """``ValueError`` naming the argument unless ``workers >= 1``, ``backend`` is one of :data:`BACKENDS`
+    and ``address`` is None or (with ``backend="ray"``) a valid cluster address."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers (--workers) must be an integer >= 1, got {workers!r}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend (--backend) must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if address is not None:
+        if backend != "ray":
+            raise ValueError("address (--address) is for backend 'ray' (--backend ray)")
+        check_address(address)
+    if backend == "ray":
+        require_ray()
+
+
+def add_arguments(parser: argparse.ArgumentParser, what: str = "episodes") -> None:
+    """``--workers``, ``--backend`` and ``--address`` (checked later with :func:`check_backend`)."""
+    parser.add_argument("--workers", type=int, default=1,
+                        help=f"{what} run in parallel: local processes, or Ray actors with --backend ray; 1 runs "
+                             "them here, one after the other (default 1)")  # fmt: skip
+    parser.add_argument("--backend", default="process", choices=BACKENDS,
+                        help="where the workers run: process (local processes) or ray (a Ray cluster, pip install "
+                             "'tensegrity-gym[cluster]') (default process)")  # fmt: skip
+    parser.add_argument("--address", default=None,
+                        help="with --backend ray: the cluster to join, 'auto' for the one started on this machine by "
+                             "`ray start --head`, HOST:PORT or ray://HOST:10001 (default: a private local Ray "
+                             "instance with --workers CPUs)")  # fmt: skip
 
 
 @contextlib.contextmanager
@@ -66,25 +118,218 @@ def connected(address: str | None, workers: int) -> Iterator[Any]:
         ray.shutdown()
 
 
-class EpisodeWorker:
-    """One env and one expert (and DAgger actor) per Ray actor process, built once."""
+# --- the worker side -----------------------------------------------------------------------------
 
-    def __init__(self, config: Any, actor_path: str | None, beta: float) -> None:
-        from experts import datasets
+_JOB: dict[str, Any] = {}  # this worker's job function
 
-        datasets._init_worker(config, actor_path, beta)
 
-    def ready(self) -> bool:
-        return True
+def _unwrap(fn: Any) -> Any:
+    while hasattr(fn, "func"):  # functools.partial
+        fn = fn.func
+    return fn
 
-    def record(self, index: int) -> tuple[int, dict[str, Any], float]:
-        import time
 
-        from experts import datasets
+def _pack(fn: Callable[[Any], Any], initializer: Callable[..., Any] | None, initargs: Sequence[Any]) -> bytes:
+    """``(fn, initializer, initargs)`` with cloudpickle; a function of a module no installed distribution
+    provides (a script, a test) is registered to travel by value."""
+    import cloudpickle
 
-        start = time.perf_counter()
-        data = datasets._record_one(index)
-        return index, data, time.perf_counter() - start
+    installed = importlib.metadata.packages_distributions()
+    for f in (fn, initializer):
+        name = getattr(_unwrap(f), "__module__", None) or "builtins"
+        top = name.partition(".")[0]
+        if name != "__main__" and top not in installed and top not in sys.stdlib_module_names:
+            cloudpickle.register_pickle_by_value(sys.modules[name])
+    return cloudpickle.dumps((fn, initializer, tuple(initargs)))
+
+
+def _start_worker(payload: bytes) -> None:
+    import cloudpickle
+
+    fn, initializer, initargs = cloudpickle.loads(payload)
+    if initializer is not None:
+        initializer(*initargs)
+    _JOB["fn"] = fn
+
+
+def _run_job(job: Any) -> Any:
+    return _JOB["fn"](job)
+
+
+class JobWorker:
+    """A Ray actor: :func:`_start_worker` once, then one job per ``run`` call."""
+
+    def __init__(self, payload: bytes) -> None:
+        _start_worker(payload)
+
+    def run(self, job: Any) -> Any:
+        return _run_job(job)
+
+
+# --- the driver side -----------------------------------------------------------------------------
+
+
+def _lost(failures: int, index: int, exc: BaseException, finished: int) -> WorkersLost:
+    first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return WorkersLost(f"{failures} workers died (the last while running job {index}: {first}); "
+                       f"{finished} finished jobs were handed back")  # fmt: skip
+
+
+def _on_processes(payload: bytes, jobs: list[Any], workers: int) -> Iterator[tuple[int, Any]]:
+    """Jobs on a spawned process pool; a dead worker breaks the pool: a fresh one re-runs the unfinished jobs."""
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    todo, failures, finished = list(range(len(jobs))), 0, 0
+    while todo:
+        pool = ProcessPoolExecutor(min(workers, len(todo)), mp.get_context("spawn"), _start_worker, (payload,))
+        futures = {pool.submit(_run_job, jobs[i]): i for i in todo}
+        broken: tuple[int, BaseException] | None = None
+        try:
+            pending = set(futures)
+            while pending and broken is None:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for future in sorted(done, key=futures.__getitem__):
+                    index = futures[future]
+                    try:
+                        result = future.result()
+                    except BrokenProcessPool as exc:
+                        broken = broken or (index, exc)
+                        continue
+                    todo.remove(index)
+                    finished += 1
+                    yield index, result
+            for future in sorted(pending, key=futures.__getitem__):  # finished just before the pool broke
+                if future.done() and not future.cancelled() and future.exception() is None:
+                    todo.remove(futures[future])
+                    finished += 1
+                    yield futures[future], future.result()
+        finally:  # an error, a stop or a broken pool: cancel what has not started
+            pool.shutdown(wait=broken is not None, cancel_futures=True)
+        if broken is not None:
+            failures += 1
+            if failures > MAX_WORKER_FAILURES:
+                raise _lost(failures, broken[0], broken[1], finished)
+
+
+def _on_ray(payload: bytes, jobs: list[Any], workers: int, address: str | None) -> Iterator[tuple[int, Any]]:
+    """Jobs on Ray actors, each handed the next job as it finishes one; a dead actor's job goes to a fresh one."""
+    with connected(address, workers) as ray:
+        from ray.exceptions import RayActorError
+
+        remote_cls = ray.remote(num_cpus=1, max_restarts=0)(JobWorker)
+        payload_ref = ray.put(payload)
+        queue = list(reversed(range(len(jobs))))  # pop() hands out the first job first
+        pending: dict[Any, tuple[Any, int]] = {}  # object ref -> (actor, job index)
+        actors: list[Any] = []
+        failures = finished = 0
+
+        def start() -> Any:
+            actors.append(remote_cls.remote(payload_ref))
+            return actors[-1]
+
+        def submit(actor: Any) -> None:
+            if queue:
+                index = queue.pop()
+                pending[actor.run.remote(jobs[index])] = (actor, index)
+
+        for _ in range(workers):
+            submit(start())
+        try:
+            while pending:
+                (ref,), _ = ray.wait(list(pending), num_returns=1)
+                actor, index = pending.pop(ref)
+                try:
+                    result = ray.get(ref)
+                except RayActorError as exc:
+                    if getattr(exc, "actor_init_failed", False):  # the initializer raised: not a death
+                        raise
+                    failures += 1
+                    if failures > MAX_WORKER_FAILURES:
+                        raise _lost(failures, index, exc, finished) from exc
+                    queue.append(index)
+                    submit(start())
+                    continue
+                submit(actor)  # busy again while the driver handles the result
+                finished += 1
+                yield index, result
+        finally:  # done, an error or a stop (the jobs in flight stay unfinished): free the actors' CPUs
+            for actor in actors:
+                ray.kill(actor)
+
+
+def imap_jobs(
+    fn: Callable[[Any], Any],
+    jobs: Iterable[Any],
+    workers: int = 1,
+    backend: str = "process",
+    address: str | None = None,
+    initializer: Callable[..., Any] | None = None,
+    initargs: Sequence[Any] = (),
+) -> Iterator[tuple[int, Any]]:
+    """``(job index, fn(job))`` for every job, in the order they finish (see the module docstring)."""
+    check_backend(workers, backend, address)
+    jobs = list(jobs)
+    if not jobs:
+        return
+    workers = min(workers, len(jobs))
+    if backend == "process" and workers == 1:
+        if initializer is not None:
+            initializer(*initargs)
+        for index, job in enumerate(jobs):
+            yield index, fn(job)
+        return
+    payload = _pack(fn, initializer, initargs)
+    if backend == "ray":
+        yield from _on_ray(payload, jobs, workers, address)
+    else:
+        yield from _on_processes(payload, jobs, workers)
+
+
+def run_jobs(
+    fn: Callable[[Any], Any],
+    jobs: Iterable[Any],
+    workers: int = 1,
+    backend: str = "process",
+    address: str | None = None,
+    on_result: Callable[[int, Any], None] | None = None,
+    initializer: Callable[..., Any] | None = None,
+    initargs: Sequence[Any] = (),
+    progress: bool = False,
+    desc: str = "jobs",
+) -> list[Any]:
+    """``[fn(job) for job in jobs]`` on ``workers`` workers of ``backend``, in job order.
+
+    ``on_result(index, result)`` runs here, in the driver, as each job finishes (in completion order).
+    ``progress`` shows a tqdm bar named ``desc``. Raises ``ValueError`` for bad ``workers``/``backend``/
+    ``address``, :class:`WorkersLost` after more than :data:`MAX_WORKER_FAILURES` worker deaths.
+    """
+    from tqdm import tqdm
+
+    jobs = list(jobs)
+    results: list[Any] = [None] * len(jobs)
+    label = f"{desc} ({workers} {backend} worker{'s' if workers > 1 else ''})" if workers > 1 else desc
+    with tqdm(total=len(jobs), desc=label, unit="job", disable=not progress) as bar:
+        for index, result in imap_jobs(fn, jobs, workers, backend, address, initializer, initargs):
+            results[index] = result
+            if on_result is not None:
+                on_result(index, result)
+            bar.update()
+    return results
+
+
+# --- generate's Ray backend ----------------------------------------------------------------------
+
+
+def _record(index: int) -> tuple[dict[str, Any], float]:
+    """Episode ``index`` of this worker's generation config (after :func:`experts.datasets._init_worker`)."""
+    import time
+
+    from experts import datasets
+
+    start = time.perf_counter()
+    data = datasets._record_one(index)
+    return data, time.perf_counter() - start
 
 
 def collect_ray(
@@ -97,45 +342,17 @@ def collect_ray(
     address: str | None = None,
 ) -> Iterator[float]:
     """Record episodes ``indices`` into ``folder`` on ``workers`` Ray actors; yields each episode's
-    recording time (s) as soon as its file is written (in completion order)."""
-    from experts.datasets import write_episode
+    recording time (s) as soon as its file is written (in completion order). Each actor builds the
+    generation env and expert once (:func:`experts.datasets._init_worker`); the driver writes each
+    episode with :func:`experts.datasets.write_episode` (an atomic rename), so a cluster needs no
+    shared file system and ``--resume`` works as on one machine."""
+    from experts import datasets
 
-    if not indices:
-        return
-    with connected(address, workers) as ray:
-        from ray.exceptions import RayActorError
-
-        remote_cls = ray.remote(num_cpus=1, max_restarts=0)(EpisodeWorker)
-        queue = list(reversed(indices))  # pop() hands out the lowest index first
-        pending: dict[Any, tuple[Any, int]] = {}  # object ref -> (actor, episode index)
-        failures = 0
-
-        def submit(actor: Any) -> None:
-            if queue:
-                index = queue.pop()
-                pending[actor.record.remote(index)] = (actor, index)
-
-        for _ in range(min(workers, len(indices))):
-            submit(remote_cls.remote(config, actor_path, beta))
-        try:
-            while pending:
-                (ref,), _ = ray.wait(list(pending), num_returns=1)
-                actor, index = pending.pop(ref)
-                try:
-                    _, data, seconds = ray.get(ref)
-                except RayActorError as exc:
-                    failures += 1
-                    if failures > MAX_WORKER_FAILURES:
-                        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-                        raise WorkersLost(f"{failures} Ray workers died (the last while recording episode {index}: "
-                                           f"{first}); the finished episodes are kept in {folder}: rerun with --resume "
-                                           "to finish") from exc  # fmt: skip
-                    queue.append(index)
-                    submit(remote_cls.remote(config, actor_path, beta))
-                    continue
-                write_episode(folder, index, data)
-                submit(actor)
-                yield seconds
-        finally:  # an error or a stop: the episodes in flight stay missing (for --resume)
-            for actor in {a for a, _ in pending.values()}:
-                ray.kill(actor)
+    indices = list(indices)
+    try:
+        for job, (data, seconds) in imap_jobs(_record, indices, workers, "ray", address,
+                                              datasets._init_worker, (config, actor_path, beta)):  # fmt: skip
+            datasets.write_episode(folder, indices[job], data)
+            yield seconds
+    except WorkersLost as exc:
+        raise WorkersLost(f"{exc}; the finished episodes are kept in {folder}: rerun with --resume to finish") from exc

@@ -6,6 +6,8 @@
     python -m training.evaluate expert:mpc --json mpc.json
     tensegrity-gym evaluate pretrained/SixBar-v0/sensors --sensor-noise --no-square
     tensegrity-gym evaluate expert:ilqr --observer ukf --sensor-noise --no-square
+    tensegrity-gym evaluate expert:mpc --workers 4                                  # 4 local processes
+    tensegrity-gym evaluate expert:mpc --workers 16 --backend ray --address auto    # a Ray cluster
 
 Heading episodes (thesis Figs. 6.2/6.3): one episode per commanded heading (default the 8 held-out
 headings 22.5 + 45 k degrees), episode ``i`` seeded ``seed + i`` (the env seeds the start face
@@ -28,6 +30,10 @@ Every ``policy.predict`` call is timed (``time.perf_counter``): median and p95 i
 (for an expert that is its control update). Writes, into ``--out``: ``runs.csv`` (one row per
 episode), ``summary.json``, ``tracks.png``, ``square.png`` and ``rest_lengths.png``.
 
+The episodes are independent (each is seeded): ``--workers N`` runs them on N local processes, or
+Ray actors with ``--backend ray`` (:mod:`experts.distributed`), with the same numbers as one worker
+(the inference timings aside).
+
 From Python: :func:`evaluate` (returns the same dictionary as ``summary.json``).
 """
 
@@ -35,11 +41,14 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import json
 import math
 import sys
 import time
+import uuid
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -136,6 +145,87 @@ def _make_env(env_id: str, env_kwargs: dict[str, Any], policy: Any = None, senso
     return env
 
 
+@dataclass(frozen=True)
+class _Setup:
+    """What a worker needs to build an evaluation's envs and policies (``token`` names the evaluation)."""
+
+    token: str
+    policy: Any
+    expert_kwargs: dict[str, Any] | None
+    env_id: str
+    base: dict[str, Any]
+    sensor_noise: bool
+    disturbed: tuple[float, str]
+    seed: int
+    seconds: float
+    square_seconds: float
+    waypoints: list[list[float]]
+    waypoint_radius: float | None
+
+
+# (token, "heading" | "square") -> (env, timed policy): one of each per evaluation and process, reused.
+_BUILT: dict[tuple[str, str], tuple[Any, TimedPolicy]] = {}
+
+
+def _built(setup: _Setup, kind: str) -> tuple[Any, TimedPolicy]:
+    key = (setup.token, kind)
+    if key not in _BUILT:
+        if kind == "heading":
+            kw = {**setup.base, "task": "heading", "heading": None}
+        else:
+            kw = {**setup.base, "task": "waypoints", "waypoints": setup.waypoints}
+            if setup.waypoint_radius is not None:
+                kw["waypoint_radius"] = float(setup.waypoint_radius)
+        env = _make_env(setup.env_id, kw, setup.policy, setup.sensor_noise, *setup.disturbed)
+        make_policy, _ = _policy_factory(setup.policy, setup.expert_kwargs)
+        _BUILT[key] = (env, TimedPolicy(make_policy(env)))
+    return _BUILT[key]
+
+
+def _episode(setup: _Setup, job: tuple[str, int, float | None]) -> dict[str, Any]:
+    """One evaluation episode ``job = (kind, index, heading_deg)``, seeded ``setup.seed + index``: its
+    ``runs.csv`` row, record, predict times (s), env facts and (square route) route result."""
+    from tensegrity_gym.episode import run_episode
+
+    kind, index, heading = job
+    env, timed = _built(setup, kind)
+    u = env.unwrapped
+    env_info = {"dt": u.dt, "rest_com_height": u.rest_com_height, "actuated": u.topology.actuated_cables}
+    start, seed = len(timed.times), setup.seed + index
+    if kind == "heading":
+        steps = max(1, int(round(setup.seconds / u.dt)))
+        rec = run_episode(env, timed, seed=seed, options={"heading": math.radians(heading)}, max_steps=steps)
+        s = rec.summary(env)
+        times = timed.times[start:]
+        return {"row": _row("heading", heading, seed, s, times, _passes(s)), "record": rec, "times": times,
+                "env_info": env_info, "square_info": None}  # fmt: skip
+    rec = run_episode(env, timed, seed=seed, max_steps=max(1, int(round(setup.square_seconds / u.dt))))
+    s = rec.summary(env)
+    times = timed.times[start:]
+    points, radius = np.asarray(u.task.waypoints), float(u.task.radius)
+    reached = _replay_waypoints(np.asarray(rec.com), points, radius)
+    completed = bool(u.task.done)
+    ended = ("completed" if completed else "diverged" if rec.diverged else
+             "unhealthy" if rec.terminated else "time limit")  # fmt: skip
+    path = float(np.linalg.norm(np.diff(np.asarray(rec.com)[:, :2], axis=0), axis=1).sum())
+    info = {
+        "waypoints": points.tolist(),
+        "radius_m": radius,
+        "waypoints_reached": int(u.task.goal_index),
+        "n_waypoints": len(points),
+        "completed": completed,
+        "end": ended,
+        "duration_s": s["duration_s"],
+        "time_to_complete_s": reached[-1] * u.dt if completed else float("nan"),
+        "waypoint_times_s": [r * u.dt for r in reached],
+        "mean_speed_cm_s": 100 * path / s["duration_s"] if s["duration_s"] else float("nan"),
+        "path_length_m": path,
+    }
+    row = _row("square", float("nan"), seed, s, times, _passes(s, route_done=completed))
+    row.update({k: info[k] for k in ("waypoints_reached", "completed", "time_to_complete_s", "mean_speed_cm_s")})
+    return {"row": row, "record": rec, "times": times, "env_info": env_info, "square_info": info}
+
+
 def evaluate(
     policy: Any,
     env_id: str = DEFAULT_ENV,
@@ -154,6 +244,9 @@ def evaluate(
     sensor_noise: bool = False,
     disturbance: float = 0.0,
     disturbance_mode: str = "white",
+    workers: int = 1,
+    backend: str = "process",
+    address: str | None = None,
 ) -> dict[str, Any]:
     """Roll ``policy`` on each heading of ``headings_deg`` and (if ``square``) on the square route.
 
@@ -172,6 +265,11 @@ def evaluate(
         disturbance, disturbance_mode: an ``ActuatorDisturbance`` of this bound (fraction of
             ``max_cable_speed``, in [0, 1]; 0: none) and mode (``"white"``/``"smooth"``) on the motors,
             seeded with each episode.
+        workers, backend, address: run the episodes on ``workers`` local processes (``"process"``) or
+            Ray actors (``"ray"``, on the cluster at ``address``; :mod:`experts.distributed`); 1 runs
+            them here. Each worker builds one env and policy per task and reuses them, as the serial
+            run does, so the results (timings aside) do not depend on ``workers``. A policy object or
+            factory must then be picklable with cloudpickle.
 
     Returns:
         ``{"config", "summary", "runs"}``: ``runs`` has one dict per episode (the row of
@@ -179,9 +277,7 @@ def evaluate(
         (deg), fraction of heading episodes passing the acceptance rules, inference median/p95
         (us) and, with the square route, its result.
     """
-    from tqdm import tqdm
-
-    from tensegrity_gym.episode import run_episode
+    from experts.distributed import check_backend, run_jobs
     from tensegrity_gym.tasks import SQUARE_ROUTE
     from tensegrity_gym.wrappers import check_random_disturbance
 
@@ -190,76 +286,31 @@ def evaluate(
     if not len(headings_deg) and not square:
         raise ValueError("nothing to evaluate: no headings and no square route")
     check_random_disturbance(disturbance, disturbance_mode)
+    check_backend(workers, backend, address)
     disturbed = (float(disturbance), disturbance_mode)
-    make_policy, label = _policy_factory(policy, expert_kwargs)
+    _, label = _policy_factory(policy, expert_kwargs)
     name = name or label
     # The rule's health limit, not a training margin (the upper limit stays the env's default).
     base = {k: v for k, v in (env_kwargs or {}).items() if k != "healthy_com_height_range"}
     waypoints = [list(map(float, p)) for p in (SQUARE_ROUTE if waypoints is None else waypoints)]
     headings_deg = [float(h) for h in headings_deg]
 
-    runs: list[dict[str, Any]] = []
-    all_times: list[float] = []
-    heading_records: list[Any] = []
-    square_record, square_info, env_info = None, None, {}
-    bar = tqdm(total=len(headings_deg) + int(square), desc=f"evaluate {name}", unit="episode", disable=not progress)
-
-    if headings_deg:
-        env = _make_env(env_id, {**base, "task": "heading", "heading": None}, policy, sensor_noise, *disturbed)
-        u = env.unwrapped
-        env_info = {"dt": u.dt, "rest_com_height": u.rest_com_height, "actuated": u.topology.actuated_cables}
-        timed = TimedPolicy(make_policy(env))
-        steps = max(1, int(round(seconds / u.dt)))
-        for i, heading in enumerate(headings_deg):
-            start = len(timed.times)
-            rec = run_episode(env, timed, seed=seed + i, options={"heading": math.radians(heading)}, max_steps=steps)
-            s = rec.summary(env)
-            heading_records.append((heading, rec))
-            runs.append(_row("heading", heading, seed + i, s, timed.times[start:], _passes(s)))
-            bar.update()
-        all_times += timed.times
-        env.close()
-
-    if square:
-        kw = {**base, "task": "waypoints", "waypoints": waypoints}
-        if waypoint_radius is not None:
-            kw["waypoint_radius"] = float(waypoint_radius)
-        env = _make_env(env_id, kw, policy, sensor_noise, *disturbed)
-        u = env.unwrapped
-        env_info = env_info or {"dt": u.dt, "rest_com_height": u.rest_com_height,
-                                "actuated": u.topology.actuated_cables}  # fmt: skip
-        timed = TimedPolicy(make_policy(env))
-        steps = max(1, int(round(square_seconds / u.dt)))
-        sq_seed = seed + len(headings_deg)
-        rec = run_episode(env, timed, seed=sq_seed, max_steps=steps)
-        s = rec.summary(env)
-        points, radius = np.asarray(u.task.waypoints), float(u.task.radius)
-        reached = _replay_waypoints(np.asarray(rec.com), points, radius)
-        completed = bool(u.task.done)
-        ended = ("completed" if completed else "diverged" if rec.diverged else
-                 "unhealthy" if rec.terminated else "time limit")  # fmt: skip
-        path = float(np.linalg.norm(np.diff(np.asarray(rec.com)[:, :2], axis=0), axis=1).sum())
-        square_info = {
-            "waypoints": points.tolist(),
-            "radius_m": radius,
-            "waypoints_reached": int(u.task.goal_index),
-            "n_waypoints": len(points),
-            "completed": completed,
-            "end": ended,
-            "duration_s": s["duration_s"],
-            "time_to_complete_s": reached[-1] * u.dt if completed else float("nan"),
-            "waypoint_times_s": [r * u.dt for r in reached],
-            "mean_speed_cm_s": 100 * path / s["duration_s"] if s["duration_s"] else float("nan"),
-            "path_length_m": path,
-        }
-        square_record = rec
-        row = _row("square", float("nan"), sq_seed, s, timed.times, _passes(s, route_done=completed))
-        row.update({k: square_info[k] for k in ("waypoints_reached", "completed", "time_to_complete_s",
-                                                  "mean_speed_cm_s")})  # fmt: skip
-        runs.append(row)
-        all_times += timed.times
-        env.close()
-    bar.close()
+    setup = _Setup(uuid.uuid4().hex, policy, expert_kwargs, env_id, base, bool(sensor_noise), disturbed, seed,
+                   seconds, square_seconds, waypoints, waypoint_radius)  # fmt: skip
+    # Heading episode i is seeded seed + i, the square route seed + len(headings).
+    jobs = [("heading", i, h) for i, h in enumerate(headings_deg)] + [("square", len(headings_deg), None)] * square
+    try:
+        episodes = run_jobs(functools.partial(_episode, setup), jobs, workers, backend, address, progress=progress,
+                            desc=f"evaluate {name}")  # fmt: skip
+    finally:  # the envs this process built (workers=1)
+        for key in [k for k in _BUILT if k[0] == setup.token]:
+            _BUILT.pop(key)[0].close()
+    runs = [e["row"] for e in episodes]
+    all_times = [t for e in episodes for t in e["times"]]
+    heading_records = [(job[2], e["record"]) for job, e in zip(jobs, episodes) if job[0] == "heading"]
+    env_info = episodes[0]["env_info"]
+    square_record = episodes[-1]["record"] if square else None
+    square_info = episodes[-1]["square_info"] if square else None
 
     heads = [r for r in runs if r["kind"] == "heading"]
     summary: dict[str, Any] = {
@@ -456,6 +507,7 @@ _positive, _positive_metres, _finite = _number("number of seconds"), _number("di
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     """The ``evaluate`` arguments (pass a subparser to add them to another CLI)."""
+    from experts.distributed import add_arguments
     from tensegrity_gym.wrappers import DISTURBANCE_MODES
 
     p = parser or argparse.ArgumentParser(prog="python -m training.evaluate", description=__doc__.split("\n")[0])
@@ -494,6 +546,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="also write the summary dictionary to this JSON file (default: only summary.json in --out)")
     p.add_argument("--no-progress-bar", action="store_true",
                    help="hide the tqdm progress bar over episodes (default shown)")
+    add_arguments(p, "episodes")
     return p  # fmt: skip
 
 
@@ -574,6 +627,12 @@ def _print_report(result: dict[str, Any]) -> None:
 
 def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     """Validate ``args`` (errors exit 2 through ``parser.error``), evaluate, print, write files."""
+    from experts.distributed import check_backend
+
+    try:
+        check_backend(args.workers, args.backend, args.address)
+    except ValueError as exc:
+        parser.error(str(exc))
     policy, env_id, env_kwargs, expert_kwargs, name = _resolve(args, parser)
     out = Path(args.out) if args.out else Path("outputs") / "evaluate" / name
     try:
@@ -581,7 +640,8 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
                           square=args.square, square_seconds=args.square_seconds, seed=args.seed,
                           waypoint_radius=args.waypoint_radius, expert_kwargs=expert_kwargs, out=out, name=name,
                           progress=not args.no_progress_bar, sensor_noise=args.sensor_noise,
-                          disturbance=args.disturbance, disturbance_mode=args.disturbance_mode)  # fmt: skip
+                          disturbance=args.disturbance, disturbance_mode=args.disturbance_mode,
+                          workers=args.workers, backend=args.backend, address=args.address)  # fmt: skip
     except (ValueError, TypeError) as exc:  # e.g. env kwargs the env rejects
         parser.error(str(exc))
     _print_report(result)

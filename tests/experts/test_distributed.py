@@ -1,5 +1,6 @@
-"""experts.distributed: the Ray backend of generate records the multiprocessing backend's episodes, and a
-killed Ray worker loses no finished episode (the run goes on, or stops for --resume)."""
+"""experts.distributed on Ray: generate's Ray backend records the multiprocessing backend's episodes, a
+killed Ray worker loses no finished episode (the run goes on, or stops for --resume), and run_jobs on Ray
+actors gives the serial results with a killed actor's job run again."""
 
 from __future__ import annotations
 
@@ -61,7 +62,7 @@ def _worker_pids():
     pids = []
     for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
         try:
-            if cmdline.read_bytes().startswith(b"ray::EpisodeWorker"):
+            if cmdline.read_bytes().startswith(b"ray::JobWorker"):
                 pids.append(int(cmdline.parent.name))
         except OSError:
             continue
@@ -70,10 +71,11 @@ def _worker_pids():
 
 def _kill_a_worker_midway(stage, episodes):
     """Wait until 2 episodes are on disk, SIGKILL one Ray worker; the finished episodes' actions then."""
+    stale = set(_worker_pids())  # actors of an earlier run that are still exiting
     deadline = time.time() + 60
-    while time.time() < deadline and not (len(list(stage.glob("episode_*.npz"))) >= 2 and _worker_pids()):
+    while time.time() < deadline and not (len(list(stage.glob("episode_*.npz"))) >= 2 and set(_worker_pids()) - stale):
         time.sleep(0.005)
-    os.kill(_worker_pids()[0], signal.SIGKILL)
+    os.kill(min(set(_worker_pids()) - stale), signal.SIGKILL)
     finished = {p.name: np.load(p)["actions"] for p in stage.glob("episode_*.npz")}
     assert 2 <= len(finished) < episodes, "the worker was not killed midway"
     return finished
@@ -143,6 +145,18 @@ def test_a_run_that_loses_its_workers_keeps_every_finished_episode_for_resume(ra
     serial = GenerationConfig("tensegrity/test-serial-v0", episodes=24, seconds=3, seed=11, **GAIT)
     generate(serial, workers=1, progress=False)
     _assert_same_episodes(ray_episodes, _episodes(serial.dataset_id))
+
+
+def test_run_jobs_on_ray_actors_reruns_a_killed_actors_job(ray_session, tmp_path):
+    from test_distributed_jobs import runs_of, square_or_die
+
+    jobs = [(x, str(tmp_path / "killed") if x == 3 else None, str(tmp_path)) for x in range(6)]
+    seen = []
+    results = distributed.run_jobs(square_or_die, jobs, workers=2, backend="ray", on_result=lambda i, r: seen.append(i))
+    assert (tmp_path / "killed").exists() and [r[0] for r in results] == [x * x for x in range(6)]
+    assert sorted(seen) == list(range(6)) and os.getpid() not in {r[1] for r in results}
+    ran = runs_of(tmp_path)
+    assert set(ran) == set(range(6)) and ran.count(3) == 2 and len(ran) == 7  # only the killed job ran twice
 
 
 def test_without_ray_the_ray_backend_fails_at_start_naming_the_extra(monkeypatch):

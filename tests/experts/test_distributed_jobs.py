@@ -1,0 +1,108 @@
+"""experts.distributed.run_jobs on local processes: results in job order and equal to the serial run, a
+killed worker's unfinished job is run again (finished ones are not), errors name the bad argument."""
+
+from __future__ import annotations
+
+import os
+import signal
+import uuid
+from pathlib import Path
+
+import pytest
+
+from experts import distributed
+from experts.distributed import WorkersLost, check_address, check_backend, run_jobs
+
+
+def square_or_die(job: tuple[int, str | None, str]) -> tuple[int, int]:
+    """``x * x`` (and the pid that ran it); logs each run in ``log``; SIGKILLs its own worker the first
+    time it runs a job whose ``marker`` file does not exist yet."""
+    x, marker, log = job
+    Path(log, f"ran_{x}_{uuid.uuid4().hex}").touch()
+    if marker is not None and not os.path.exists(marker):
+        Path(marker).touch()
+        os.kill(os.getpid(), signal.SIGKILL)
+    return x * x, os.getpid()
+
+
+def runs_of(log: Path) -> list[int]:
+    return sorted(int(p.name.split("_")[1]) for p in log.glob("ran_*"))
+
+
+def test_process_pool_gives_the_serial_results_in_job_order(tmp_path):
+    jobs = [(x, None, str(tmp_path)) for x in range(6)]
+    seen = []
+    serial = run_jobs(square_or_die, jobs)
+    pooled = run_jobs(square_or_die, jobs, workers=2, on_result=lambda i, r: seen.append(i))
+    assert [r[0] for r in serial] == [r[0] for r in pooled] == [x * x for x in range(6)]
+    assert {r[1] for r in serial} == {os.getpid()}  # workers=1: here, one after the other
+    assert os.getpid() not in {r[1] for r in pooled} and len({r[1] for r in pooled}) <= 2
+    assert sorted(seen) == list(range(6))  # each result handed to on_result once, as it finished
+
+
+def test_a_killed_worker_loses_only_its_unfinished_jobs(tmp_path):
+    jobs = [(x, str(tmp_path / "killed") if x == 4 else None, str(tmp_path)) for x in range(8)]
+    seen = []
+    results = run_jobs(square_or_die, jobs, workers=2, on_result=lambda i, r: seen.append(i))
+    assert (tmp_path / "killed").exists() and [r[0] for r in results] == [x * x for x in range(8)]
+    assert sorted(seen) == list(range(8))  # no job reported twice
+    ran = runs_of(tmp_path)
+    assert set(ran) == set(range(8)) and ran.count(4) == 2
+    assert len(ran) <= len(jobs) + 2  # only the jobs in flight on the broken pool ran again
+
+
+def test_more_deaths_than_allowed_raise_workers_lost_after_the_finished_jobs(tmp_path, monkeypatch):
+    monkeypatch.setattr(distributed, "MAX_WORKER_FAILURES", 0)
+    jobs = [(x, str(tmp_path / "killed") if x == 5 else None, str(tmp_path)) for x in range(6)]
+    seen = []
+    with pytest.raises(WorkersLost, match=r"1 workers died .*job 5"):
+        run_jobs(square_or_die, jobs, workers=2, on_result=lambda i, r: seen.append(i))
+    assert 5 not in seen and len(seen) >= 1  # the jobs before the death were handed back
+
+
+def fail_on_three(x: int) -> int:
+    if x == 3:
+        raise ArithmeticError("three is not allowed")
+    return x
+
+
+def test_an_exception_in_a_job_is_raised_not_retried():
+    for workers in (1, 2):
+        with pytest.raises(ArithmeticError, match="three is not allowed"):
+            run_jobs(fail_on_three, range(5), workers=workers)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"workers": 0}, r"workers \(--workers\) must be an integer >= 1, got 0"),
+        ({"workers": 2.0}, r"workers \(--workers\) must be an integer >= 1, got 2.0"),
+        ({"backend": "dask"}, r"backend \(--backend\) must be one of process, ray, got 'dask'"),
+        ({"address": "auto"}, r"address \(--address\) is for backend 'ray'"),
+    ],
+)
+def test_bad_arguments_name_themselves(kwargs, message):
+    args = {"workers": 1, "backend": "process", "address": None, **kwargs}
+    with pytest.raises(ValueError, match=message):
+        check_backend(**args)
+    with pytest.raises(ValueError, match=message):
+        run_jobs(abs, [1], **args)
+
+
+@pytest.mark.parametrize("address", ["auto", "10.0.0.2:6379", "head-node:6379", "ray://head:10001", "[::1]:6379"])
+def test_cluster_addresses(address):
+    assert check_address(address) == address
+
+
+@pytest.mark.parametrize("address", ["", "head", "head:0", "head:70000", "http://head:6379", "a b:1"])
+def test_bad_cluster_addresses(address):
+    with pytest.raises(ValueError, match=r"address \(--address\) must be 'auto', HOST:PORT or ray://HOST:PORT"):
+        check_address(address)
+
+
+def test_without_ray_the_ray_backend_names_the_extra(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
+    with pytest.raises(ValueError, match=r"tensegrity-gym\[cluster\]"):
+        run_jobs(abs, [1], workers=2, backend="ray")
