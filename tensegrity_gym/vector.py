@@ -39,8 +39,11 @@ from gymnasium.vector.utils import batch_space
 
 from .envs.tensegrity import MAX_SPEED, TensegrityEnv
 from .physics import cable_tensions
+from .physics import clip_ufunc as _clip
 from .tasks import HeadingTask
 
+# What .sum() / .max() / .any() call, without their Python wrappers (numpy's per-call cost dominates these sizes).
+_add_reduce, _max_reduce, _or_reduce = np.add.reduce, np.maximum.reduce, np.logical_or.reduce
 REWARD_KEYS = ("reward_forward", "reward_shape", "reward_ctrl", "reward_survive", "reward_low_com")
 
 
@@ -114,31 +117,13 @@ class TensegrityVectorEnv(VectorEnv):
         self._terminate_when_unhealthy = e0._terminate_when_unhealthy
         self._ctrl_map_t = e0._ctrl_map.T.copy()  # (n_motors, A): motor @ map_t = ctrl of the actuated cables
         self._neutral_rest = e0._neutral_rest
-        self._node_sites, self._rod_bodies, self._payload = ph.node_sites, ph.rod_bodies, ph.payload
-        n_vel = 3 * e0.topology.n_nodes
-        self._vel_adr = slice(e0.model.sensor("v1").adr[0], e0.model.sensor("v1").adr[0] + n_vel)
-        self._com_vel_adr = slice(e0.model.sensor("com_velocity").adr[0], e0.model.sensor("com_velocity").adr[0] + 3)
+        self._rod_bodies, self._payload = ph.rod_bodies, ph.payload
         # ctrl indices of the integrator actuators (act order), and the actuated cables among all cables
         self._ctrl_index, self._actuated, self._all_actuated = e0._actuated, ph.actuated, ph._all_actuated
         self._linear_dofs = e0._linear_dofs  # None: every joint is free (qvel in blocks of 6)
         # Plain heading tasks keep their command for the whole episode: no per-env task calls per step.
         self._fixed_command = isinstance(e0.task, HeadingTask) and e0.task.line_tolerance is None
-        # Views into every MjData (MuJoCo updates them in place), stacked once per step.
-        self._views = {
-            "com": [e.data.subtree_com[0] for e in self.envs],
-            "qvel": [e.data.qvel for e in self.envs],
-            "act": [e.data.act for e in self.envs],
-            "warnings": [e.data.warning.number for e in self.envs],
-            "sites": [e.data.site_xpos for e in self.envs],
-            "sensors": [e.data.sensordata for e in self.envs],
-            "ten_length": [e.data.ten_length for e in self.envs],
-            "ten_velocity": [e.data.ten_velocity for e in self.envs],
-        }
-        if self._obs_mode != "state":
-            self._views["xmat"] = [e.data.xmat for e in self.envs]
-        if self._payload is not None and self._obs_mode != "sensors":
-            self._views["xpos"] = [e.data.xpos for e in self.envs]
-        self._ctrl = [e.data.ctrl for e in self.envs]
+        self._build_gather()
         self._refresh_hooks()
 
         n = self.num_envs
@@ -147,6 +132,13 @@ class TensegrityVectorEnv(VectorEnv):
         self._bad_count = np.zeros(n, dtype=np.int64)
         self._command = np.zeros((n, 2))
         self._com = np.zeros((n, 3))
+        self._all_true = np.ones(n, dtype=bool)  # never written
+        self._actions_shape = (n, *self.single_action_space.shape)
+        # Per row of the reward terms (forward, shape, ctrl, low): the min applied to forward and low, the
+        # weights, and the sizes shape and ctrl are averaged over.
+        self._term_caps = np.array([[self._weights[1]], [1.0]])
+        self._term_weights = np.array(self._weights)[[0, 2, 3, 5], None]
+        self._term_sizes = np.array([[self._neutral_rest.size], [self.single_action_space.shape[0]]], dtype=float)
         self._obs: Any = None
         self._info: dict[str, Any] = {}
         self._reset_done = False
@@ -178,6 +170,7 @@ class TensegrityVectorEnv(VectorEnv):
         if not self._reset_done:
             self._obs = self._empty_obs()
             self._info = {k: np.zeros((n, *np.shape(v)), dtype=_dtype(v)) for k, v in results[0][1].items()}
+            self._mask_names = [f"_{k}" for k in self._info]
             self._reset_done = True
         else:  # fresh arrays: the info returned by the last step stays as it was
             self._obs, self._info = self._copy_obs(self._obs), {k: v.copy() for k, v in self._info.items()}
@@ -189,77 +182,112 @@ class TensegrityVectorEnv(VectorEnv):
         if not self._reset_done:
             raise RuntimeError("call reset() before step()")
         a = self._check_actions(actions)
-        n = self.num_envs
-        mode = self.autoreset_mode
-        resetting = self._autoreset.copy() if mode is AutoresetMode.NEXT_STEP else np.zeros(n, dtype=bool)
-        if mode is AutoresetMode.DISABLED and self._autoreset.any():
+        n, mode, lay = self.num_envs, self.autoreset_mode, self._layout
+        if mode is AutoresetMode.DISABLED and _or_reduce(self._autoreset):
             raise RuntimeError(f"autoreset_mode DISABLED: reset envs {np.flatnonzero(self._autoreset).tolist()} "
                                "with reset(options={'reset_mask': ...}) before stepping them")  # fmt: skip
-        active = ~resetting
-        rows = np.flatnonzero(active)
+        # Next-step autoreset: the envs whose episode ended last step are reset below, their action ignored.
+        # Most steps reset nothing and diverge nowhere: those skip the masking below (all_active, all_ok).
+        resetting = self._autoreset if mode is AutoresetMode.NEXT_STEP else None
+        all_active = resetting is None or not _or_reduce(resetting)
+        active = self._all_true if all_active else ~resetting
 
         # Controls: the same arithmetic as TensegrityEnv.step, over the batch.
-        np.clip(a, -1.0, 1.0, out=a)
+        _clip(a, -1.0, 1.0, out=a)
         motor = a + self._disturbance if self._disturbed else a
         if self._motor_faults:
             motor = motor * self._motor_scale
         ctrl = motor @ self._ctrl_map_t
-        x0, y0 = self._com[:, 0].copy(), self._com[:, 1].copy()
+        xy0 = self._com[:, :2]  # the last step's CoM (rows of an earlier gather buffer, not written below)
         penetration = self._info["ground_penetration"].copy()
-        self._run_physics(rows, ctrl, penetration)
+        bad = self._bad_count.copy()
+        g = np.empty((n, self._gather_size))  # every read-out of this step: obs parts first (see _build_gather)
+        new_warnings = self._run_physics(None if all_active else active.tolist(), ctrl, penetration, bad, g)
+        com = g[:, lay["com"]]
+        # Divergence: a new bad qpos/qvel/qacc warning, or a free-body linear velocity that is not <= MAX_SPEED
+        # (a NaN fails the comparison). One scalar test first: per row only if it fails.
+        speed = np.abs(g[:, lay["linear_qvel"]])
+        if new_warnings or not _max_reduce(speed, axis=None) <= MAX_SPEED:
+            diverged = (bad > self._bad_count) | ~(_max_reduce(speed, axis=1) <= MAX_SPEED)
+            diverged &= active
+            all_ok = all_active and not _or_reduce(diverged)
+        else:
+            diverged, all_ok = np.zeros(n, dtype=bool), all_active
+        self._bad_count = bad  # rows that did not step kept their count
 
-        s = self._gather()
-        com = s["com"]
-        # Divergence: a new bad qpos/qvel/qacc warning, or a free-body linear velocity that is not <= MAX_SPEED.
-        bad = s["warnings"].sum(axis=1)
-        qvel = s["qvel"] if self._linear_dofs is None else s["qvel"][:, self._linear_dofs]
-        speed_max = np.abs(qvel).reshape(n, -1, 6)[:, :, :3].max(axis=(1, 2))
-        diverged = ((bad > self._bad_count) | ~(speed_max <= MAX_SPEED)) & active
-        self._bad_count[active] = bad[active]
-
+        # Rewards: the single env's float arithmetic, element-wise in the same order (the same bits):
+        # forward = w min(v, cap), shape = w sum|dev| / A, ctrl = w a.a / M, low = w min(max(top - h, 0) / band, 1),
+        # in the rows of one array, so that the shared min / weight / mean steps are one call each.
         w_fwd, cap, w_shape, w_ctrl, healthy_reward, w_low = self._weights
+        terms = np.empty((4, n))  # forward, shape, ctrl, low (negated below: the info's reward terms)
         command = self._command
-        v = (command[:, 0] * (com[:, 0] - x0) + command[:, 1] * (com[:, 1] - y0)) / self._dt
-        forward = w_fwd * np.minimum(v, cap)
-        shape = w_shape * np.abs(s["act"] - self._neutral_rest).sum(axis=1) / self._neutral_rest.size
-        ctrl_cost = w_ctrl * np.array([r @ r for r in a]) / a.shape[1]  # per row: the single env's dot product
-        height = com[:, 2] if self._flat else com[:, 2] - np.array([self.envs[0].terrain.height_at(x, y)
-                                                                      for x, y in com[:, :2]])  # fmt: skip
-        lo, hi = self._healthy_height
-        healthy = (lo <= height) & (height <= hi)
-        survive = np.where(healthy, healthy_reward, 0.0)
+        dxy = com[:, :2] - xy0
+        dxy *= command
+        np.add(dxy[:, 0], dxy[:, 1], out=terms[0])
+        terms[0] /= self._dt
+        dev = g[:, lay["act"]] - self._neutral_rest
+        _add_reduce(np.abs(dev, out=dev), axis=1, out=terms[1])  # row sums: the single env's add.reduce
+        # Per row a @ a: a stacked (1, M) @ (M, 1) matmul calls the same dot routine as the single env.
+        np.matmul(a[:, None, :], a[:, :, None], out=terms[2].reshape(n, 1, 1))
+        height = com[:, 2].copy()
+        if not self._flat:
+            height -= [self.envs[0].terrain.height_at(x, y) for x, y in com[:, :2].tolist()]
         top, band = self._low_com
-        low = w_low * np.minimum(np.maximum(top - height, 0.0) / band, 1.0)
-        reward = forward + survive - shape - ctrl_cost - low
+        np.subtract(top, height, out=terms[3])
+        np.maximum(terms[3], 0.0, out=terms[3])
+        terms[3] /= band
+        ends = terms[::3]  # forward and low: min with the cap, and with 1
+        np.minimum(ends, self._term_caps, out=ends)
+        terms *= self._term_weights
+        terms[1:3] /= self._term_sizes
+        lo, hi = self._healthy_height
+        healthy = lo <= height
+        healthy &= height <= hi
+        survive = np.where(healthy, healthy_reward, 0.0)
+        np.negative(terms[1:], out=terms[1:])  # reward_shape, reward_ctrl, reward_low_com
+        reward = terms[0] + survive
+        reward += terms[1]  # forward + survive - shape - ctrl - low, left to right
+        reward += terms[2]
+        reward += terms[3]
 
-        ok = active & ~diverged
-        done = np.zeros(n, dtype=bool)
+        ok = active if all_ok else active & ~diverged
         goal = self._info["goal_index"].copy()
+        terminated = ~healthy if self._terminate_when_unhealthy else np.zeros(n, dtype=bool)
         if not self._fixed_command:
-            for i in np.flatnonzero(ok):
+            for i in np.flatnonzero(ok).tolist():
                 task = self.envs[i].task
                 task.update(com[i, :2])
                 command[i] = task.command(com[i, :2])
-                done[i], goal[i] = task.done, task.goal_index
-        terminated = (~healthy if self._terminate_when_unhealthy else np.zeros(n, dtype=bool)) | done
-        terminated = np.where(diverged, True, terminated & active)
-        self._elapsed[active] += 1
-        truncated = active & (self._elapsed >= self.max_episode_steps if self.max_episode_steps else False)
-        reward = np.where(ok, reward, 0.0)
+                terminated[i] |= task.done
+                goal[i] = task.goal_index
+        if all_active:
+            self._elapsed += 1
+        else:
+            self._elapsed[active] += 1
+        if self.max_episode_steps is None:
+            truncated = np.zeros(n, dtype=bool)
+        else:
+            truncated = self._elapsed >= self.max_episode_steps
+            if not all_active:
+                truncated &= active
+        if not all_ok:
+            terminated = np.where(diverged, True, terminated & active)
+            reward = np.where(ok, reward, 0.0)
 
-        obs = self._observe(s, command)
-        tension_rest = self._rest_lengths(s["act"])
+        obs = self._observe(g, com, command)
+        rest = self._rest_lengths(g[:, lay["act"]])
         info = {
-            "com_position": com.copy(), "com_velocity": s["sensors"][:, self._com_vel_adr].copy(),
+            "com_position": com.copy(), "com_velocity": g[:, lay["com_velocity"]].copy(),
             "com_height": height, "command": command.copy(), "goal_index": goal,
-            "cable_tensions": self._tensions(s, tension_rest), "rest_lengths": tension_rest,
-            "ground_penetration": penetration,
-            "is_healthy": healthy & ok, "diverged": diverged,
-            "reward_forward": forward, "reward_shape": -shape, "reward_ctrl": -ctrl_cost,
-            "reward_survive": survive, "reward_low_com": -low,
+            "cable_tensions": cable_tensions(g[:, lay["ten_length"]], g[:, lay["ten_velocity"]], rest,
+                                             self._stiffness, self._damping, self._max_tension),
+            "rest_lengths": rest, "ground_penetration": penetration,
+            "is_healthy": healthy if all_ok else healthy & ok, "diverged": diverged,
+            "reward_forward": terms[0], "reward_shape": terms[1], "reward_ctrl": terms[2],
+            "reward_survive": survive, "reward_low_com": terms[3],
         }  # fmt: skip
-        keep = ~ok  # diverged rows return the last finite observation and info; reset rows are rewritten below
-        if keep.any():
+        if not all_ok:  # diverged rows return the last finite observation and info; reset rows are rewritten below
+            keep = ~ok
             _copy_rows(obs, self._obs, keep)
             for k, value in info.items():
                 if k not in ("is_healthy", "diverged"):
@@ -269,12 +297,12 @@ class TensegrityVectorEnv(VectorEnv):
         self._com = com
         self._obs, self._info = obs, info
 
-        if resetting.any():  # next-step autoreset: the action of these envs was ignored
+        if not all_active:  # next-step autoreset: the action of these envs was ignored
             reset_rows = np.flatnonzero(resetting)
             self._write_resets(reset_rows, [self.envs[i].reset() for i in reset_rows])
         out_info = self._batched_info(info)
         ended = terminated | truncated
-        if mode is AutoresetMode.SAME_STEP and ended.any():
+        if mode is AutoresetMode.SAME_STEP and _or_reduce(ended):
             ended_rows = np.flatnonzero(ended)
             final_obs = np.full(n, None, dtype=object)
             for i in ended_rows:
@@ -331,64 +359,122 @@ class TensegrityVectorEnv(VectorEnv):
         a = np.asarray(actions)
         if a.dtype.kind not in "fiu":
             raise ValueError(f"actions must be an array of real numbers, got dtype {a.dtype}")
-        shape = (self.num_envs, *self.single_action_space.shape)
-        if a.shape != shape:
-            raise ValueError(f"actions must have shape {shape}, got {a.shape}")
+        if a.shape != self._actions_shape:
+            raise ValueError(f"actions must have shape {self._actions_shape}, got {a.shape}")
         a = a.astype(np.float64)  # a copy: clipped in place
-        finite = np.isfinite(a).all(axis=1)
-        if not finite.all():
+        # a * 0 is NaN exactly where a is not finite (1e307 is finite, and clipped; a sum of them would not be).
+        if not _add_reduce(a * 0.0, axis=None) == 0.0:
+            finite = np.isfinite(a).all(axis=1)
             raise ValueError(f"actions must be finite, got non-finite values in rows {np.flatnonzero(~finite).tolist()}"
                              )  # fmt: skip
         return a
 
-    def _run_physics(self, rows: np.ndarray, ctrl: np.ndarray, penetration: np.ndarray) -> None:
-        """Set the controls of the envs of ``rows``, run TensegrityEnv._do_substeps and read their ground
-        penetration; chunks of envs in parallel threads (MuJoCo releases the GIL while it steps)."""
-        envs, ctrls, actuated = self.envs, self._ctrl, self._ctrl_index
-
-        def work(chunk: np.ndarray) -> None:
-            for i in chunk:
-                ctrls[i][actuated] = ctrl[i]
-                envs[i]._do_substeps()
-                penetration[i] = envs[i].physics.ground_penetration()
-
-        if self._pool is None or len(rows) < 2:
-            work(rows)
-            return
-        chunks = np.array_split(rows, min(self.num_threads, len(rows)))
-        futures = [self._pool.submit(work, c) for c in chunks[1:]]
-        work(chunks[0])
-        for f in futures:
-            f.result()
-
-    def _gather(self) -> dict[str, np.ndarray]:
-        s = {k: np.stack(v) for k, v in self._views.items()}
-        w = self.envs[0]._bad_warnings
-        s["warnings"] = s["warnings"][:, list(w)]
-        return s
-
-    def _observe(self, s: dict[str, np.ndarray], command: np.ndarray) -> Any:
-        n, com = self.num_envs, s["com"]
-        node_vel = s["sensors"][:, self._vel_adr]
-        act = s["act"]
-
-        def state() -> np.ndarray:
-            parts = [(s["sites"][:, self._node_sites] - com[:, None, :]).reshape(n, -1), node_vel]
+    def _build_gather(self) -> None:
+        """Index the read-outs of a step in every env's MjData buffer: one ``take`` per env fills a row of the
+        step's gather buffer (``_layout``: name -> columns). The obs parts come first, in observation order, so
+        that an observation is a column range of that buffer once the CoM is subtracted and the command set."""
+        e0, ph = self.envs[0], self.envs[0].physics
+        d = e0.data
+        names = ("qvel", "act", "sensordata", "xpos", "xmat", "site_xpos", "subtree_com", "ten_length",
+                 "ten_velocity")  # fmt: skip
+        offset = _element_offsets(d, names)
+        origin = min(offset, key=offset.get)
+        n_vel, na = 3 * e0.topology.n_nodes, d.act.size
+        sensor = offset["sensordata"]
+        node_vel = sensor + e0.model.sensor("v1").adr[0] + np.arange(n_vel)
+        act = offset["act"] + np.arange(na)
+        parts: list[tuple[str, np.ndarray]] = []
+        if self._obs_mode != "sensors":
+            parts += [("node_positions", offset["site_xpos"] + ph.node_coords), ("node_velocities", node_vel)]
             if self._payload is not None:
-                parts += [s["xpos"][:, self._payload] - com, s["qvel"][:, -6:-3]]
-            return np.concatenate([*parts, act, command], axis=1)
-
-        def sensors() -> np.ndarray:
-            parts = [s["xmat"][:, self._rod_bodies][:, :, 2::3].reshape(n, -1), act - self._neutral_rest]
+                parts += [("payload_position", offset["xpos"] + 3 * self._payload + np.arange(3)),
+                          ("payload_velocity", offset["qvel"] + d.qvel.size - 6 + np.arange(3))]  # fmt: skip
+            parts += [("state_act", act), ("state_command", np.zeros(2, dtype=int))]  # command: set per step
+        if self._obs_mode != "state":
+            rod_z = offset["xmat"] + 9 * self._rod_bodies[:, None] + np.array([2, 5, 8])  # body z axes
+            parts += [("rod_vectors", rod_z.ravel()), ("rest_deviation", act)]
             if self._sensor_velocities:
-                parts.append(node_vel)
-            return np.concatenate([*parts, command], axis=1)
+                parts.append(("sensor_velocities", node_vel))
+            parts.append(("sensor_command", np.zeros(2, dtype=int)))
+        n_dofs = d.qvel.size
+        dofs = np.arange(n_dofs) if self._linear_dofs is None else np.asarray(self._linear_dofs)
+        parts += [("com", offset["subtree_com"] + np.arange(3)),
+                  ("com_velocity", sensor + e0.model.sensor("com_velocity").adr[0] + np.arange(3)),
+                  ("linear_qvel", offset["qvel"] + dofs.reshape(-1, 6)[:, :3].ravel()), ("act", act),
+                  ("ten_length", offset["ten_length"] + np.arange(d.ten_length.size)),
+                  ("ten_velocity", offset["ten_velocity"] + np.arange(d.ten_velocity.size))]  # fmt: skip
+        self._layout, start = {}, 0
+        for name, idx in parts:
+            self._layout[name] = slice(start, start + idx.size)
+            start += idx.size
+        self._gather_index = np.concatenate([idx for _, idx in parts])
+        self._gather_size = start
+        span = int(self._gather_index.max()) + 1
+        self._per_env = []
+        for e in self.envs:
+            if _element_offsets(e.data, names) != offset:
+                raise RuntimeError("the envs' MjData buffers have different layouts")
+            # A flat float64 view of this env's MjData buffer from its lowest field on. as_strided reads nothing,
+            # and the take in _run_physics reads only indices inside the fields above: one call per env in
+            # place of nine copies (numpy's per-call cost dominates arrays this small).
+            first = getattr(e.data, origin).reshape(-1)
+            buffer = np.lib.stride_tricks.as_strided(first, shape=(span,), strides=(8,), writeable=False)
+            self._per_env.append((e, e._ctrl_view, buffer, e._bad_view, e.physics.ground_penetration))
 
-        if self._obs_mode == "state":
-            return state()
-        if self._obs_mode == "sensors":
-            return sensors()
-        return {"state": state(), "sensors": sensors()}
+    def _run_physics(self, active: list[bool] | None, ctrl: np.ndarray, penetration: np.ndarray, bad: np.ndarray,
+                     gather: np.ndarray) -> bool:
+        """Step the ``active`` envs (None: all; controls, ``TensegrityEnv._do_substeps``, ground penetration,
+        bad-warning count), fill every env's row of ``gather``; returns whether a bad-warning count changed.
+
+        Envs are handed out one at a time from one iterator shared by this thread and the pool's (MuJoCo releases
+        the GIL while it steps; ``next`` on a range iterator is atomic under the GIL): a thread slowed by other
+        jobs on the machine takes fewer envs, and this thread starts at once instead of waiting for a wake-up."""
+        per_env, index, actuated = self._per_env, self._gather_index, self._ctrl_index
+
+        def work(jobs) -> None:
+            for i in jobs:
+                env, ctrl_view, buffer, bad_view, ground_penetration = per_env[i]
+                if active is None or active[i]:
+                    if ctrl_view is not None:
+                        ctrl_view[:] = ctrl[i]
+                    else:
+                        env.data.ctrl[actuated] = ctrl[i]
+                    env._do_substeps()
+                    penetration[i] = ground_penetration()
+                    count = sum(bad_view.tolist())
+                    if count != bad[i]:
+                        bad[i] = count
+                        warned.append(i)
+                buffer.take(index, out=gather[i], mode="clip")  # "clip": out is written directly, unbuffered
+
+        warned: list[int] = []
+        jobs = iter(range(self.num_envs))
+        if self._pool is not None and self.num_envs > 1:
+            futures = [self._pool.submit(work, jobs) for _ in range(min(self.num_threads, self.num_envs) - 1)]
+            work(jobs)
+            for f in futures:
+                f.result()
+        else:
+            work(jobs)
+        return bool(warned)
+
+    def _observe(self, g: np.ndarray, com: np.ndarray, command: np.ndarray) -> Any:
+        """The observations of this step as column ranges of the gather buffer ``g`` (written in place)."""
+        lay, n = self._layout, self.num_envs
+        out = {}
+        if self._obs_mode != "sensors":
+            nodes = g[:, lay["node_positions"]]
+            nodes.shape = (n, -1, 3)  # a view (raises rather than copy)
+            nodes -= com[:, None, :]
+            if self._payload is not None:
+                g[:, lay["payload_position"]] -= com
+            g[:, lay["state_command"]] = command
+            out["state"] = g[:, lay["node_positions"].start : lay["state_command"].stop]
+        if self._obs_mode != "state":
+            g[:, lay["rest_deviation"]] -= self._neutral_rest
+            g[:, lay["sensor_command"]] = command
+            out["sensors"] = g[:, lay["rod_vectors"].start : lay["sensor_command"].stop]
+        return out if self._obs_mode == "both" else out[self._obs_mode]
 
     def _rest_lengths(self, act: np.ndarray) -> np.ndarray:
         if self._all_actuated:
@@ -396,10 +482,6 @@ class TensegrityVectorEnv(VectorEnv):
         rest = self._passive_rest.copy()
         rest[:, self._actuated] = act[:, : len(self._actuated)]  # rod lengths (if any) follow in act
         return rest
-
-    def _tensions(self, s: dict[str, np.ndarray], rest: np.ndarray) -> np.ndarray:
-        return cable_tensions(s["ten_length"], s["ten_velocity"], rest, self._stiffness, self._damping,
-                              self._max_tension)  # fmt: skip
 
     def _empty_obs(self) -> Any:
         space = self.single_observation_space
@@ -424,10 +506,11 @@ class TensegrityVectorEnv(VectorEnv):
             self._elapsed[i] = 0
 
     def _batched_info(self, info: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        mask = np.ones(self.num_envs, dtype=bool)
+        """``info`` with Gymnasium's all-True masks: one array per key (rows of one allocation)."""
         out: dict[str, np.ndarray] = {}
-        for k, v in info.items():
-            out[k], out[f"_{k}"] = v, mask.copy()
+        for (k, v), mask, name in zip(info.items(), np.ones((len(info), self.num_envs), dtype=bool),
+                                      self._mask_names, strict=True):  # fmt: skip
+            out[k], out[name] = v, mask
         return out
 
     @staticmethod
@@ -442,6 +525,17 @@ def _masked_info(info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.
         out[k] = np.where(mask.reshape(-1, *[1] * (v.ndim - 1)), v, np.zeros_like(v))
         out[f"_{k}"] = mask.copy()
     return out
+
+
+def _element_offsets(data: Any, names: Sequence[str]) -> dict[str, int]:
+    """Offsets (in float64 elements) of the MjData arrays ``names`` from the lowest of them."""
+    address = {k: getattr(data, k).__array_interface__["data"][0] for k in names}
+    origin = min(address.values())
+    for k in names:
+        v = getattr(data, k)
+        if v.dtype != np.float64 or not v.flags.c_contiguous or (address[k] - origin) % 8:
+            raise RuntimeError(f"MjData.{k} is not a contiguous, aligned float64 array")
+    return {k: (address[k] - origin) // 8 for k in names}
 
 
 def _dtype(value: Any) -> Any:

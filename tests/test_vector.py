@@ -210,3 +210,12 @@ def test_sb3_adapter_matches_dummy_vec_env():
                 assert info_n["episode"]["r"] == pytest.approx(info_d["episode"]["r"], abs=1e-5)
     assert episodes > 0
     native.close(), dummy.close()
+
+
+def test_rod_actuated_and_sensor_velocities_as_single_envs():
+    """Telescoping rods (slide joints among the free joints, rod servos in ``act``, ctrl indices in two blocks)
+    and the sensors observation with velocities: the gather layout of the vector env covers both."""
+    native, sync = make_pair("Tensegrity/SixBarRodActuated-v0", 2, **FAST, obs_mode="both", sensor_velocities=True)
+    terminations, truncations, _ = run_both(native, sync, 70, seed=3)
+    assert terminations + truncations > 0
+    native.close(), sync.close()
