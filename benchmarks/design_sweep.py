@@ -30,7 +30,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import rolling  # noqa: E402  (benchmarks/ is not a package: the episode runner of rolling.py)
 
-from experts.distributed import add_arguments, check_backend, run_jobs  # noqa: E402
+from experts.distributed import WorkersLost, add_arguments, check_backend, run_jobs  # noqa: E402
 from tensegrity_gym.mjcf import rest_length_bounds  # noqa: E402
 from tensegrity_gym.params import get_preset  # noqa: E402
 
@@ -400,7 +400,10 @@ def main(argv: list[str] | None = None) -> None:
         done = {_key(r) for r in read_rows(csv_path)}
         runs = [r for r in grid(args.params, args.levels, args.experts, headings, args.seed) if _key(r) not in done]
         print(f"{len(runs)} runs to go ({len(done)} already in {csv_path})")
-        run_grid(runs, csv_path, args.seconds, **parallel)
+        try:
+            run_grid(runs, csv_path, args.seconds, **parallel)
+        except WorkersLost as exc:
+            raise SystemExit(f"{exc}; every finished run is in {csv_path}: rerun with --resume to finish") from exc
     print(report(csv_path, out))
     print(f"\nwrote {out / 'table.md'}, {out / 'fig_4_8.png'} (runs in {csv_path})")
 

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+
 import experts
 import tensegrity_gym  # noqa: F401
 from experts.distributed import add_arguments, check_backend, run_jobs

@@ -139,7 +139,8 @@ def _pack(fn: Callable[[Any], Any], initializer: Callable[..., Any] | None, init
         name = getattr(_unwrap(f), "__module__", None) or "builtins"
         top = name.partition(".")[0]
         if name != "__main__" and top not in installed and top not in sys.stdlib_module_names:
-            cloudpickle.register_pickle_by_value(sys.modules[name])
+            if name in sys.modules:  # (a module missing there travels by value anyway)
+                cloudpickle.register_pickle_by_value(sys.modules[name])
     return cloudpickle.dumps((fn, initializer, tuple(initargs)))
 
 

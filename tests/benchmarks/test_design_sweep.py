@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+import signal
 
 import pytest
 
@@ -71,3 +73,59 @@ def test_levels_outside_the_thesis_range_are_rejected(sweep, capsys):
         sweep.main(["--levels", "25", "--report-only"])
     assert "within the thesis's 50-200" in capsys.readouterr().err
     assert math.isclose(sweep._percent("150"), 150.0)
+
+
+def _fake_run_or_die(marker):
+    """``_fake_run``, but the first pretension run at heading 112.5 SIGKILLs its worker (``marker`` notes it)."""
+    fake = _fake_run([])
+
+    def run_one(variant, expert, model, heading_deg, seed, seconds, params=None):
+        if heading_deg == 112.5 and list(params) == ["pretension"] and not os.path.exists(marker):
+            open(marker, "w").close()
+            os.kill(os.getpid(), signal.SIGKILL)
+        return fake(variant, expert, model, heading_deg, seed, seconds, params)
+
+    return run_one
+
+
+def _by_key(sweep, path):
+    return sorted(sweep.read_rows(path), key=sweep._key)
+
+
+def test_parallel_sweep_is_the_serial_one_and_a_killed_worker_loses_no_finished_run(sweep, tmp_path, monkeypatch):
+    from experts import distributed
+
+    grid = ["--levels", "50", "100", "200", "--experts", "ilqr", "--headings", "22.5", "112.5"]
+    monkeypatch.setattr(sweep.rolling, "run_one", _fake_run([]))
+    sweep.main([*grid, "--out", str(tmp_path / "serial")])
+    serial = _by_key(sweep, tmp_path / "serial" / "runs.csv")
+    assert len(serial) == 12
+    out = tmp_path / "pool"
+    monkeypatch.setattr(sweep.rolling, "run_one", _fake_run_or_die(str(tmp_path / "killed")))
+    monkeypatch.setattr(distributed, "MAX_WORKER_FAILURES", 0)  # the first death stops the sweep
+    with pytest.raises(SystemExit, match="rerun with --resume"):
+        sweep.main([*grid, "--out", str(out), "--workers", "2"])
+    assert (tmp_path / "killed").exists()
+    kept = _by_key(sweep, out / "runs.csv")
+    assert 1 <= len(kept) < 12 and all(row in serial for row in kept)  # finished runs, whole and right
+    assert not list(out.glob(".*.tmp"))
+    monkeypatch.setattr(distributed, "MAX_WORKER_FAILURES", 3)
+    sweep.main([*grid, "--out", str(out), "--workers", "2", "--resume"])
+    assert _by_key(sweep, out / "runs.csv") == serial
+    monkeypatch.setattr(sweep.rolling, "run_one", _fake_run_or_die(str(tmp_path / "killed-again")))
+    sweep.main([*grid, "--out", str(out), "--workers", "2", "--overwrite"])  # one death: its run is run again
+    assert (tmp_path / "killed-again").exists() and _by_key(sweep, out / "runs.csv") == serial
+
+
+TIMINGS = ("wall_s", "solve_ms_median", "solve_ms_p95")
+
+
+@pytest.mark.slow
+def test_parallel_sweep_of_real_episodes_equals_the_serial_one(sweep, tmp_path):
+    grid = ["--levels", "50", "100", "--experts", "ilqr", "--headings", "22.5", "--seconds", "0.3"]
+    sweep.main([*grid, "--out", str(tmp_path / "serial")])
+    sweep.main([*grid, "--out", str(tmp_path / "pool"), "--workers", "2"])
+    a, b = (_by_key(sweep, tmp_path / d / "runs.csv") for d in ("serial", "pool"))
+    assert len(a) == len(b) == 4
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in TIMINGS} for r in rows]  # noqa: E731
+    assert strip(a) == strip(b)

@@ -44,3 +44,26 @@ def test_runs_the_listed_headings(rolling, tmp_path):
     assert headings == [17.2, 297.9]
     assert "cot_tension_current" in header and "rest_at_lower_limit_fraction" in header
     assert "| SixBarPaired | gait | 2 |" in (tmp_path / "cot_definitions.md").read_text()
+
+
+def test_two_workers_write_the_serial_runs(rolling, tmp_path):
+    argv = ["--variants", "SixBar", "--experts", "gait", "--headings", "3", "--seconds", "0.05"]
+    rolling.main([*argv, "--out", str(tmp_path / "serial")])
+    rolling.main([*argv, "--out", str(tmp_path / "pool"), "--workers", "2"])
+    timings = {"wall_s", "solve_ms_median", "solve_ms_p95"}
+    a, b = ((tmp_path / d / "runs.csv").read_text().splitlines() for d in ("serial", "pool"))
+    header = a[0].split(",")
+    keep = [i for i, k in enumerate(header) if k not in timings]
+    assert len(a) == len(b) == 4 and a[0] == b[0]
+    assert [[r.split(",")[i] for i in keep] for r in a[1:]] == [[r.split(",")[i] for i in keep] for r in b[1:]]
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [(["--workers", "0"], "workers (--workers) must be an integer >= 1"),
+     (["--address", "auto"], "address (--address) is for backend 'ray'")],
+)  # fmt: skip
+def test_bad_parallel_arguments_are_argparse_errors(rolling, argv, message, capsys):
+    with pytest.raises(SystemExit) as e:
+        rolling.main([*argv, "--out", "/nonexistent/never-written"])
+    assert e.value.code == 2 and message in capsys.readouterr().err
