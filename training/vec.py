@@ -24,7 +24,6 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvS
 from .rl import VEC_KINDS
 
 
-
 class NativeVecEnv(VecEnv):
     """SB3 ``VecEnv`` over ``gym.make_vec(env_id, n_envs, vectorization_mode="vector_entry_point")``."""
 
@@ -44,7 +43,7 @@ class NativeVecEnv(VecEnv):
         if any(self._options) and options is None:
             raise ValueError("NativeVecEnv takes the same reset options for every env")
         obs, info = self.venv.reset(seed=seeds, options=options or None)
-        self.reset_infos = self._split(info, None, np.zeros(self.num_envs, dtype=bool))
+        self.reset_infos = self._split(info, None)
         self._reset_seeds()
         self._reset_options()
         return obs
@@ -55,17 +54,27 @@ class NativeVecEnv(VecEnv):
     def step_wait(self) -> VecEnvStepReturn:
         obs, reward, terminated, truncated, info = self.venv.step(self._actions)
         done = terminated | truncated
-        infos = self._split(info, info.get("final_info"), done)
-        for i, env_info in enumerate(infos):
-            env_info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-            if done[i]:
-                env_info["terminal_observation"] = info["final_obs"][i]
+        infos = self._split(info, (truncated & ~terminated).tolist())
+        if done.any():
+            final, final_obs = info["final_info"], info["final_obs"]
+            for i in np.flatnonzero(done).tolist():
+                env_info = infos[i]
+                for k in env_info:
+                    if k != "TimeLimit.truncated":
+                        env_info[k] = _scalar(final[k][i])
+                env_info["terminal_observation"] = final_obs[i]
         return obs, reward.astype(np.float32), done, infos
 
-    def _split(self, info: dict[str, Any], final: dict[str, Any] | None, done: np.ndarray) -> list[dict[str, Any]]:
-        """Per-env info dicts: a finished env's from ``final`` (its last step), the others' from ``info``."""
-        keys = [k for k in info if not k.startswith("_") and k not in ("final_obs", "final_info")]
-        return [{k: (final if done[i] else info)[k][i] for k in keys} for i in range(self.num_envs)]
+    def _split(self, info: dict[str, Any], truncated: list[bool] | None) -> list[dict[str, Any]]:
+        """Per-env info dicts from the batched ``info``: one ``tolist`` / ``list`` per key, not one index per
+        key and env (Python scalars as in the single env; rows of 2-D arrays are views). With ``truncated``,
+        each dict gets SB3's ``"TimeLimit.truncated"``."""
+        keys = [k for k in info if k[0] != "_" and k not in ("final_obs", "final_info")]
+        columns = [v.tolist() if v.ndim == 1 else list(v) for v in map(info.__getitem__, keys)]
+        if truncated is not None:
+            keys.append("TimeLimit.truncated")
+            columns.append(truncated)
+        return [dict(zip(keys, row, strict=True)) for row in zip(*columns, strict=True)]
 
     def close(self) -> None:
         self.venv.close()
@@ -88,6 +97,11 @@ class NativeVecEnv(VecEnv):
     def get_images(self) -> Sequence[np.ndarray | None]:
         frames = self.venv.render()
         return list(frames) if frames is not None else [None] * self.num_envs
+
+
+def _scalar(value: Any) -> Any:
+    """A batched info entry of one env as the single env gives it: Python scalars for 0-d values."""
+    return value.item() if isinstance(value, np.generic) else value
 
 
 def gym_make(env_id: str, **kwargs: Any) -> gym.Env:
