@@ -14,6 +14,10 @@ on the terrain-aware point-mass model with the settings the policy's data were r
   1-3), held-out headings;
 - ``flat``: flat ground, held-out headings (reference).
 
+``--validation`` runs the same groups on the validation set the DAgger round was chosen on:
+headings 0 + 45 k deg (uphill5: 0 deg), seeds 1000+ (``--seed`` default 1000 then), rough
+heightfield seed 5 (in neither the data nor the held-out set).
+
 Columns: mean speed along the command (cm/s, horizontal), slowest episode, episodes within the
 rules (CoM never below 0.75 x rest height above the ground below it, penetration <= 5 mm, no
 termination), lowest CoM / rest, peak penetration, and policy / expert speed. Acceptance (issue
@@ -52,6 +56,8 @@ GROUPS: dict[str, tuple[dict[str, Any], tuple[float, ...]]] = {
     "rough3": ({"terrain": "rough", "rough_height": 0.03, "terrain_seed": 0}, DEFAULT_HEADINGS_DEG),
     "flat": ({}, DEFAULT_HEADINGS_DEG),
 }
+VALIDATION_HEADINGS_DEG = tuple(45.0 * k for k in range(8))
+VALIDATION_ROUGH_SEED = 5
 ACCEPTANCE_GROUPS = ("uphill5", "rough3")
 MIN_SPEED_FRACTION = 0.8  # of the expert's speed
 MIN_PASSED = 7  # of 8 episodes
@@ -60,10 +66,21 @@ FIELDS = ["group", "controller", "heading_deg", "seed", "speed_along_command_cm_
           "peak_penetration_mm", "terminated", "heading_error_deg", "duration_s"]  # fmt: skip
 
 
-def run_group(job: tuple[str, str, str, int, float]) -> list[dict[str, Any]]:
-    """Rows of one (group, controller): ``evaluate`` on the group's ground, headings and seeds."""
-    group, controller, policy_path, seed, seconds = job
+def group_setting(group: str, validation: bool = False) -> tuple[dict[str, Any], tuple[float, ...]]:
+    """Terrain env kwargs and headings (deg) of ``group``, held-out or (``validation``) validation set."""
     terrain, headings = GROUPS[group]
+    if not validation:
+        return terrain, headings
+    if terrain.get("terrain") == "rough":
+        terrain = {**terrain, "terrain_seed": VALIDATION_ROUGH_SEED}
+    return terrain, headings if group == "uphill5" else VALIDATION_HEADINGS_DEG
+
+
+def run_group(job: tuple[str, str, str, int, float] | tuple[str, str, str, int, float, bool]) -> list[dict[str, Any]]:
+    """Rows of one (group, controller, policy folder, seed, seconds[, validation]): ``evaluate`` on
+    the group's ground, headings and seeds."""
+    group, controller, policy_path, seed, seconds, *rest = job
+    terrain, headings = group_setting(group, bool(rest and rest[0]))
     if controller == "policy":
         from training import load_policy
 
@@ -134,7 +151,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="grounds to run: uphill5, incline5, rough3, flat (default all)")  # fmt: skip
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=list(CONTROLLERS),
                    help="the learned policy and/or its teacher expert (default both)")
-    p.add_argument("--seed", type=int, default=0, help="episode i is reset with seed + i (default 0: held-out seeds)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="episode i is reset with seed + i (default 0, the held-out seeds; 1000 with --validation)")
+    p.add_argument("--validation", action="store_true",
+                   help="the validation set instead of the held-out one: headings 0 + 45 k deg, seeds 1000+, rough "
+                        "heightfield seed 5 (default: held-out)")
     p.add_argument("--seconds", type=float, default=10.0, help="episode length in seconds (default 10)")
     p.add_argument("--workers", type=int, default=2, help="parallel processes, one (group, controller) each (default 2)")
     p.add_argument("--out", type=Path, default=OUT, help=f"folder for runs.csv and table.md (default {OUT})")
@@ -148,11 +169,15 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--workers must be >= 1, got {args.workers}")
     if not args.seconds > 0:
         p.error(f"--seconds must be > 0, got {args.seconds}")
+    if args.seed is None:
+        args.seed = 1000 if args.validation else 0
+    if args.validation and args.out == OUT:
+        p.error("--validation needs its own --out (results/terrain_policy holds the held-out runs)")
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "runs.csv"
     rows = _load(path)
     done = {(r["group"], r["controller"]) for r in rows}
-    jobs = [(g, c, args.policy, args.seed, args.seconds) for g in args.groups for c in args.controllers
+    jobs = [(g, c, args.policy, args.seed, args.seconds, args.validation) for g in args.groups for c in args.controllers
             if (g, c) not in done]  # experts first: they are the slow ones, so both processes stay busy
     jobs.sort(key=lambda j: j[1] != "expert")
     with mp.get_context("spawn").Pool(min(args.workers, max(1, len(jobs)))) as pool:

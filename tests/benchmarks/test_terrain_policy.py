@@ -1,0 +1,75 @@
+"""benchmarks/terrain_policy.py: the policy-vs-teacher table and the issue 16 acceptance verdicts."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+from benchmark_scripts import load_benchmark
+
+tp = load_benchmark("terrain_policy")
+RESULTS = tp.OUT / "runs.csv"  # the committed measurement
+
+
+def _rows(group, controller, speeds, passed):
+    return [{"group": group, "controller": controller, "heading_deg": 0.0, "seed": i, "speed_along_command_cm_s": v,
+             "passed": str(i < passed), "min_com_height_ratio": 0.8 + 0.01 * i, "peak_penetration_mm": 1.0 + i,
+             "terminated": "False", "heading_error_deg": 0.0, "duration_s": 10.0} for i, v in enumerate(speeds)]  # fmt: skip
+
+
+def test_summary_and_verdicts_are_the_known_answers():
+    rows = (_rows("uphill5", "expert", [40.0] * 8, 8) + _rows("uphill5", "policy", [32.0] * 8, 7)
+            + _rows("rough3", "expert", [50.0] * 8, 8) + _rows("rough3", "policy", [39.0] + [41.0] * 7, 8))
+    s = tp.summarise(rows)
+    assert s[("rough3", "policy")]["speed"] == pytest.approx(40.75)
+    assert s[("rough3", "policy")]["slowest"] == 39.0 and s[("uphill5", "policy")]["passed"] == 7
+    assert s[("uphill5", "policy")]["min_com"] == pytest.approx(0.8) and s[("uphill5", "policy")]["penetration_mm"] == 8.0
+    assert tp.acceptance(s) == {"uphill5": True, "rough3": True}  # 80 % exactly, 7/8 exactly: met
+    slow = rows[:8] + _rows("uphill5", "policy", [31.9] * 8, 8) + rows[16:]
+    assert tp.acceptance(tp.summarise(slow))["uphill5"] is False  # 79.75 %
+    few = rows[:8] + _rows("uphill5", "policy", [40.0] * 8, 6) + rows[16:]
+    assert tp.acceptance(tp.summarise(few))["uphill5"] is False  # 6/8 within the rules
+    assert tp.acceptance(tp.summarise(rows[:16]))["rough3"] is None  # not run
+    text = tp.table(rows)
+    assert "| uphill5 | policy | 32.0 | 32.0 | 7/8 | 0.800 | 8.00 | 80 % |" in text
+    assert "rough3: policy >= 80 % of the expert's speed and >= 7/8 within the rules: **met**" in text
+
+
+def test_groups_follow_the_held_out_convention():
+    terrain, headings = tp.GROUPS["uphill5"]
+    assert terrain == {"terrain": "incline", "incline_deg": 5.0} and headings == (0.0,) * 8
+    assert tp.GROUPS["rough3"][1] == tuple(22.5 + 45 * k for k in range(8))
+    assert tp.GROUPS["rough3"][0]["terrain_seed"] == 0  # the training data used heightfield seeds 1-3
+    terrain, headings = tp.group_setting("rough3", validation=True)
+    assert terrain["terrain_seed"] == 5 and headings == tuple(45.0 * k for k in range(8))
+    assert tp.group_setting("uphill5", validation=True)[1] == (0.0,) * 8
+    assert tp.group_setting("flat") == ({}, tuple(22.5 + 45 * k for k in range(8)))
+
+
+def test_cli_rejects_bad_options(capsys):
+    with pytest.raises(SystemExit):
+        tp.main(["--workers", "0"])
+    assert "--workers must be >= 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        tp.main(["--validation"])
+    assert "--validation needs its own --out" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_policy_keeps_80_percent_of_its_teachers_speed_uphill_and_on_rough_ground():
+    """Issue 16: >= 80 % of the expert's speed, >= 7/8 within the rules, 8 x 10 s held-out episodes.
+
+    The policy is rolled here; the teacher's speeds are the ones the benchmark measured on the same
+    episodes (benchmarks/results/terrain_policy/runs.csv; the simulation is step-deterministic)."""
+    with RESULTS.open() as fh:
+        expert = tp.summarise([r for r in csv.DictReader(fh) if r["controller"] == "expert"])
+    rows = []
+    for group in tp.ACCEPTANCE_GROUPS:
+        rows += tp.run_group((group, "policy", str(tp.POLICY), 0, 10.0))
+    policy = tp.summarise(rows)
+    for group in tp.ACCEPTANCE_GROUPS:
+        p, e = policy[(group, "policy")], expert[(group, "expert")]
+        assert p["passed"] >= tp.MIN_PASSED, (group, p)
+        assert p["speed"] >= tp.MIN_SPEED_FRACTION * e["speed"], (group, p, e)
+    assert np.isfinite([policy[(g, "policy")]["speed"] for g in tp.ACCEPTANCE_GROUPS]).all()
