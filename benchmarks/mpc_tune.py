@@ -1,21 +1,97 @@
-"""MPC tuning harness (benchmarks/mpc.md); seeds 100+.
+"""MPC runs on chosen headings and seeds: per-run speed, the rules, solve time in CPU time (benchmarks/mpc.md).
 
-    python benchmarks/mpc_tune.py ENV SECONDS JSON_KWARGS [HEADINGS...]
+Tuning uses other headings and seeds >= 100; the held-out set (the default: 22.5 + 45 k deg,
+seeds 0-7, 10 s) is for reporting only. Episode ``i`` is reset with seed ``seed + i``.
+
+    python benchmarks/mpc_tune.py --env SixBar-v0 --seconds 5 --seed 100 --headings 0 90 200 300 \
+        --kwargs '{"weights": {"neutral": 0.3}}'
+    python benchmarks/mpc_tune.py --env SixBarPaired-v0 --out benchmarks/results/mpc/paired_heldout.json
 """
-import json, sys, time
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
 import numpy as np
-from training.evaluate import evaluate
-env = sys.argv[1]; secs = float(sys.argv[2]); kw = json.loads(sys.argv[3])
-heads = [float(h) for h in sys.argv[4:]] or [0, 90, 200, 300]
-if "weights" in kw:
-    from experts.mpc import MPCWeights
-    kw["weights"] = MPCWeights(**kw["weights"])
-t = time.time()
-r = evaluate("expert:mpc", env_id=f"Tensegrity/{env}", headings_deg=heads, seconds=secs, square=False,
-             seed=100, expert_kwargs=kw)
-runs = r["runs"]
-sp = [x["speed_along_command_cm_s"] for x in runs]
-print(f"{env} {sys.argv[3]} speed {np.mean(sp):.1f} [{' '.join(f'{s:.0f}' for s in sp)}] "
-      f"pass {r['summary']['pass_fraction']:.2f} minh {min(x['min_com_height_ratio'] for x in runs):.2f} "
-      f"pen {max(x['peak_penetration_mm'] for x in runs):.1f}mm med {r['summary'].get('inference_us_median',0)/1000:.2f}ms "  # noqa: E501
-      f"p95 {r['summary'].get('inference_us_p95',0)/1000:.2f}ms wall {time.time()-t:.0f}s", flush=True)
+
+from experts.mpc import MPCExpert, MPCWeights
+from training.evaluate import DEFAULT_HEADINGS_DEG, evaluate
+
+
+class CPUTimed:
+    """Wraps an :class:`MPCExpert`: CPU time (``time.process_time``, s) of every ``predict``."""
+
+    def __init__(self, expert: MPCExpert) -> None:
+        self.expert, self.cpu = expert, []
+
+    def predict(self, *args: Any, **kwargs: Any) -> tuple[np.ndarray, None]:
+        t = time.process_time()
+        out = self.expert.predict(*args, **kwargs)
+        self.cpu.append(time.process_time() - t)
+        return out
+
+    def reset(self) -> None:
+        self.expert.reset()
+
+
+def run(env: str, seconds: float, seed: int, headings: list[float], kwargs: dict[str, Any]) -> dict[str, Any]:
+    """Evaluate MPC with ``kwargs`` (``weights`` as a dict of :class:`MPCWeights` fields); the
+    ``training.evaluate`` result plus ``cpu_ms`` (every predict, ms) and the LP size."""
+    kw = dict(kwargs)
+    if "weights" in kw:
+        kw["weights"] = MPCWeights(**kw["weights"])
+    made: list[CPUTimed] = []
+
+    def factory(e: Any) -> CPUTimed:
+        made.append(CPUTimed(MPCExpert(e, **kw)))
+        return made[-1]
+
+    r = evaluate(factory, env_id=f"Tensegrity/{env}", headings_deg=headings, seconds=seconds, square=False,
+                 seed=seed, name="mpc")  # fmt: skip
+    lp = made[0].expert.mpc
+    r["cpu_ms"] = [1e3 * t for m in made for t in m.cpu]
+    r["lp"] = {"variables": lp.n_var, "constraints": lp.n_con, "horizon": lp.horizon,
+               "nonzeros": int(len(lp._src)) if lp._mask is not None else None}  # fmt: skip
+    return r
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--env", default="SixBar-v0", help="env name after 'Tensegrity/' (default SixBar-v0)")
+    p.add_argument("--seconds", type=float, default=10.0, help="episode length in s (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0: held-out)")
+    p.add_argument("--headings", type=float, nargs="+", default=list(DEFAULT_HEADINGS_DEG),
+                   help="commanded headings in deg (default the held-out 22.5 + 45 k)")
+    p.add_argument("--kwargs", default="{}", help="JSON of MPCExpert keywords ('weights': a dict of MPCWeights)")
+    p.add_argument("--out", type=Path, default=None, help="write the result as JSON here")
+    a = p.parse_args()
+    t = time.time()
+    r = run(a.env, a.seconds, a.seed, a.headings, json.loads(a.kwargs))
+    runs = r["runs"]
+    for x in runs:
+        print(f"  {x['heading_deg']:6.1f} deg seed {x['seed']:3d}: {x['speed_along_command_cm_s']:5.1f} cm/s "
+              f"min CoM {x['min_com_height_ratio']:.3f} pen {x['peak_penetration_mm']:.1f} mm "
+              f"{'pass' if x['passed'] else 'FAIL'}")  # fmt: skip
+    sp = [x["speed_along_command_cm_s"] for x in runs]
+    cpu = np.array(r["cpu_ms"])
+    n_pass = sum(bool(x["passed"]) for x in runs)
+    print(f"{a.env} {a.kwargs} speed {np.mean(sp):.1f} [{' '.join(f'{s:.0f}' for s in sp)}] pass {n_pass}/{len(runs)} "
+          f"minh {min(x['min_com_height_ratio'] for x in runs):.3f} pen {max(x['peak_penetration_mm'] for x in runs):.1f}mm "
+          f"cpu p50 {np.median(cpu):.2f} p95 {np.percentile(cpu, 95):.2f} max {cpu.max():.1f} ms "
+          f"lp {r['lp']} wall {time.time() - t:.0f}s", flush=True)  # fmt: skip
+    if a.out is not None:
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        keep = {"config": {"env": a.env, "seconds": a.seconds, "seed": a.seed, "headings": a.headings,
+                           "kwargs": json.loads(a.kwargs)},
+                "runs": runs, "summary": r["summary"], "lp": r["lp"],
+                "cpu_ms": {"p50": float(np.median(cpu)), "p95": float(np.percentile(cpu, 95)),
+                           "max": float(cpu.max()), "n": len(cpu)}}  # fmt: skip
+        a.out.write_text(json.dumps(keep, indent=1, default=float))
+
+
+if __name__ == "__main__":
+    main()

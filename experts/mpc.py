@@ -32,7 +32,10 @@ variables ``s >= +-(r - r_ref)``.
 **Constraints (4.4b-e):** the prediction above; input box (and the model's ``input_bounds(x0)``
 on the first input); rest-length bounds on every ``r_k``; CoM height ``z_k + sigma_k >= h_min``
 with a slack ``sigma_k >= 0`` penalised by ``rho`` per metre (an exact penalty: above the
-velocity gain any input could buy, the constraint holds whenever it can); optional trust
+velocity gain any input could buy, the constraint holds whenever it can), ``z`` the height above
+the ground below the CoM (``model.com_height``) or, with ``height_lookahead`` T > 0, that height
+extrapolated T ahead, ``z_k + T zdot_k`` (a tip's fall starts beyond the 0.1 s horizon; see
+benchmarks/mpc.md); an optional ceiling ``z_k - sigma_k <= max_height``; optional trust
 regions ``|u_k - u0| <= input_trust`` and ``|r_k - r_0| <= rest_trust`` (the rest-length part of
 ``|dx_k|``).
 
@@ -105,9 +108,9 @@ class MPCSolution:
 
     u: np.ndarray  # (N, nu) inputs
     rest: np.ndarray  # (N, A) predicted rest lengths (m)
-    com_height: np.ndarray  # (N,) predicted CoM height (m)
+    com_height: np.ndarray  # (N,) predicted height feature (m): CoM height + height_lookahead * its rate
     velocity: np.ndarray  # (N,) predicted CoM velocity along the command (m/s)
-    height_slack: np.ndarray  # (N,) sigma_k (m); > 0 where the height constraint had to give
+    height_slack: np.ndarray  # (N,) sigma_k (m); > 0 where the floor (or the ceiling) had to give
     objective: float
     success: bool
     status: str
@@ -119,7 +122,8 @@ class LinearMPC:
 
     Knows nothing of tensegrities beyond the feature interface of
     :class:`tensegrity_gym.dynamics.DynamicsModel` (``step``/``jacobians`` or
-    ``step_and_jacobians``, ``diff``, ``com_velocity``, ``com_position``, ``rest_lengths``).
+    ``step_and_jacobians``, ``diff``, ``com_velocity``, ``com_position``, ``rest_lengths``; the
+    CoM height is ``com_height`` where the model has it, see :meth:`height`).
 
     Args:
         model: the dynamics model.
@@ -138,6 +142,11 @@ class LinearMPC:
             kept softly within ``|y_k| <= b`` at every knot (slack penalised by
             ``weights.feature`` per unit); ``n_features`` = E, fixed.
         solver_options: options for ``casadi.conic`` (replace the defaults of ``solver``).
+        max_height: optional CoM-height ceiling (m), ``z_k - sigma_k <= max_height`` with the
+            floor's slack (attribute; may change per call); None: none.
+        height_lookahead: T (s, >= 0): the floor (and ceiling) bound ``z_k + T zdot_k`` instead
+            of ``z_k``, the height extrapolated T past each knot (zdot: the rate of the height,
+            from ``com_velocity``; on sloped ground minus the slope times the horizontal velocity).
     """
 
     def __init__(
@@ -155,6 +164,8 @@ class LinearMPC:
         features: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None,
         n_features: int = 0,
         solver_options: dict[str, Any] | None = None,
+        max_height: float | None = None,
+        height_lookahead: float = 0.0,
     ) -> None:
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
@@ -168,6 +179,12 @@ class LinearMPC:
         self.neutral = np.asarray(neutral, dtype=float)
         self.rest_low, self.rest_high = (np.asarray(b, dtype=float) for b in rest_bounds)
         self.min_height = float(min_height)
+        if not (np.isfinite(height_lookahead) and height_lookahead >= 0):
+            raise ValueError(f"height_lookahead must be >= 0 s, got {height_lookahead}")
+        self.height_lookahead = float(height_lookahead)
+        self.max_height = None if max_height is None else float(max_height)
+        if self.max_height is not None and not self.max_height > self.min_height:
+            raise ValueError(f"max_height must be > min_height ({self.min_height} m), got {max_height}")
         self.weights = weights or MPCWeights()
         self.solver_name = solver
         self.input_trust, self.rest_trust = input_trust, rest_trust
@@ -194,7 +211,8 @@ class LinearMPC:
         self._isg = self._ish + self._n_l1 * N * A
         self._ita = self._isg + N
         self.n_var = self._ita + N * E
-        self.n_con = N * A + N + 2 * self._n_l1 * N * A + 2 * N * E
+        self._n_h = 1 if self.max_height is None else 2  # height rows: floor (and ceiling)
+        self.n_con = N * A + self._n_h * N + 2 * self._n_l1 * N * A + 2 * N * E
         self._mask: np.ndarray | None = None  # (A, nu) pattern of the rest-length rows of G_i B
 
     # --- sparsity and solver ----------------------------------------------------------------
@@ -223,7 +241,16 @@ class LinearMPC:
             rows.append(np.array([h0 + k]))
             cols.append(np.array([self._isg + k]))
             src.append(np.array([one]))
-        base = h0 + N
+        n_mz = n_pr + n_pz + 2 * n_pe + 2  # pool offset of -P^z
+        for k in range(N if self._n_h == 2 else 0):  # ceiling rows: -sum_j P^z u_j + sigma_k >= z0 + Q^z - h_max
+            for j in range(k + 1):
+                rows.append(np.full(nu, h0 + N + k))
+                cols.append(self._iu + j * nu + np.arange(nu))
+                src.append(n_mz + (k - j) * nu + np.arange(nu))
+            rows.append(np.array([h0 + N + k]))
+            cols.append(np.array([self._isg + k]))  # the same slack: only one side binds
+            src.append(np.array([one]))
+        base = h0 + self._n_h * N
         r_cols = self._ir + np.arange(N * A)
         blocks = ((self._ish, -1), (self._ish, +1), (self._ist, -1), (self._ist, +1))[: 2 * self._n_l1]
         for b, (slack, sign) in enumerate(blocks):
@@ -257,7 +284,7 @@ class LinearMPC:
         options = {"error_on_fail": False, **self.solver_options}
         self._solver = ca.conic("mpc", self.solver_name, opts, options)
         self._src = src
-        self._pool = np.zeros(n_pr + n_pz + 2 * n_pe + 2)
+        self._pool = np.zeros(n_pr + n_pz + 2 * n_pe + 2 + (n_pz if self._n_h == 2 else 0))
         self._pool[one], self._pool[minus] = 1.0, -1.0
         self._buf, self._run = self._solver.buffer()
         self._args = {n: np.zeros(self._solver.nnz_in(n)) for n in self._solver.name_in()}
@@ -280,6 +307,27 @@ class LinearMPC:
             A, B = m.jacobians(x0, u0)
         return A, B, m.diff(f0, x0) - B @ u0
 
+    def height(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        """The height feature (m) the floor and ceiling bound, and its Jacobian (ndx,): the CoM
+        height above the ground below it (``model.com_height``, the env's health check) where the
+        model has one, else world z (``com_position``; the same on flat ground), plus
+        ``height_lookahead`` times its rate."""
+        m = self.model
+        if hasattr(m, "com_height"):
+            z, Jz = m.com_height(x)
+            z, Jz = float(z), np.asarray(Jz, dtype=float)
+        else:
+            c, Jc = m.com_position(x)
+            z, Jz = float(c[2]), np.asarray(Jc[2], dtype=float)
+        T = self.height_lookahead
+        if T > 0:  # rate of the height: a . v with Jz = a . J_com (a = (0, 0, 1) on flat ground)
+            v, Jv = m.com_velocity(x)
+            a = np.array([0.0, 0.0, 1.0])
+            if getattr(getattr(m, "terrain", None), "kind", "flat") != "flat":
+                a = np.linalg.lstsq(m.com_position(x)[1].T, Jz, rcond=None)[0]
+            z, Jz = z + T * float(a @ v), Jz + T * (a @ Jv)
+        return z, Jz
+
     def solve(self, x0: np.ndarray, u0: np.ndarray, command: np.ndarray) -> MPCSolution:
         """Solve one update from state ``x0`` (nx,) linearised at input ``u0`` (nu,), heading
         ``command`` (2,) (unit vector, world x-y). Returns the plan and its predicted features."""
@@ -291,11 +339,11 @@ class LinearMPC:
         t1 = time.perf_counter()
         m = self.model
         r0, Jr = m.rest_lengths(x0)
-        com, Jc = m.com_position(x0)
+        z0, Jz = self.height(x0)
         v, Jv = m.com_velocity(x0)
         d = np.asarray(command, dtype=float)[:2]
-        F = [Jr, Jc[2:3], (d @ Jv[:2])[None]]  # rest, height, velocity
-        y0 = [r0, [com[2], d @ v[:2]]]
+        F = [Jr, Jz[None], (d @ Jv[:2])[None]]  # rest, height, velocity
+        y0 = [r0, [z0, d @ v[:2]]]
         E = self.n_feat
         if E:
             ye, Je, bound = self.features(x0)
@@ -325,6 +373,8 @@ class LinearMPC:
         n_pr = N * nA * nu
         pool[:n_pr] = -P[:, :nA].ravel()
         pool[n_pr : n_pr + N * nu] = P[:, nA].ravel()
+        if self._n_h == 2:
+            pool[len(pool) - N * nu :] = -P[:, nA].ravel()
         if E:
             n_pe = N * E * nu
             pe = P[:, nA + 2 :].ravel()
@@ -354,8 +404,10 @@ class LinearMPC:
         Qr, Qz = Q[:, :nA], Q[:, nA]
         lba[: N * nA] = uba[: N * nA] = Qr.ravel()
         lba[N * nA : N * nA + N] = self.min_height - Qz
+        if self._n_h == 2:
+            lba[N * nA + N : N * nA + 2 * N] = Qz - self.max_height
         uba[N * nA :] = np.inf
-        base = N * nA + N
+        base = N * nA + self._n_h * N
         neutral, rr0 = np.tile(self.neutral, N), np.tile(r0, N)
         for b, ref in enumerate((-neutral, neutral, -rr0, rr0)[: 2 * self._n_l1]):
             lba[base + b * N * nA : base + (b + 1) * N * nA] = ref
@@ -399,6 +451,8 @@ class LinearMPC:
             for j in range(k + 1):
                 y[k] += P[k - j] @ u[j]
         sigma = np.maximum(self.min_height - y[:, nA], 0.0)
+        if self.max_height is not None:
+            sigma = np.maximum(sigma, y[:, nA] - self.max_height)
         return MPCSolution(
             u=u, rest=y[:, :nA], com_height=y[:, nA], velocity=y[:, nA + 1], height_slack=sigma,
             objective=objective, success=success, status=str(stats.get("return_status", "")),
@@ -445,9 +499,15 @@ def snap_to_ground(model: Any, x: np.ndarray, depth: float, reach: float) -> tup
     Returns:
         the shifted state (nx,) and the shift (m, >= 0, downwards).
     """
-    z = model.positions(x)[:, 2] - model.radii
-    clearance = float(z.min())
-    shift = clearance + depth
+    p = model.positions(x)
+    z, nz = p[:, 2] - model.radii, np.ones(len(p))
+    if getattr(getattr(model, "terrain", None), "kind", "flat") != "flat":  # clearance above the ground below
+        h, n = model.ground(p[:, :2])
+        nz = n[:, 2]
+        z = (p[:, 2] - h) * nz - model.radii  # along the normal, as the model's contact law
+    low = int(np.argmin(z))
+    clearance = float(z[low])
+    shift = (clearance + depth) / nz[low]  # vertical shift that puts that normal clearance at -depth
     if not (0.0 < shift and clearance < reach):
         return x, 0.0
     x = np.array(x, dtype=float)
@@ -484,6 +544,10 @@ class MPCExpert:
             variant's entry in ``VARIANT_DEFAULTS``, else 10.
         discount: psi of eq. 4.4a (Table 4.1: 0.95); overrides ``weights.discount``.
         min_height_ratio: CoM height kept, as a fraction of the env's settled rest height.
+        max_height_ratio: optional CoM-height ceiling, same units (None: none; ``"variant"``: the
+            variant's entry in ``VARIANT_DEFAULTS``, else none).
+        height_lookahead: s; the height constraint bounds the CoM height extrapolated this far
+            past each knot (:class:`LinearMPC`; ``"variant"``: the variant's entry, else 0).
         weights: :class:`MPCWeights`; default the variant's entry in ``VARIANT_DEFAULTS``, else
             ``MPCWeights()``.
         solver: ``"highs"`` (LP), ``"osqp"`` / ``"qpoases"`` (QP with ``weights.input > 0``).
@@ -514,6 +578,8 @@ class MPCExpert:
         horizon: int | None = None,
         discount: float = 0.95,
         min_height_ratio: float = 0.85,
+        max_height_ratio: float | None | str = "variant",
+        height_lookahead: float | str = "variant",
         weights: MPCWeights | None = None,
         solver: str = "highs",
         input_trust: float | None = None,
@@ -538,6 +604,12 @@ class MPCExpert:
             horizon = defaults.get("horizon", 10)
         if max_rest_deviation == "variant":
             max_rest_deviation = defaults.get("max_rest_deviation", 0.11)
+        if max_height_ratio == "variant":
+            max_height_ratio = defaults.get("max_height_ratio")
+        if height_lookahead == "variant":
+            height_lookahead = defaults.get("height_lookahead", 0.0)
+        if max_height_ratio is not None and not max_height_ratio > min_height_ratio:
+            raise ValueError(f"max_height_ratio must be > min_height_ratio ({min_height_ratio}), got {max_height_ratio}")
         model_kwargs = dict(model_kwargs or {})
         if model == "point_mass":
             model_kwargs.setdefault("friction_damping", POINT_MASS_FRICTION)
@@ -552,6 +624,7 @@ class MPCExpert:
         self.rate = u._ctrl_map * u.dt  # (A, nu) m per control step (mjcf.motor_rate_map)
         self.actuation = np.sign(u._ctrl_map)  # (A, nu): the actuation matrix (rods: one motor each)
         self.min_height = float(min_height_ratio * u.rest_com_height)
+        self.max_height_ratio = max_height_ratio
         w = weights or MPCWeights()
         w = MPCWeights(**{**w.__dict__, "discount": discount})
         self.snap = snap and model == "point_mass"
@@ -569,12 +642,17 @@ class MPCExpert:
             self.model, horizon, self.neutral, (lp_low, lp_high), self.min_height, w, solver,
             input_trust=input_trust, rest_trust=rest_trust, input_bounds=self._input_bounds,
             features=features, n_features=n_features, solver_options=solver_options,
+            max_height=self._max_height(u.rest_com_height), height_lookahead=height_lookahead,
         )  # fmt: skip
         self.source = StateSource(env, self.model, observer, observer_kwargs, who="MPCExpert")
         nu = self.model.nu
         self.fault_plan = FaultPlan(env, self.model, -np.ones(nu), np.ones(nu), min_height_ratio, aware=fault_aware)
         self._intact_rate = self.rate.copy()
         self.reset()
+
+    def _max_height(self, rest_height: float) -> float | None:
+        """The LP's CoM-height ceiling (m) for a robot of settled rest height ``rest_height`` (m)."""
+        return None if self.max_height_ratio is None else float(self.max_height_ratio * rest_height)
 
     def _input_bounds(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Motor bounds (nu,) that drive no rest length sitting on a bound past it (sec. 4.7.4)."""
@@ -605,7 +683,8 @@ class MPCExpert:
         self.source.reset()
         self.u_prev = np.zeros(self.model.nu)
         self.solution: MPCSolution | None = None
-        self.solve_times: list[float] = []
+        self.solve_times: list[float] = []  # s, wall clock of each predict (linearise, assemble, solve)
+        self.solve_cpu_times: list[float] = []  # s, CPU time (time.process_time) of the same
 
     def predict(
         self, observation: Any = None, state: Any = None, episode_start: Any = None, deterministic: bool = True
@@ -613,20 +692,23 @@ class MPCExpert:
         """Action (nu,) float32 in [-1, 1] for the env's current state and command."""
         if episode_start is not None and np.any(episode_start):
             self.reset()
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         if self.fault_plan.sync():  # the model follows; the height and the motor rates here
             self.min_height = self.fault_plan.min_height
             self.rate = self._intact_rate * self.fault_plan.model_motor_scale()
         x = self.source.state(observation)
-        self.mpc.min_height = self.min_height
+        shift = 0.0
         if self.snap:
             x, shift = snap_to_ground(self.model, x, self._depth, self._reach)
-            self.mpc.min_height = self.min_height - shift
+        self.mpc.min_height = self.min_height - shift
+        if self.mpc.max_height is not None:
+            self.mpc.max_height = self._max_height(self.fault_plan.rest_height) - shift
         rest = self.model.rest_lengths(x)[0]
         u_lin = feasible_input(self.u_prev, rest, self.rest_low, self.rest_high, self.rate)
         with _BLAS.limit(limits=1, user_api="blas"):
             self.solution = self.mpc.solve(x, u_lin, self.env.unwrapped.command)
         self.solve_times.append(time.perf_counter() - start)
+        self.solve_cpu_times.append(time.process_time() - cpu)
         lo, hi = self._input_bounds(x)
         action = np.clip(self.solution.u[0], lo, hi)
         self.u_prev = action

@@ -260,6 +260,115 @@ def test_com_height_constraint_is_active_when_it_should_be():
     np.testing.assert_allclose(sol.height_slack, np.maximum(0.225 - (0.25 - 0.01 * np.arange(1, 11)), 0), atol=1e-9)
 
 
+def test_com_height_ceiling_is_active_and_shares_the_slack():
+    """Each input adds speed and *raises* the CoM by 1 cm: a ceiling 2.5 cm up stops it there;
+    the ceiling and the floor share one slack per knot; bad ceilings and look-aheads raise."""
+    model = cart(gain=0.5, rate=0.01, sink=-0.01)
+    neutral = np.array([0.2])
+    x0 = np.r_[0.0, 0.0, 0.25, 0.0, 0.0, 0.0, neutral]
+    w = MPCWeights(neutral=0.0, height=1000.0)
+    box = (neutral - 1, neutral + 1)
+    free = LinearMPC(model, 10, neutral, box, 0.2, w).solve(x0, np.zeros(1), np.array([1.0, 0]))
+    np.testing.assert_allclose(free.u, 1.0)
+    mpc = LinearMPC(model, 10, neutral, box, 0.2, w, max_height=0.275)
+    assert mpc.n_con == free_cons(mpc) + 10  # ten ceiling rows, no new variables
+    sol = mpc.solve(x0, np.zeros(1), np.array([1.0, 0]))
+    assert sol.com_height.max() == pytest.approx(0.275, abs=1e-9)  # active
+    assert np.sum(sol.u) == pytest.approx(2.5) and np.all(sol.height_slack <= 1e-9)
+    # the CoM rises 2 cm per step on its own: the slack takes what no input can undo
+    rising = cart(gain=0.5, rate=0.01, sink=-0.01, drift=-0.02)
+    sol = LinearMPC(rising, 10, neutral, box, 0.2, w, max_height=0.275).solve(x0, np.zeros(1), np.array([1.0, 0]))
+    np.testing.assert_allclose(sol.u, -1.0, atol=1e-9)
+    np.testing.assert_allclose(sol.height_slack, np.maximum(0.25 + 0.01 * np.arange(1, 11) - 0.275, 0), atol=1e-9)
+    with pytest.raises(ValueError, match="max_height must be > min_height"):
+        LinearMPC(model, 10, neutral, box, 0.3, w, max_height=0.25)
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(ValueError, match="height_lookahead must be >= 0"):
+            LinearMPC(model, 10, neutral, box, 0.2, w, height_lookahead=bad)
+
+
+def free_cons(mpc: LinearMPC) -> int:
+    """Rows of ``mpc`` without the ceiling: rest, floor, L1 and extra-feature blocks."""
+    N, A = mpc.horizon, mpc.n_rest
+    return N * A + N + 2 * mpc._n_l1 * N * A + 2 * N * mpc.n_feat
+
+
+def test_height_lookahead_bounds_the_extrapolated_height():
+    """Each input adds speed and 0.1 m/s of downward CoM velocity: the floor on the height alone
+    (10 knots) allows more than the floor on ``z + T v_z`` with T = 0.2 s, which is active."""
+    model = cart(gain=0.5, rate=0.01)
+    model.B[5] = -0.1  # vz per input per step
+    neutral = np.array([0.2])
+    x0 = np.r_[0.0, 0.0, 0.25, 0.0, 0.0, 0.0, neutral]
+    w = MPCWeights(neutral=0.0, height=1000.0)
+    box = (neutral - 1, neutral + 1)
+    plain = LinearMPC(model, 10, neutral, box, 0.24, w).solve(x0, np.zeros(1), np.array([1.0, 0]))
+    ahead = LinearMPC(model, 10, neutral, box, 0.24, w, height_lookahead=0.2).solve(x0, np.zeros(1), np.array([1.0, 0]))
+    assert plain.com_height.min() == pytest.approx(0.24, abs=1e-9)
+    # simulate the returned inputs: z + 0.2 vz at every knot, the floor active at the tightest one
+    x, feature = x0.copy(), []
+    for u in ahead.u:
+        x = model.step(x, u)
+        feature.append(x[2] + 0.2 * x[5])
+    np.testing.assert_allclose(ahead.com_height, feature, atol=1e-12)  # the constrained feature
+    assert min(feature) == pytest.approx(0.24, abs=1e-9)
+    assert np.sum(ahead.u) < np.sum(plain.u) - 0.5
+
+
+def test_height_is_measured_above_the_ground():
+    """Issue 16: the LP's height is ``model.com_height`` (above an incline, the env's health check);
+    on flat ground it equals world z, and the plan is identical to one that reads world z."""
+    from tensegrity_gym.dynamics.point_mass import PointMassModel
+
+    class WorldZ:  # the point-mass model without com_height: the LP falls back to world z
+        def __init__(self, model):
+            self._m = model
+
+        def __getattr__(self, name):
+            if name == "com_height":
+                raise AttributeError(name)
+            return getattr(self._m, name)
+
+    env = gym.make("Tensegrity/SixBar-v0", heading=0.0)
+    env.reset(seed=3)
+    expert = MPCExpert(env, model_kwargs={"compile": False})
+    x = expert.source.state(None)
+    x, _ = snap_to_ground(expert.model, x, expert._depth, expert._reach)
+    lp = expert.mpc
+    ref = LinearMPC(WorldZ(expert.model), lp.horizon, lp.neutral, (lp.rest_low, lp.rest_high), lp.min_height,
+                    lp.weights, input_bounds=expert._input_bounds)
+    cmd = np.array([1.0, 0.0])
+    a, b = lp.solve(x, np.zeros(expert.model.nu), cmd), ref.solve(x, np.zeros(expert.model.nu), cmd)
+    np.testing.assert_array_equal(a.u, b.u)
+    np.testing.assert_array_equal(a.com_height, b.com_height)
+
+    slope = gym.make("Tensegrity/SixBar-v0", heading=0.0, terrain="incline", incline_deg=10.0)
+    slope.reset(seed=0)
+    model = PointMassModel.from_env(slope, compile=False)
+    x = model.state_from_env(slope)
+    n3 = 3 * model.n_points
+    x[0:n3:3] += 1.5  # 1.5 m up the slope, on it: 0.26 m higher in world z
+    x[2:n3:3] += 1.5 * np.tan(np.radians(10.0))
+    ex = MPCExpert(slope, model_kwargs={"compile": False})
+    z, Jz = ex.mpc.height(x)
+    assert z == pytest.approx(model.com_height(x)[0], abs=1e-12)
+    assert model.com_position(x)[0][2] - z == pytest.approx(1.5 * np.tan(np.radians(10.0)), abs=0.02)
+    assert z == pytest.approx(slope.unwrapped.rest_com_height, rel=0.1)  # the robot's own height
+    # the look-ahead extrapolates the height above the slope: moving along the slope keeps it
+    x[n3 : 2 * n3] = np.tile([0.3, 0.0, 0.3 * np.tan(np.radians(10.0))], model.n_points)
+    ex.mpc.height_lookahead = 0.2
+    assert ex.mpc.height(x)[0] == pytest.approx(z, abs=1e-9)
+    x[n3 + 2 : 2 * n3 : 3] -= 0.5  # falling at 0.5 m/s: 10 cm lower 0.2 s ahead
+    assert ex.mpc.height(x)[0] == pytest.approx(z - 0.1, abs=1e-9)
+    ex.mpc.height_lookahead = 0.0
+    # snapping is measured above the slope too: the lowest node ends ``depth`` into the ground
+    y, shift = snap_to_ground(ex.model, x, ex._depth, ex._reach)
+    p = ex.model.positions(y)
+    h, n = ex.model.ground(p[:, :2])
+    assert 0 < shift < ex._reach
+    assert ((p[:, 2] - h) * n[:, 2] - ex.model.radii).min() == pytest.approx(-ex._depth, abs=1e-12)
+
+
 def test_extra_features_are_soft_bounds():
     """An extra feature |v_x| <= 1 m/s with a large penalty caps the speed; a small one does not."""
     model = cart(gain=0.5, rate=0.01)
