@@ -16,6 +16,31 @@ from .topology import Topology
 clip_ufunc = (np._core if hasattr(np, "_core") else np.core).umath.clip
 
 
+# The MjData arrays that data_buffer() spans: every float64 read-out of a step (env and vector env).
+BUFFER_FIELDS = ("qvel", "act", "sensordata", "xpos", "xmat", "site_xpos", "subtree_com", "ten_length", "ten_velocity")
+
+
+def data_buffer(data: mujoco.MjData, names: tuple[str, ...] = BUFFER_FIELDS) -> tuple[np.ndarray, dict[str, int]]:
+    """A read-only flat float64 view of ``data`` from the lowest of the MjData arrays ``names`` to the end of the
+    highest, and the offset (in elements) of each array in it.
+
+    One ``buffer.take(index)`` then gathers values from several arrays in one numpy call (numpy's per-call
+    cost dominates arrays this small). MuJoCo allocates these arrays in one buffer per MjData, fixed for its
+    lifetime; the view keeps ``data`` alive. ``as_strided`` reads nothing, and an index built from the
+    offsets and the arrays' sizes only reads inside those arrays.
+    """
+    arrays = {k: getattr(data, k) for k in names}
+    address = {k: v.__array_interface__["data"][0] for k, v in arrays.items()}
+    origin = min(address.values())
+    for k, v in arrays.items():
+        if v.dtype != np.float64 or not v.flags.c_contiguous or (address[k] - origin) % 8:
+            raise RuntimeError(f"MjData.{k} is not a contiguous, aligned float64 array")
+    offsets = {k: (address[k] - origin) // 8 for k in names}
+    span = max(offsets[k] + arrays[k].size for k in names)
+    first = arrays[min(address, key=address.get)].reshape(-1)
+    return np.lib.stride_tricks.as_strided(first, shape=(span,), strides=(8,), writeable=False), offsets
+
+
 def cable_tensions(length: np.ndarray, velocity: np.ndarray, rest: np.ndarray, stiffness: np.ndarray,
                    damping: np.ndarray, max_tension: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Pull-only cable tension ``clip(k (length - rest) + d velocity, 0, max_tension)`` (N), element-wise.
@@ -52,6 +77,40 @@ class TensegrityPhysics:
         self.node_velocity_data = data.sensordata[adr : adr + n]  # (3N,) view, world frame, m/s
         adr = model.sensor("com_velocity").adr[0]
         self._com_vel = data.sensordata[adr : adr + 3]
+        self.buffer, self.buffer_offsets = data_buffer(data)  # see data_buffer and buffer_index
+        free = [model.jnt_dofadr[j] for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
+        # qvel indices of the free bodies' linear velocities (3 per body; the rods' slide joints, if any, left out)
+        self.linear_dofs = (np.array(free)[:, None] + np.arange(3)).ravel()
+
+    def buffer_index(self, name: str, index: np.ndarray | int | None = None) -> np.ndarray:
+        """Flat indices into ``self.buffer`` of ``MjData.<name>``'s elements ``index`` (flat; None: all)."""
+        size = getattr(self.data, name).size
+        index = np.arange(size) if index is None else np.asarray(index).ravel()
+        if index.size and not (0 <= index.min() and index.max() < size):
+            raise ValueError(f"index must be in [0, {size - 1}] for MjData.{name}")
+        return self.buffer_offsets[name] + index
+
+    def state_index(self) -> np.ndarray:
+        """``buffer`` indices of the ``obs_mode="state"`` observation of the env, in order, before the CoM is
+        subtracted from positions and with 2 placeholders (index 0) for the command at the end."""
+        d, parts = self.data, []
+        adr = self.model.sensor("v1").adr[0]
+        parts += [self.buffer_index("site_xpos", self.node_coords),
+                  self.buffer_index("sensordata", adr + np.arange(3 * self.topology.n_nodes))]  # fmt: skip
+        if self.payload is not None:
+            parts += [self.buffer_index("xpos", 3 * self.payload + np.arange(3)),
+                      self.buffer_index("qvel", d.qvel.size - 6 + np.arange(3))]  # fmt: skip
+        return np.concatenate([*parts, self.buffer_index("act"), np.zeros(2, dtype=int)])
+
+    def sensor_index(self, velocities: bool) -> np.ndarray:
+        """``buffer`` indices of the ``obs_mode="sensors"`` observation: rod z axes, ``act`` (the neutral rest is
+        subtracted afterwards), with ``velocities`` the node velocities, 2 placeholders for the command."""
+        rod_z = 9 * self.rod_bodies[:, None] + np.array([2, 5, 8])  # the z column of every rod's xmat
+        parts = [self.buffer_index("xmat", rod_z), self.buffer_index("act")]
+        if velocities:
+            adr = self.model.sensor("v1").adr[0]
+            parts.append(self.buffer_index("sensordata", adr + np.arange(3 * self.topology.n_nodes)))
+        return np.concatenate([*parts, np.zeros(2, dtype=int)])
 
     def refresh(self) -> None:
         """Re-read the model constants used by the read-outs (call after editing masses or cables)."""

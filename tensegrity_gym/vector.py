@@ -120,7 +120,6 @@ class TensegrityVectorEnv(VectorEnv):
         self._rod_bodies, self._payload = ph.rod_bodies, ph.payload
         # ctrl indices of the integrator actuators (act order), and the actuated cables among all cables
         self._ctrl_index, self._actuated, self._all_actuated = e0._actuated, ph.actuated, ph._all_actuated
-        self._linear_dofs = e0._linear_dofs  # None: every joint is free (qvel in blocks of 6)
         # Plain heading tasks keep their command for the whole episode: no per-env task calls per step.
         self._fixed_command = isinstance(e0.task, HeadingTask) and e0.task.line_tolerance is None
         self._build_gather()
@@ -370,56 +369,33 @@ class TensegrityVectorEnv(VectorEnv):
         return a
 
     def _build_gather(self) -> None:
-        """Index the read-outs of a step in every env's MjData buffer: one ``take`` per env fills a row of the
-        step's gather buffer (``_layout``: name -> columns). The obs parts come first, in observation order, so
-        that an observation is a column range of that buffer once the CoM is subtracted and the command set."""
-        e0, ph = self.envs[0], self.envs[0].physics
-        d = e0.data
-        names = ("qvel", "act", "sensordata", "xpos", "xmat", "site_xpos", "subtree_com", "ten_length",
-                 "ten_velocity")  # fmt: skip
-        offset = _element_offsets(d, names)
-        origin = min(offset, key=offset.get)
-        n_vel, na = 3 * e0.topology.n_nodes, d.act.size
-        sensor = offset["sensordata"]
-        node_vel = sensor + e0.model.sensor("v1").adr[0] + np.arange(n_vel)
-        act = offset["act"] + np.arange(na)
+        """Index the read-outs of a step in every env's MjData buffer (``TensegrityPhysics.buffer``): one
+        ``take`` per env fills a row of the step's gather buffer (``_layout``: name -> columns). The
+        observations come first, as the single env gathers them, so that an observation is a column range of
+        that buffer once the CoM (or the neutral rest) is subtracted and the command set."""
+        e0 = self.envs[0]
+        ph = e0.physics
         parts: list[tuple[str, np.ndarray]] = []
         if self._obs_mode != "sensors":
-            parts += [("node_positions", offset["site_xpos"] + ph.node_coords), ("node_velocities", node_vel)]
-            if self._payload is not None:
-                parts += [("payload_position", offset["xpos"] + 3 * self._payload + np.arange(3)),
-                          ("payload_velocity", offset["qvel"] + d.qvel.size - 6 + np.arange(3))]  # fmt: skip
-            parts += [("state_act", act), ("state_command", np.zeros(2, dtype=int))]  # command: set per step
+            parts.append(("state", ph.state_index()))
         if self._obs_mode != "state":
-            rod_z = offset["xmat"] + 9 * self._rod_bodies[:, None] + np.array([2, 5, 8])  # body z axes
-            parts += [("rod_vectors", rod_z.ravel()), ("rest_deviation", act)]
-            if self._sensor_velocities:
-                parts.append(("sensor_velocities", node_vel))
-            parts.append(("sensor_command", np.zeros(2, dtype=int)))
-        n_dofs = d.qvel.size
-        dofs = np.arange(n_dofs) if self._linear_dofs is None else np.asarray(self._linear_dofs)
-        parts += [("com", offset["subtree_com"] + np.arange(3)),
-                  ("com_velocity", sensor + e0.model.sensor("com_velocity").adr[0] + np.arange(3)),
-                  ("linear_qvel", offset["qvel"] + dofs.reshape(-1, 6)[:, :3].ravel()), ("act", act),
-                  ("ten_length", offset["ten_length"] + np.arange(d.ten_length.size)),
-                  ("ten_velocity", offset["ten_velocity"] + np.arange(d.ten_velocity.size))]  # fmt: skip
+            parts.append(("sensors", ph.sensor_index(self._sensor_velocities)))
+        com_velocity = e0.model.sensor("com_velocity").adr[0] + np.arange(3)
+        parts += [("com", ph.buffer_index("subtree_com", np.arange(3))),
+                  ("com_velocity", ph.buffer_index("sensordata", com_velocity)),
+                  ("linear_qvel", ph.buffer_index("qvel", ph.linear_dofs)), ("act", ph.buffer_index("act")),
+                  ("ten_length", ph.buffer_index("ten_length")), ("ten_velocity", ph.buffer_index("ten_velocity"))]
         self._layout, start = {}, 0
         for name, idx in parts:
             self._layout[name] = slice(start, start + idx.size)
             start += idx.size
         self._gather_index = np.concatenate([idx for _, idx in parts])
         self._gather_size = start
-        span = int(self._gather_index.max()) + 1
         self._per_env = []
         for e in self.envs:
-            if _element_offsets(e.data, names) != offset:
+            if e.physics.buffer_offsets != ph.buffer_offsets:
                 raise RuntimeError("the envs' MjData buffers have different layouts")
-            # A flat float64 view of this env's MjData buffer from its lowest field on. as_strided reads nothing,
-            # and the take in _run_physics reads only indices inside the fields above: one call per env in
-            # place of nine copies (numpy's per-call cost dominates arrays this small).
-            first = getattr(e.data, origin).reshape(-1)
-            buffer = np.lib.stride_tricks.as_strided(first, shape=(span,), strides=(8,), writeable=False)
-            self._per_env.append((e, e._ctrl_view, buffer, e._bad_view, e.physics.ground_penetration))
+            self._per_env.append((e, e._ctrl_view, e.physics.buffer, e._bad_view, e.physics.ground_penetration))
 
     def _run_physics(self, active: list[bool] | None, ctrl: np.ndarray, penetration: np.ndarray, bad: np.ndarray,
                      gather: np.ndarray) -> bool:
@@ -459,21 +435,23 @@ class TensegrityVectorEnv(VectorEnv):
         return bool(warned)
 
     def _observe(self, g: np.ndarray, com: np.ndarray, command: np.ndarray) -> Any:
-        """The observations of this step as column ranges of the gather buffer ``g`` (written in place)."""
-        lay, n = self._layout, self.num_envs
-        out = {}
-        if self._obs_mode != "sensors":
-            nodes = g[:, lay["node_positions"]]
-            nodes.shape = (n, -1, 3)  # a view (raises rather than copy)
+        """This step's observations as column ranges of the gather buffer ``g`` (finished in place, with the
+        single env's arithmetic: node and payload positions minus the CoM, act minus the neutral rest)."""
+        e0, out = self.envs[0], {}
+        if "state" in self._layout:
+            state = g[:, self._layout["state"]]
+            nodes = state[:, e0._node_cols]
+            nodes.shape = (self.num_envs, -1, 3)  # a view: raises rather than copy
             nodes -= com[:, None, :]
-            if self._payload is not None:
-                g[:, lay["payload_position"]] -= com
-            g[:, lay["state_command"]] = command
-            out["state"] = g[:, lay["node_positions"].start : lay["state_command"].stop]
-        if self._obs_mode != "state":
-            g[:, lay["rest_deviation"]] -= self._neutral_rest
-            g[:, lay["sensor_command"]] = command
-            out["sensors"] = g[:, lay["rod_vectors"].start : lay["sensor_command"].stop]
+            if e0._payload_cols is not None:
+                state[:, e0._payload_cols] -= com
+            state[:, -2:] = command
+            out["state"] = state
+        if "sensors" in self._layout:
+            sensors = g[:, self._layout["sensors"]]
+            sensors[:, e0._deviation_cols] -= self._neutral_rest
+            sensors[:, -2:] = command
+            out["sensors"] = sensors
         return out if self._obs_mode == "both" else out[self._obs_mode]
 
     def _rest_lengths(self, act: np.ndarray) -> np.ndarray:
@@ -525,17 +503,6 @@ def _masked_info(info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.
         out[k] = np.where(mask.reshape(-1, *[1] * (v.ndim - 1)), v, np.zeros_like(v))
         out[f"_{k}"] = mask.copy()
     return out
-
-
-def _element_offsets(data: Any, names: Sequence[str]) -> dict[str, int]:
-    """Offsets (in float64 elements) of the MjData arrays ``names`` from the lowest of them."""
-    address = {k: getattr(data, k).__array_interface__["data"][0] for k in names}
-    origin = min(address.values())
-    for k in names:
-        v = getattr(data, k)
-        if v.dtype != np.float64 or not v.flags.c_contiguous or (address[k] - origin) % 8:
-            raise RuntimeError(f"MjData.{k} is not a contiguous, aligned float64 array")
-    return {k: (address[k] - origin) // 8 for k in names}
 
 
 def _dtype(value: Any) -> Any:

@@ -219,3 +219,22 @@ def test_rod_actuated_and_sensor_velocities_as_single_envs():
     terminations, truncations, _ = run_both(native, sync, 70, seed=3)
     assert terminations + truncations > 0
     native.close(), sync.close()
+
+
+def test_data_buffer_reads_the_mjdata_arrays():
+    """physics.data_buffer / buffer_index: the flat view the env and the vector env gather from."""
+    from tensegrity_gym.physics import BUFFER_FIELDS
+
+    env = gym.make("Tensegrity/CenterPayload-v0").unwrapped
+    env.reset(seed=0)
+    env.step(np.full(env.action_space.shape, 0.5))
+    ph = env.physics
+    for name in BUFFER_FIELDS:
+        assert np.array_equal(ph.buffer[ph.buffer_index(name)], getattr(env.data, name).ravel()), name
+    assert not ph.buffer.flags.writeable
+    n = env.data.subtree_com.size
+    with pytest.raises(ValueError, match=rf"index must be in \[0, {n - 1}\] for MjData.subtree_com"):
+        ph.buffer_index("subtree_com", [-1])
+    with pytest.raises(ValueError, match="for MjData.act"):
+        ph.buffer_index("act", [env.data.act.size])
+    env.close()

@@ -105,7 +105,7 @@ MAX_SPEED = 50.0  # m/s: a body with a linear velocity component above this is t
 # Width of the band above the lower health limit in which low_com_cost_weight ramps from 0 to full,
 # as a fraction of the settled rest height (0.75 -> 0.85 x rest by default).
 LOW_COM_BAND = 0.10
-_add_reduce = np.add.reduce  # what ndarray.sum() calls, without its Python wrapper
+_add_reduce, _max_reduce = np.add.reduce, np.maximum.reduce  # what .sum() / .max() call, without the wrappers
 RESET_CLEARANCE = 1e-3  # m: the deepest a rough-terrain reset may start inside the ground
 
 
@@ -242,9 +242,6 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         contiguous = np.array_equal(actuated, np.arange(actuated[0], actuated[0] + len(actuated)))
         self._ctrl_view = self.data.ctrl[actuated[0] : actuated[0] + len(actuated)] if contiguous else None
         self._neutral_rest = self.rest.act.copy()  # neutral act: cable rest lengths / rod lengths (m)
-        free = [self.model.jnt_dofadr[j] for j in range(self.model.njnt)
-                if self.model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]  # fmt: skip
-        self._linear_dofs = None if len(free) == self.model.njnt else [a + i for a in free for i in range(6)]
         self.action_space = spaces.Box(-1.0, 1.0, (self.topology.n_motors,), dtype=np.float32)
         self._action_shape = self.action_space.shape
         self._action = np.zeros(self.topology.n_motors)
@@ -259,9 +256,15 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self._dt = self.dt
         # Views into MjData (MuJoCo updates them in place; cached to keep step() lean).
         d = self.data
-        self._com, self._qvel, self._act = d.subtree_com[0], d.qvel, d.act
-        self._node_coords, self._site_flat = self.physics.node_coords, d.site_xpos.reshape(-1)
-        self._node_rel = np.zeros((self.topology.n_nodes, 3))  # node positions - CoM, scratch
+        self._com, self._act = d.subtree_com[0], d.act
+        # Observations and the free bodies' linear velocities: one take each from MjData's buffer
+        # (physics.data_buffer), then the CoM subtracted / the neutral rest subtracted and the command set.
+        ph, n3 = self.physics, 3 * self.topology.n_nodes
+        self._buffer, self._linear_index = ph.buffer, ph.buffer_index("qvel", ph.linear_dofs)
+        self._state_index, self._sensor_index = ph.state_index(), ph.sensor_index(self._sensor_velocities)
+        self._node_cols = slice(0, n3)
+        self._payload_cols = slice(2 * n3, 2 * n3 + 3) if ph.payload is not None else None
+        self._deviation_cols = slice(3 * self.topology.n_rods, 3 * self.topology.n_rods + d.act.size)
         self._warnings = d.warning.number
         w = mujoco.mjtWarning
         self._bad_warnings = (int(w.mjWARN_BADQPOS), int(w.mjWARN_BADQVEL), int(w.mjWARN_BADQACC))
@@ -555,8 +558,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         # component is within sqrt(3) of the speed, and cheaper). Angular velocities are left out: a
         # thin rod may legitimately spin fast about its own axis.
         bad = sum(self._bad_view.tolist())
-        qvel = self._qvel.tolist() if self._linear_dofs is None else self._qvel[self._linear_dofs].tolist()
-        diverged = bad > self._bad_count or not _linear_speeds_ok(qvel)
+        speed = self._buffer.take(self._linear_index, mode="clip")  # free-body linear velocities (m/s)
+        diverged = bad > self._bad_count or not _max_reduce(np.abs(speed, out=speed), axis=None) <= MAX_SPEED
         self._bad_count = bad
         if diverged:  # the last finite observation and read-outs, flagged
             zero = {"reward_forward": 0.0, "reward_shape": 0.0, "reward_ctrl": 0.0, "reward_survive": 0.0,
@@ -631,23 +634,22 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         return {"state": self.state_observation(), "sensors": self._sensor_obs()}
 
     def _sensor_obs(self) -> np.ndarray:
-        parts = [self.physics.rod_vectors().ravel(), self._act - self._neutral_rest]
-        if self._sensor_velocities:
-            parts.append(self.physics.node_velocity_data)
-        parts.append(self._command)
-        return np.concatenate(parts)
+        obs = self._buffer.take(self._sensor_index, mode="clip")  # rod z axes, act, [node velocities], command
+        obs[self._deviation_cols] -= self._neutral_rest
+        obs[-2:] = self._command
+        return obs
 
     def state_observation(self) -> np.ndarray:
         """The ``obs_mode="state"`` observation of the current state, whatever the env's ``obs_mode``
         (the privileged truth beside an estimate, e.g. ``StateEstimate``'s ``info["true_state"]``)."""
-        com, rel = self._com, self._node_rel
-        self._site_flat.take(self._node_coords, out=rel.reshape(-1))
-        np.subtract(rel, com, out=rel)
-        if self.physics.payload is None:
-            return np.concatenate((rel.reshape(-1), self.physics.node_velocity_data, self._act, self._command))
-        b = self.physics.payload
-        return np.concatenate((rel.reshape(-1), self.physics.node_velocity_data, self.data.xpos[b] - com,
-                               self.data.qvel[-6:-3], self._act, self._command))  # fmt: skip
+        obs = self._buffer.take(self._state_index, mode="clip")  # nodes, velocities, [payload], act, command
+        nodes = obs[self._node_cols]
+        nodes.shape = (-1, 3)  # a view: raises rather than copy
+        nodes -= self._com
+        if self._payload_cols is not None:
+            obs[self._payload_cols] -= self._com
+        obs[-2:] = self._command
+        return obs
 
     def _info(
         self, forward: float, shape: float, ctrl: float, survive: float, low: float = 0.0,
@@ -673,14 +675,6 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
             "reward_survive": float(survive),
             "reward_low_com": float(low),
         }
-
-
-def _linear_speeds_ok(qvel: list[float]) -> bool:
-    """Whether every free-body linear velocity component (the first 3 of each 6 dofs) is finite and within
-    MAX_SPEED in magnitude. A NaN or inf makes the sum non-finite (Python's max would skip a NaN).
-    Models with other joints (telescoping rods) pass the free joints' dofs only, 6 per body."""
-    lin = qvel[0::6] + qvel[1::6] + qvel[2::6]
-    return max(map(abs, lin)) <= MAX_SPEED and math.isfinite(sum(lin))
 
 
 # Numeric kwargs: (name, may be None, must be an integer). Checked before anything else uses them,
