@@ -6,12 +6,14 @@ overhead over raw MuJoCo, the ratio to Ant-v5, and batched throughput with
 ``gym.make_vec(..., vectorization_mode="async")`` and ``mujoco.rollout``.
 
 Then the native batched env (``TensegrityVectorEnv``, ``vectorization_mode="vector_entry_point"``) at
-N = 1 ... 64 beside the single env and async workers, measured in the same run (ratios to the single
-env), and SB3 PPO wall time on the native env vs ``SubprocVecEnv`` at the same N.
+N = 1 ... 64 beside the single env, in interleaved rounds (each round measures the single env first, so each
+ratio has its reference from the same minutes; with ``--baseline-rev`` also that revision's vector env at
+``--ppo-envs`` envs), and SB3 PPO wall time on the native env vs ``SubprocVecEnv`` at the same N, interleaved
+too. The load average is printed beside each table: on a shared machine the wall-time ratios depend on it.
 
     python benchmarks/throughput.py [--steps 5000] [--workers 2] [--num-envs 1,2,4,8,16,32,64]
-                                    [--ppo-steps 8192] [--ppo-envs 8] [--skip-table] [--clock cpu|wall]
-                                    [--baseline-rev REV [--rounds 3] [--only-baseline]]
+                                    [--ppo-steps 8192] [--ppo-envs 8] [--native-rounds 3] [--skip-table]
+                                    [--clock cpu|wall] [--baseline-rev REV [--rounds 3] [--only-baseline]]
     python benchmarks/throughput.py --backend warp --num-envs 1024,4096,16384 [--device cuda:0] [--c-max-envs 64]
 
 ``--clock cpu`` (the default) times the single-process rates of the table (env, raw ``mj_step``, Ant-v5, the
@@ -30,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import os
 import subprocess
 import sys
@@ -98,8 +101,8 @@ def raw_rate(env_id: str, steps: int) -> float:
     return best
 
 
-def revision_env_class(rev: str, workdir: str):
-    """``TensegrityEnv`` of git revision ``rev`` of this checkout, exported under another package name."""
+def revision_package(rev: str, workdir: str) -> str:
+    """Export ``tensegrity_gym`` of git revision ``rev`` of this checkout under another package name (importable)."""
     root = Path(__file__).resolve().parents[1]
     archive = subprocess.run(["git", "-C", str(root), "archive", rev, "tensegrity_gym"], check=True,
                              capture_output=True).stdout  # fmt: skip
@@ -107,7 +110,7 @@ def revision_env_class(rev: str, workdir: str):
     name = "tensegrity_gym_rev_" + "".join(c for c in rev if c.isalnum())
     os.rename(os.path.join(workdir, "tensegrity_gym"), os.path.join(workdir, name))
     sys.path.insert(0, workdir)
-    return importlib.import_module(f"{name}.envs.tensegrity").TensegrityEnv
+    return name
 
 
 def vector_rate(env_id: str, steps: int, workers: int) -> float:
@@ -123,9 +126,16 @@ def vector_rate(env_id: str, steps: int, workers: int) -> float:
     return rate
 
 
-def native_rate(env_id: str, steps: int, num_envs: int, **kwargs) -> float:
-    """Env steps/s of the native vector env with N envs (random actions, next-step autoreset)."""
-    envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
+def native_rate(env_id: str, steps: int, num_envs: int, vector_class=None, **kwargs) -> float:
+    """Env steps/s (wall time) of the native vector env with N envs (random actions, next-step autoreset).
+
+    ``vector_class``: build this ``TensegrityVectorEnv`` class (e.g. an older revision's) with the registered
+    kwargs of ``env_id``, as ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` does."""
+    if vector_class is None:
+        envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
+    else:
+        spec = gym.spec(env_id)
+        envs = vector_class(num_envs=num_envs, max_episode_steps=spec.max_episode_steps, **{**spec.kwargs, **kwargs})
     envs.reset(seed=0)
     batches = max(1, steps // num_envs)
     actions = np.random.default_rng(0).uniform(-1, 1, (batches, *envs.action_space.shape)).astype(np.float32)
@@ -245,6 +255,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--baseline-rev", default=None,
                         help="also measure the single env of this git revision, interleaved (before/after)")
     parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds of --baseline-rev (default 3)")
+    parser.add_argument("--native-rounds", type=int, default=3,
+                        help="interleaved rounds of the native-env and PPO tables (default 3)")
     parser.add_argument("--only-baseline", action="store_true",
                         help="with --baseline-rev: stop after the before/after table")
     args = parser.parse_args(argv)
@@ -254,67 +266,108 @@ def main(argv: list[str] | None = None) -> None:
         warp_table(args)
         return
 
-    if not args.skip_table:
-        print(f"single-process rates timed with the {args.clock} clock, best of {REPEATS}\n")
-        ant = env_rate("Ant-v5", args.steps)
-        print(f"Gymnasium Ant-v5: {ant:,.0f} env steps/s (frame_skip 5)\n")
-        if args.baseline_rev:
-            with tempfile.TemporaryDirectory() as tmp:
-                old_class = revision_env_class(args.baseline_rev, tmp)
-                print(f"{args.env}: revision {args.baseline_rev} beside this checkout, interleaved rounds\n")
-                print("| round | raw mj_step | env (this checkout) | overhead | env (" + args.baseline_rev +
-                      ") | overhead | × Ant-v5 (this) | × Ant-v5 (rev) |")  # fmt: skip
-                # Ant-v5 is measured in every round too; the best-of row compares the best rate of each.
-                print("|" + "---|" * 8)
-                best = np.zeros(4)  # raw, new, old, Ant: the best rate of every round
-                for r in range(args.rounds):
-                    rates = np.array([raw_rate(args.env, args.steps), env_rate(args.env, args.steps),
-                                      env_rate(args.env, args.steps, env_class=old_class),
-                                      env_rate("Ant-v5", args.steps)])  # fmt: skip
-                    best = np.maximum(best, rates)
-                    print(_round_row(str(r + 1), rates), flush=True)
-                print(_round_row(f"best of {args.rounds}", best))
-                print()
-                if args.only_baseline:
-                    return
-        header = (f"| env | env steps/s | raw mj_step (same substeps) | env overhead | × Ant-v5 "
-                  f"| async ×{args.workers} | rollout ×{args.workers} |")  # fmt: skip
-        print(header)
-        print("|" + "---|" * 7)
-        for env_id in tensegrity_gym.ENV_IDS:
-            env = env_rate(env_id, args.steps)
-            raw = raw_rate(env_id, args.steps)
-            vec = vector_rate(env_id, args.steps, args.workers)
-            roll = rollout_rate(env_id, args.steps, args.workers)
-            print(f"| {env_id} | {env:,.0f} | {raw:,.0f} | {raw / env - 1:+.0%} | {env / ant:.2f} | {vec:,.0f} "
-                  f"| {roll:,.0f} |", flush=True)  # fmt: skip
-        print("\nenv overhead = time per env step / time of frame_skip raw mj_step calls - 1\n")
+    with tempfile.TemporaryDirectory() as tmp:  # --baseline-rev's package, for the whole run
+        old_package = revision_package(args.baseline_rev, tmp) if args.baseline_rev else None
+        if not args.skip_table:
+            if single_env_tables(args, old_package) == "stop":
+                return
+        native_table(args, old_package)
+        if args.ppo_steps > 0:
+            ppo_table(args)
 
+
+def single_env_tables(args: argparse.Namespace, old_package: str | None) -> str | None:
+    """Ant-v5, the --baseline-rev before/after rounds, and the per-env table; "stop" after --only-baseline."""
+    print(f"single-process rates timed with the {args.clock} clock, best of {REPEATS}; {_load()}\n")
+    ant = env_rate("Ant-v5", args.steps)
+    print(f"Gymnasium Ant-v5: {ant:,.0f} env steps/s (frame_skip 5)\n")
+    if old_package is not None:
+        old_class = importlib.import_module(f"{old_package}.envs.tensegrity").TensegrityEnv
+        print(f"{args.env}: revision {args.baseline_rev} beside this checkout, interleaved rounds\n")
+        print("| round | raw mj_step | env (this checkout) | overhead | env (" + args.baseline_rev +
+              ") | overhead | × Ant-v5 (this) | × Ant-v5 (rev) |")  # fmt: skip
+        # Ant-v5 is measured in every round too; the best-of row compares the best rate of each.
+        print("|" + "---|" * 8)
+        best = np.zeros(4)  # raw, new, old, Ant: the best rate of every round
+        for r in range(args.rounds):
+            rates = np.array([raw_rate(args.env, args.steps), env_rate(args.env, args.steps),
+                              env_rate(args.env, args.steps, env_class=old_class),
+                              env_rate("Ant-v5", args.steps)])  # fmt: skip
+            best = np.maximum(best, rates)
+            print(_round_row(str(r + 1), rates), flush=True)
+        print(_round_row(f"best of {args.rounds}", best))
+        raw, new, old, _ = best
+        print(f"\nPython per step beyond raw physics (best rates): this checkout {1e6 / new - 1e6 / raw:.1f} µs, "
+              f"{args.baseline_rev} {1e6 / old - 1e6 / raw:.1f} µs; {_load()}\n")
+        if args.only_baseline:
+            return "stop"
+    header = (f"| env | env steps/s | raw mj_step (same substeps) | env overhead | × Ant-v5 "
+              f"| async ×{args.workers} | rollout ×{args.workers} |")  # fmt: skip
+    print(header)
+    print("|" + "---|" * 7)
+    for env_id in tensegrity_gym.ENV_IDS:
+        env = env_rate(env_id, args.steps)
+        raw = raw_rate(env_id, args.steps)
+        vec = vector_rate(env_id, args.steps, args.workers)
+        roll = rollout_rate(env_id, args.steps, args.workers)
+        print(f"| {env_id} | {env:,.0f} | {raw:,.0f} | {raw / env - 1:+.0%} | {env / ant:.2f} | {vec:,.0f} "
+              f"| {roll:,.0f} |", flush=True)  # fmt: skip
+    print("\nenv overhead = time per env step / time of frame_skip raw mj_step calls - 1\n")
+    return None
+
+
+def _load() -> str:
+    return "load average " + " / ".join(f"{x:.1f}" for x in os.getloadavg()) + " (1 / 5 / 15 min)"
+
+
+def native_table(args: argparse.Namespace, old_package: str | None = None) -> None:
+    """The native vector env at every --num-envs beside the single env, in --native-rounds interleaved rounds
+    (wall time: the batched rates are parallel): each round measures the single env, then every N, so every
+    ratio has its reference from the same minutes. With ``old_package`` (--baseline-rev) that revision's vector
+    env at --ppo-envs envs too."""
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    print(f"{args.env}, {cpus} CPUs: native vector env (C threads) beside the single env, same run\n")
-    print("| envs | steps/s | × single env |")
-    print("|---|---|---|")
-    single = env_rate(args.env, args.steps, timer=time.perf_counter)  # wall time, as the batched rates
-    print(f"| single env | {single:,.0f} | 1.00 |", flush=True)
-    rate = vector_rate(args.env, args.steps, args.workers)
-    print(f"| async ×{args.workers} | {rate:,.0f} | {rate / single:.2f} |", flush=True)
-    for n in args.num_envs:
-        rate = native_rate(args.env, args.steps, n)
-        print(f"| native ×{n} | {rate:,.0f} | {rate / single:.2f} |", flush=True)
-    # The machine is shared: the baseline again, after the sweep (wall time, as the batched rates).
-    again = env_rate(args.env, args.steps, timer=time.perf_counter)
-    print(f"| single env (again) | {again:,.0f} | {again / single:.2f} |", flush=True)
+    old_class = None
+    if old_package is not None:
+        old_class = importlib.import_module(f"{old_package}.vector").TensegrityVectorEnv
+    print(f"{args.env}, {cpus} CPUs: native vector env (C threads) beside the single env, wall time, "
+          f"{args.native_rounds} interleaved rounds; {_load()}\n")
+    sizes = args.num_envs
+    cols = [f"native ×{n}" for n in sizes] + ([f"rev ×{args.ppo_envs}"] if old_class else [])
+    print("| round | single env | " + " | ".join(cols) + " |")
+    print("|" + "---|" * (len(cols) + 2))
+    best_single, best = 0.0, np.zeros(len(cols))
+    ratios = []  # per round: every rate / that round's single env
+    for r in range(args.native_rounds):
+        single = env_rate(args.env, args.steps, timer=time.perf_counter)
+        rates = [native_rate(args.env, args.steps, n) for n in sizes]
+        if old_class is not None:
+            rates.append(native_rate(args.env, args.steps, args.ppo_envs, vector_class=old_class))
+        best_single, best = max(best_single, single), np.maximum(best, rates)
+        ratios.append(np.array(rates) / single)
+        print(f"| {r + 1} | {single:,.0f} | " + " | ".join(f"{x:,.0f} ({x / single:.2f}×)" for x in rates) + " |",
+              flush=True)  # fmt: skip
+    print(f"| best | {best_single:,.0f} | " + " | ".join(f"{x:,.0f} ({x / best_single:.2f}×)" for x in best) + " |")
+    ratios = np.array(ratios)
+    print("| best ratio of a round | 1.00 | " + " | ".join(f"{x:.2f}×" for x in ratios.max(axis=0)) + " |")
+    print(f"\nrates in env steps/s; (×): / the single env (gym.make, wrappers included) of the same round or the "
+          f"best single rate; {_load()}")
 
-    if args.ppo_steps > 0:
-        n = args.ppo_envs
-        print(f"\nSB3 PPO, {args.ppo_steps} timesteps, {n} envs, CPU, 1 torch thread (n_steps 256, 1 epoch): "
-              "wall time\n")
+
+def ppo_table(args: argparse.Namespace) -> None:
+    """SB3 PPO wall time on the native env and on SubprocVecEnv at the same N, interleaved rounds."""
+    n = args.ppo_envs
+    print(f"\nSB3 PPO, {args.ppo_steps} timesteps, {n} envs, CPU, 1 torch thread (n_steps 256, 1 epoch): "
+          f"wall time, {args.native_rounds} interleaved rounds; {_load()}\n")
+    print("| round | native s | subproc s | subproc / native |\n|---|---|---|---|")
+    best = [math.inf, math.inf]
+    for r in range(args.native_rounds):
         native = ppo_wall_time(args.env, "native", n, args.ppo_steps)
         subproc = ppo_wall_time(args.env, "subproc", n, args.ppo_steps)
-        print("| vec | wall s | timesteps/s |\n|---|---|---|")
-        print(f"| native | {native:.1f} | {args.ppo_steps / native:,.0f} |")
-        print(f"| subproc | {subproc:.1f} | {args.ppo_steps / subproc:,.0f} |")
-        print(f"\nnative is {subproc / native:.2f}× faster in wall time")
+        best = [min(best[0], native), min(best[1], subproc)]
+        print(f"| {r + 1} | {native:.2f} | {subproc:.2f} | {subproc / native:.2f}× |", flush=True)
+    print(f"| best | {best[0]:.2f} | {best[1]:.2f} | {best[1] / best[0]:.2f}× |")
+    print(f"\nbest: native {args.ppo_steps / best[0]:,.0f} timesteps/s, subproc {args.ppo_steps / best[1]:,.0f}; "
+          f"{_load()}")
 
 
 def warp_table(args: argparse.Namespace) -> None:
