@@ -27,6 +27,7 @@ env. Faults and actuator disturbances: ``call("set_faults", ...)`` / ``call("set
 
 from __future__ import annotations
 
+import itertools
 import os
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -133,10 +134,12 @@ class TensegrityVectorEnv(VectorEnv):
         self._com = np.zeros((n, 3))
         self._all_true = np.ones(n, dtype=bool)  # never written
         self._actions_shape = (n, *self.single_action_space.shape)
-        # Per row of the reward terms (forward, shape, ctrl, low): the min applied to forward and low, the
-        # weights, and the sizes shape and ctrl are averaged over.
-        self._term_caps = np.array([[self._weights[1]], [1.0]])
-        self._term_weights = np.array(self._weights)[[0, 2, 3, 5], None]
+        # Per row of the reward terms (see step): the divisors and the min of forward and low, the weights
+        # (survive: 1), and the sizes shape and ctrl are averaged over.
+        w_fwd, cap, w_shape, w_ctrl, _, w_low = self._weights
+        self._term_scales = np.array([[self._dt], [self._low_com[1]]])
+        self._term_caps = np.array([[cap], [1.0]])
+        self._term_weights = np.array([[w_fwd], [1.0], [w_shape], [w_ctrl], [w_low]])
         self._term_sizes = np.array([[self._neutral_rest.size], [self.single_action_space.shape[0]]], dtype=float)
         self._obs: Any = None
         self._info: dict[str, Any] = {}
@@ -169,7 +172,7 @@ class TensegrityVectorEnv(VectorEnv):
         if not self._reset_done:
             self._obs = self._empty_obs()
             self._info = {k: np.zeros((n, *np.shape(v)), dtype=_dtype(v)) for k, v in results[0][1].items()}
-            self._mask_names = [f"_{k}" for k in self._info]
+            self._info_names = list(_interleave(self._info, [f"_{k}" for k in self._info]))
             self._reset_done = True
         else:  # fresh arrays: the info returned by the last step stays as it was
             self._obs, self._info = self._copy_obs(self._obs), {k: v.copy() for k, v in self._info.items()}
@@ -214,40 +217,40 @@ class TensegrityVectorEnv(VectorEnv):
             diverged, all_ok = np.zeros(n, dtype=bool), all_active
         self._bad_count = bad  # rows that did not step kept their count
 
-        # Rewards: the single env's float arithmetic, element-wise in the same order (the same bits):
-        # forward = w min(v, cap), shape = w sum|dev| / A, ctrl = w a.a / M, low = w min(max(top - h, 0) / band, 1),
-        # in the rows of one array, so that the shared min / weight / mean steps are one call each.
-        w_fwd, cap, w_shape, w_ctrl, healthy_reward, w_low = self._weights
-        terms = np.empty((4, n))  # forward, shape, ctrl, low (negated below: the info's reward terms)
+        # Rewards: the single env's float arithmetic, element-wise in the same order (the same bits), in the rows
+        # of one array so that the steps the terms share are one call each: forward = w min(v / dt, cap),
+        # survive, shape = w sum|dev| / A, ctrl = w a.a / M, low = w min(max(top - h, 0) / band, 1).
+        _, _, _, _, healthy_reward, _ = self._weights
+        terms = np.empty((5, n))  # forward, survive, shape, ctrl, low: the last three negated below
         command = self._command
         dxy = com[:, :2] - xy0
         dxy *= command
         np.add(dxy[:, 0], dxy[:, 1], out=terms[0])
-        terms[0] /= self._dt
         dev = g[:, lay["act"]] - self._neutral_rest
-        _add_reduce(np.abs(dev, out=dev), axis=1, out=terms[1])  # row sums: the single env's add.reduce
+        _add_reduce(np.abs(dev, out=dev), axis=1, out=terms[2])  # row sums: the single env's add.reduce
         # Per row a @ a: a stacked (1, M) @ (M, 1) matmul calls the same dot routine as the single env.
-        np.matmul(a[:, None, :], a[:, :, None], out=terms[2].reshape(n, 1, 1))
+        np.matmul(a[:, None, :], a[:, :, None], out=terms[3].reshape(n, 1, 1))
         height = com[:, 2].copy()
         if not self._flat:
             height -= [self.envs[0].terrain.height_at(x, y) for x, y in com[:, :2].tolist()]
-        top, band = self._low_com
-        np.subtract(top, height, out=terms[3])
-        np.maximum(terms[3], 0.0, out=terms[3])
-        terms[3] /= band
-        ends = terms[::3]  # forward and low: min with the cap, and with 1
+        top, _ = self._low_com
+        np.subtract(top, height, out=terms[4])
+        np.maximum(terms[4], 0.0, out=terms[4])
+        ends = terms[::4]  # forward and low: / dt and / band, min with the cap and with 1
+        ends /= self._term_scales
         np.minimum(ends, self._term_caps, out=ends)
-        terms *= self._term_weights
-        terms[1:3] /= self._term_sizes
+        terms *= self._term_weights  # survive's weight is 1: the same bits
+        terms[2:4] /= self._term_sizes
         lo, hi = self._healthy_height
         healthy = lo <= height
         healthy &= height <= hi
-        survive = np.where(healthy, healthy_reward, 0.0)
-        np.negative(terms[1:], out=terms[1:])  # reward_shape, reward_ctrl, reward_low_com
-        reward = terms[0] + survive
-        reward += terms[1]  # forward + survive - shape - ctrl - low, left to right
-        reward += terms[2]
-        reward += terms[3]
+        np.multiply(healthy, healthy_reward, out=terms[1])  # healthy_reward or 0.0
+        if healthy_reward < 0:
+            terms[1] += 0.0  # False * a negative reward is -0.0; the single env's is 0.0
+        np.negative(terms[2:], out=terms[2:])  # reward_shape, reward_ctrl, reward_low_com
+        # forward + survive - shape - ctrl - low, left to right: accumulate adds the rows in order.
+        reward = np.add.accumulate(terms, axis=0)[4]
+        survive = terms[1]
 
         ok = active if all_ok else active & ~diverged
         goal = self._info["goal_index"].copy()
@@ -282,8 +285,8 @@ class TensegrityVectorEnv(VectorEnv):
                                              self._stiffness, self._damping, self._max_tension),
             "rest_lengths": rest, "ground_penetration": penetration,
             "is_healthy": healthy if all_ok else healthy & ok, "diverged": diverged,
-            "reward_forward": terms[0], "reward_shape": terms[1], "reward_ctrl": terms[2],
-            "reward_survive": survive, "reward_low_com": terms[3],
+            "reward_forward": terms[0], "reward_shape": terms[2], "reward_ctrl": terms[3],
+            "reward_survive": survive, "reward_low_com": terms[4],
         }  # fmt: skip
         if not all_ok:  # diverged rows return the last finite observation and info; reset rows are rewritten below
             keep = ~ok
@@ -484,12 +487,10 @@ class TensegrityVectorEnv(VectorEnv):
             self._elapsed[i] = 0
 
     def _batched_info(self, info: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """``info`` with Gymnasium's all-True masks: one array per key (rows of one allocation)."""
-        out: dict[str, np.ndarray] = {}
-        for (k, v), mask, name in zip(info.items(), np.ones((len(info), self.num_envs), dtype=bool),
-                                      self._mask_names, strict=True):  # fmt: skip
-            out[k], out[name] = v, mask
-        return out
+        """``info`` with Gymnasium's all-True masks (``_key`` after each key): one array per key, the rows of
+        one allocation."""
+        masks = np.ones((len(info), self.num_envs), dtype=bool)
+        return dict(zip(self._info_names, _interleave(info.values(), masks), strict=True))
 
     @staticmethod
     def _copy_obs(obs: Any) -> Any:
@@ -503,6 +504,11 @@ def _masked_info(info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.
         out[k] = np.where(mask.reshape(-1, *[1] * (v.ndim - 1)), v, np.zeros_like(v))
         out[f"_{k}"] = mask.copy()
     return out
+
+
+def _interleave(a: Any, b: Any) -> Any:
+    """a0, b0, a1, b1, ... of two equally long iterables."""
+    return itertools.chain.from_iterable(zip(a, b, strict=True))
 
 
 def _dtype(value: Any) -> Any:

@@ -238,3 +238,12 @@ def test_data_buffer_reads_the_mjdata_arrays():
     with pytest.raises(ValueError, match="for MjData.act"):
         ph.buffer_index("act", [env.data.act.size])
     env.close()
+
+
+def test_reward_weights_and_caps_as_single_envs():
+    """Every reward weight off its default, a speed cap and a negative healthy reward (the fused reward rows)."""
+    kwargs = {"healthy_reward": -0.2, "forward_speed_cap": 0.05, "forward_reward_weight": 1.7, "shape_cost_weight": 2.5,
+              "ctrl_cost_weight": 0.3, "low_com_cost_weight": 0.7, "healthy_com_height_range": (0.95, 1.003)}
+    native, sync = make_pair(SIXBAR, 2, max_episode_steps=25, **kwargs)
+    assert sum(run_both(native, sync, 60, seed=2)) > 0
+    native.close(), sync.close()
