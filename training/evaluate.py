@@ -165,6 +165,18 @@ class _Setup:
 
 # (token, "heading" | "square") -> (env, timed policy): one of each per evaluation and process, reused.
 _BUILT: dict[tuple[str, str], tuple[Any, TimedPolicy]] = {}
+_LOADED: dict[str, Any] = {}  # saved policy folder -> the policy loaded in this process
+
+
+def _load_saved(path: Path) -> Any:
+    """``training.load_policy(path)``, once per process (a worker loads it itself: SB3's VecNormalize
+    statistics, for one, do not pickle)."""
+    key = str(Path(path).resolve())
+    if key not in _LOADED:
+        import training
+
+        _LOADED[key] = training.load_policy(key)
+    return _LOADED[key]
 
 
 def _built(setup: _Setup, kind: str) -> tuple[Any, TimedPolicy]:
@@ -176,8 +188,9 @@ def _built(setup: _Setup, kind: str) -> tuple[Any, TimedPolicy]:
             kw = {**setup.base, "task": "waypoints", "waypoints": setup.waypoints}
             if setup.waypoint_radius is not None:
                 kw["waypoint_radius"] = float(setup.waypoint_radius)
-        env = _make_env(setup.env_id, kw, setup.policy, setup.sensor_noise, *setup.disturbed)
-        make_policy, _ = _policy_factory(setup.policy, setup.expert_kwargs)
+        policy = _load_saved(setup.policy) if isinstance(setup.policy, Path) else setup.policy
+        env = _make_env(setup.env_id, kw, policy, setup.sensor_noise, *setup.disturbed)
+        make_policy, _ = _policy_factory(policy, setup.expert_kwargs)
         _BUILT[key] = (env, TimedPolicy(make_policy(env)))
     return _BUILT[key]
 
@@ -253,7 +266,9 @@ def evaluate(
     Args:
         policy: ``"expert:ilqr" | "expert:mpc" | "expert:gait"`` (built for each env, with
             ``expert_kwargs``, e.g. ``{"model": "mujoco"}``), an object with an SB3-style
-            ``predict`` (e.g. ``training.load_policy(path)``), or a factory ``env -> policy``.
+            ``predict`` (e.g. ``training.load_policy(path)``), a factory ``env -> policy``, or a
+            ``pathlib.Path`` of a saved policy folder, which each worker loads with
+            ``training.load_policy`` (what the CLI passes with ``--workers`` > 1).
         env_id, env_kwargs: the env; ``task``/``heading``/``waypoints`` are overridden per episode.
         headings_deg: commanded headings (degrees from +x), one ``seconds``-long episode each;
             episode ``i`` is reset with seed ``seed + i`` (the square route: ``seed + len(headings)``).
@@ -268,8 +283,9 @@ def evaluate(
         workers, backend, address: run the episodes on ``workers`` local processes (``"process"``) or
             Ray actors (``"ray"``, on the cluster at ``address``; :mod:`experts.distributed`); 1 runs
             them here. Each worker builds one env and policy per task and reuses them, as the serial
-            run does, so the results (timings aside) do not depend on ``workers``. A policy object or
-            factory must then be picklable with cloudpickle.
+            run does, so the results (timings aside) do not depend on ``workers``. With workers > 1 a
+            policy object or factory must pickle with cloudpickle (a loaded SB3 policy with
+            VecNormalize does not: pass its folder as a ``Path``).
 
     Returns:
         ``{"config", "summary", "runs"}``: ``runs`` has one dict per episode (the row of
@@ -288,7 +304,7 @@ def evaluate(
     check_random_disturbance(disturbance, disturbance_mode)
     check_backend(workers, backend, address)
     disturbed = (float(disturbance), disturbance_mode)
-    _, label = _policy_factory(policy, expert_kwargs)
+    label = policy.resolve().name if isinstance(policy, Path) else _policy_factory(policy, expert_kwargs)[1]
     name = name or label
     # The rule's health limit, not a training margin (the upper limit stays the env's default).
     base = {k: v for k, v in (env_kwargs or {}).items() if k != "healthy_com_height_range"}
@@ -328,7 +344,7 @@ def evaluate(
         summary["square"] = square_info
     result = {
         "config": {
-            "policy": policy if isinstance(policy, str) else name, "env_id": env_id, "env_kwargs": base,
+            "policy": policy if isinstance(policy, str) else str(policy) if isinstance(policy, Path) else name, "env_id": env_id, "env_kwargs": base,
             "expert_kwargs": dict(expert_kwargs or {}), "headings_deg": headings_deg, "seconds": seconds,
             "square": square, "square_seconds": square_seconds, "seed": seed, "waypoints": waypoints,
             "waypoint_radius": waypoint_radius, "sensor_noise": bool(sensor_noise),
@@ -635,6 +651,8 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         parser.error(str(exc))
     policy, env_id, env_kwargs, expert_kwargs, name = _resolve(args, parser)
     out = Path(args.out) if args.out else Path("outputs") / "evaluate" / name
+    if args.workers > 1 and not args.policy.startswith(EXPERT_PREFIX):
+        policy = Path(args.policy)  # each worker loads it (a loaded policy may not pickle)
     try:
         result = evaluate(policy, env_id, env_kwargs, headings_deg=args.headings, seconds=args.seconds,
                           square=args.square, square_seconds=args.square_seconds, seed=args.seed,

@@ -66,3 +66,20 @@ def test_bad_parallel_arguments_are_argument_errors(argv, message, capsys):
 def test_evaluate_function_names_the_bad_argument():
     with pytest.raises(ValueError, match=r"backend \(--backend\) must be one of process, ray"):
         evaluate("expert:gait", headings_deg=[0], seconds=0.1, square=False, workers=2, backend="threads")
+
+
+@pytest.mark.slow  # torch in every worker: ~20 s on a quiet machine
+def test_a_saved_policy_folder_is_loaded_by_each_worker():
+    from pathlib import Path
+
+    import training
+
+    folder = Path(__file__).resolve().parents[2] / "pretrained" / "SixBar-v0" / "ppo"  # SB3 + VecNormalize: no pickle
+    policy = training.load_policy(str(folder))
+    kw = {"env_id": policy.env_id, "env_kwargs": policy.env_kwargs, "headings_deg": [0, 90], "seconds": 0.3,
+          "square": False}  # fmt: skip
+    here = evaluate(policy, **kw)
+    pooled = evaluate(folder, **kw, workers=2)
+    assert pooled["summary"]["name"] == "ppo" and pooled["config"]["policy"] == str(folder)
+    strip = lambda r: [{k: v for k, v in row.items() if k not in TIMINGS} for row in r["runs"]]  # noqa: E731
+    assert strip(pooled) == strip(here)
