@@ -304,7 +304,10 @@ def evaluate(
     check_random_disturbance(disturbance, disturbance_mode)
     check_backend(workers, backend, address)
     disturbed = (float(disturbance), disturbance_mode)
-    label = policy.resolve().name if isinstance(policy, Path) else _policy_factory(policy, expert_kwargs)[1]
+    if isinstance(policy, Path):  # a saved policy folder (or its model.zip), loaded by each worker
+        label = (policy.parent if policy.suffix == ".zip" else policy).resolve().name
+    else:
+        _, label = _policy_factory(policy, expert_kwargs)
     name = name or label
     # The rule's health limit, not a training margin (the upper limit stays the env's default).
     base = {k: v for k, v in (env_kwargs or {}).items() if k != "healthy_com_height_range"}
@@ -344,7 +347,8 @@ def evaluate(
         summary["square"] = square_info
     result = {
         "config": {
-            "policy": policy if isinstance(policy, str) else str(policy) if isinstance(policy, Path) else name, "env_id": env_id, "env_kwargs": base,
+            "policy": str(policy) if isinstance(policy, (str, Path)) else name,
+            "env_id": env_id, "env_kwargs": base,
             "expert_kwargs": dict(expert_kwargs or {}), "headings_deg": headings_deg, "seconds": seconds,
             "square": square, "square_seconds": square_seconds, "seed": seed, "waypoints": waypoints,
             "waypoint_radius": waypoint_radius, "sensor_noise": bool(sensor_noise),
@@ -651,8 +655,9 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         parser.error(str(exc))
     policy, env_id, env_kwargs, expert_kwargs, name = _resolve(args, parser)
     out = Path(args.out) if args.out else Path("outputs") / "evaluate" / name
-    if args.workers > 1 and not args.policy.startswith(EXPERT_PREFIX):
-        policy = Path(args.policy)  # each worker loads it (a loaded policy may not pickle)
+    if not args.policy.startswith(EXPERT_PREFIX):  # workers load the folder themselves (a loaded policy may not pickle)
+        _LOADED[str(Path(args.policy).resolve())] = policy  # this process has loaded it already
+        policy = Path(args.policy)
     try:
         result = evaluate(policy, env_id, env_kwargs, headings_deg=args.headings, seconds=args.seconds,
                           square=args.square, square_seconds=args.square_seconds, seed=args.seed,
