@@ -20,7 +20,8 @@ too. The load average is printed beside each table: on a shared machine the wall
 ``--baseline-rev`` env) with this thread's CPU time, so that other jobs on a shared machine do not count; the
 batched rates (async workers, rollout threads, the native env) always use wall time. ``--baseline-rev REV``
 also measures the single env of git revision ``REV`` of this checkout (``git archive`` into a temporary
-directory), interleaved with the current env and raw MuJoCo in the same run: before/after numbers.
+directory) in lockstep with this checkout's env, raw MuJoCo and Ant-v5 (one step of each in turn, the order
+rotating; median CPU time per step): before/after numbers that load drifts on a shared machine hit alike.
 
 ``--backend warp`` measures the MuJoCo Warp backend (``TensegrityVectorEnv(backend="warp")``, actions from a torch
 tensor on the device, wall time with the device synchronised) at every ``--num-envs`` beside the C backend (the
@@ -59,12 +60,7 @@ def env_rate(env_id: str, steps: int, timer=None, env_class=None, **kwargs) -> f
     ``env_class``: build this env class (e.g. an older revision's ``TensegrityEnv``) with the registered kwargs of
     ``env_id`` and Gymnasium's default wrappers, instead of the registered entry point."""
     timer = timer or clock
-    if env_class is None:
-        env = gym.make(env_id, **kwargs)
-    else:
-        spec = gym.spec(env_id)
-        env = gym.wrappers.TimeLimit(gym.wrappers.OrderEnforcing(gym.wrappers.PassiveEnvChecker(
-            env_class(**{**spec.kwargs, **kwargs}))), spec.max_episode_steps)  # fmt: skip
+    env = gym.make(env_id, **kwargs) if env_class is None else _wrapped(env_id, env_class, **kwargs)
     env.reset(seed=0)
     actions = np.random.default_rng(0).uniform(-1, 1, (steps, *env.action_space.shape)).astype(np.float32)
     for a in actions[:200]:  # warm-up
@@ -113,6 +109,59 @@ def revision_package(rev: str, workdir: str) -> str:
     return name
 
 
+def _wrapped(env_id: str, env_class, **kwargs) -> gym.Env:
+    """``env_class`` built with the registered kwargs of ``env_id`` (and ``kwargs``) and Gymnasium's default
+    wrappers, as ``gym.make`` builds the registered entry point."""
+    spec = gym.spec(env_id)
+    return gym.wrappers.TimeLimit(gym.wrappers.OrderEnforcing(gym.wrappers.PassiveEnvChecker(
+        env_class(**{**spec.kwargs, **kwargs}))), spec.max_episode_steps)  # fmt: skip
+
+
+def lockstep_times(env_id: str, steps: int, old_class=None) -> dict[str, np.ndarray]:
+    """CPU time (µs, this thread) of every step of raw ``mj_step`` (the env's model, random controls, frame_skip
+    substeps), this checkout's env, ``old_class``'s env (if given) and Ant-v5, stepped in lockstep.
+
+    Each iteration steps every one of them once, in an order that rotates, so that load changes on a shared
+    machine (which drift over seconds) hit all of them alike; the envs take random actions in [-1, 1] and
+    are reset (untimed) at episode ends. Compare medians: a preempted or cache-thrashed step is an outlier."""
+    envs = {"this checkout": gym.make(env_id), "Ant-v5": gym.make("Ant-v5")}
+    if old_class is not None:
+        envs["old"] = _wrapped(env_id, old_class)
+    raw_env = gym.make(env_id).unwrapped
+    raw_env.reset(seed=0)
+    model, data, skip = raw_env.model, raw_env.data, raw_env.frame_skip
+    lo, hi = model.actuator_ctrlrange.T
+    rng = np.random.default_rng(0)
+    ctrl = rng.uniform(lo, hi, (steps, model.nu))
+    actions = {k: rng.uniform(-1, 1, (steps, *e.action_space.shape)).astype(np.float32) for k, e in envs.items()}
+    for k, e in envs.items():
+        e.reset(seed=0)
+        for a in actions[k][:100]:  # warm-up
+            e.step(a)
+    names = ["raw mj_step", *envs]
+    times = {k: np.zeros(steps) for k in names}
+    for i in range(steps):
+        if i % 1000 == 0:
+            raw_env.reset(seed=0)  # random controls: keep the raw robot near its rest state
+        shift = i % len(names)
+        for k in names[shift:] + names[:shift]:
+            if k == "raw mj_step":
+                start = clock()
+                data.ctrl[:] = ctrl[i]
+                mujoco.mj_step(model, data, nstep=skip)
+                times[k][i] = clock() - start
+                continue
+            env = envs[k]
+            start = clock()
+            _, _, terminated, truncated, _ = env.step(actions[k][i])
+            times[k][i] = clock() - start
+            if terminated or truncated:
+                env.reset()
+    for e in envs.values():
+        e.close()
+    return {k: 1e6 * v for k, v in times.items()}
+
+
 def vector_rate(env_id: str, steps: int, workers: int) -> float:
     envs = gym.make_vec(env_id, num_envs=workers, vectorization_mode="async")
     envs.reset(seed=0)
@@ -126,11 +175,12 @@ def vector_rate(env_id: str, steps: int, workers: int) -> float:
     return rate
 
 
-def native_rate(env_id: str, steps: int, num_envs: int, vector_class=None, **kwargs) -> float:
+def native_rate(env_id: str, steps: int, num_envs: int, vector_class=None, with_cpu: bool = False, **kwargs):
     """Env steps/s (wall time) of the native vector env with N envs (random actions, next-step autoreset).
 
     ``vector_class``: build this ``TensegrityVectorEnv`` class (e.g. an older revision's) with the registered
-    kwargs of ``env_id``, as ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` does."""
+    kwargs of ``env_id``, as ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` does. ``with_cpu``:
+    (rate, CPU µs per env step of all threads, of the calling thread) of the fastest repeat."""
     if vector_class is None:
         envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
     else:
@@ -141,13 +191,19 @@ def native_rate(env_id: str, steps: int, num_envs: int, vector_class=None, **kwa
     actions = np.random.default_rng(0).uniform(-1, 1, (batches, *envs.action_space.shape)).astype(np.float32)
     for a in actions[: max(1, 200 // num_envs)]:  # warm-up
         envs.step(a)
-    best = 0.0
+    best, steps_done = 0.0, batches * num_envs
     for _ in range(REPEATS):
-        start = time.perf_counter()
+        start, cpu, main = time.perf_counter(), time.process_time(), time.thread_time()
         for a in actions:
             envs.step(a)
-        best = max(best, batches * num_envs / (time.perf_counter() - start))
+        rate = steps_done / (time.perf_counter() - start)
+        if rate > best:
+            best = rate
+            cpu_us = 1e6 * (time.process_time() - cpu) / steps_done
+            main_us = 1e6 * (time.thread_time() - main) / steps_done
     envs.close()
+    if with_cpu:
+        return best, cpu_us, main_us
     return best
 
 
@@ -224,10 +280,11 @@ def rollout_rate(env_id: str, steps: int, workers: int) -> float:
     return workers * n / u.frame_skip / elapsed
 
 
-def _round_row(name: str, rates: np.ndarray) -> str:
-    raw, new, old, ant = rates
-    return (f"| {name} | {raw:,.0f} | {new:,.0f} | {raw / new - 1:+.0%} | {old:,.0f} | {raw / old - 1:+.0%} "
-            f"| {new / ant:.2f} | {old / ant:.2f} |")  # fmt: skip
+def _lockstep_row(name: str, us: dict[str, float]) -> str:
+    """A row of the lockstep table from median µs per step (rates 1e6 / µs; overhead = env µs / raw µs - 1)."""
+    raw, new, old, ant = us["raw mj_step"], us["this checkout"], us["old"], us["Ant-v5"]
+    return (f"| {name} | {raw:.1f} | {new:.1f} | {new / raw - 1:+.0%} | {old:.1f} | {old / raw - 1:+.0%} | {ant:.1f} "
+            f"| {ant / new:.2f} | {ant / old:.2f} |")  # fmt: skip
 
 
 def _int_list(text: str) -> list[int]:
@@ -254,7 +311,7 @@ def main(argv: list[str] | None = None) -> None:
                         help="--backend warp: the C backend runs min(N, this) envs (default 64)")
     parser.add_argument("--baseline-rev", default=None,
                         help="also measure the single env of this git revision, interleaved (before/after)")
-    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds of --baseline-rev (default 3)")
+    parser.add_argument("--rounds", type=int, default=3, help="lockstep rounds of --baseline-rev (default 3)")
     parser.add_argument("--native-rounds", type=int, default=3,
                         help="interleaved rounds of the native-env and PPO tables (default 3)")
     parser.add_argument("--only-baseline", action="store_true",
@@ -283,22 +340,25 @@ def single_env_tables(args: argparse.Namespace, old_package: str | None) -> str 
     print(f"Gymnasium Ant-v5: {ant:,.0f} env steps/s (frame_skip 5)\n")
     if old_package is not None:
         old_class = importlib.import_module(f"{old_package}.envs.tensegrity").TensegrityEnv
-        print(f"{args.env}: revision {args.baseline_rev} beside this checkout, interleaved rounds\n")
+        print(f"{args.env}: revision {args.baseline_rev} beside this checkout, raw mj_step and Ant-v5, in lockstep "
+              f"({args.rounds} rounds of {args.steps} steps each; median CPU µs per step)\n")
+        names = ["raw mj_step", "this checkout", "old", "Ant-v5"]
         print("| round | raw mj_step | env (this checkout) | overhead | env (" + args.baseline_rev +
-              ") | overhead | × Ant-v5 (this) | × Ant-v5 (rev) |")  # fmt: skip
-        # Ant-v5 is measured in every round too; the best-of row compares the best rate of each.
-        print("|" + "---|" * 8)
-        best = np.zeros(4)  # raw, new, old, Ant: the best rate of every round
+              ") | overhead | Ant-v5 | × Ant-v5 (this) | × Ant-v5 (rev) |")  # fmt: skip
+        print("|" + "---|" * 9)
+        pooled: dict[str, list[np.ndarray]] = {k: [] for k in names}
         for r in range(args.rounds):
-            rates = np.array([raw_rate(args.env, args.steps), env_rate(args.env, args.steps),
-                              env_rate(args.env, args.steps, env_class=old_class),
-                              env_rate("Ant-v5", args.steps)])  # fmt: skip
-            best = np.maximum(best, rates)
-            print(_round_row(str(r + 1), rates), flush=True)
-        print(_round_row(f"best of {args.rounds}", best))
-        raw, new, old, _ = best
-        print(f"\nPython per step beyond raw physics (best rates): this checkout {1e6 / new - 1e6 / raw:.1f} µs, "
-              f"{args.baseline_rev} {1e6 / old - 1e6 / raw:.1f} µs; {_load()}\n")
+            times = lockstep_times(args.env, args.steps, old_class)
+            for k in names:
+                pooled[k].append(times[k])
+            print(_lockstep_row(str(r + 1), {k: float(np.median(v)) for k, v in times.items()}), flush=True)
+        medians = {k: float(np.median(np.concatenate(v))) for k, v in pooled.items()}
+        print(_lockstep_row(f"all {args.rounds}", medians))
+        raw, new, old = medians["raw mj_step"], medians["this checkout"], medians["old"]
+        print(f"\nsteps/s = 1e6 / median µs: raw {1e6 / raw:,.0f}, this checkout {1e6 / new:,.0f}, "
+              f"{args.baseline_rev} {1e6 / old:,.0f}, Ant-v5 {1e6 / medians['Ant-v5']:,.0f}. "
+              f"Beyond raw physics: this checkout "
+              f"{new - raw:.1f} µs, {args.baseline_rev} {old - raw:.1f} µs per step; {_load()}\n")
         if args.only_baseline:
             return "stop"
     header = (f"| env | env steps/s | raw mj_step (same substeps) | env overhead | × Ant-v5 "
@@ -337,9 +397,15 @@ def native_table(args: argparse.Namespace, old_package: str | None = None) -> No
     print("|" + "---|" * (len(cols) + 2))
     best_single, best = 0.0, np.zeros(len(cols))
     ratios = []  # per round: every rate / that round's single env
+    cpu = {}  # N -> (CPU µs per env step, all threads; of the stepping thread), from the fastest round
     for r in range(args.native_rounds):
         single = env_rate(args.env, args.steps, timer=time.perf_counter)
-        rates = [native_rate(args.env, args.steps, n) for n in sizes]
+        rates = []
+        for n in sizes:
+            rate, cpu_us, main_us = native_rate(args.env, args.steps, n, with_cpu=True)
+            if rate > best[len(rates)]:
+                cpu[n] = (cpu_us, main_us)
+            rates.append(rate)
         if old_class is not None:
             rates.append(native_rate(args.env, args.steps, args.ppo_envs, vector_class=old_class))
         best_single, best = max(best_single, single), np.maximum(best, rates)
@@ -349,6 +415,14 @@ def native_table(args: argparse.Namespace, old_package: str | None = None) -> No
     print(f"| best | {best_single:,.0f} | " + " | ".join(f"{x:,.0f} ({x / best_single:.2f}×)" for x in best) + " |")
     ratios = np.array(ratios)
     print("| best ratio of a round | 1.00 | " + " | ".join(f"{x:.2f}×" for x in ratios.max(axis=0)) + " |")
+    # CPU time does not depend on the other jobs the way wall time does: the CPU per env step of all threads,
+    # and of the thread that calls step() (the serial part: numpy, handoffs, its share of physics).
+    print(f"\n| envs | CPU µs per env step (all threads) | of it in the calling thread | "
+          f"bound on {cpus} idle cores: steps/s |\n|---|---|---|---|")
+    for n in sizes:
+        cpu_us, main_us = cpu[n]
+        bound = 1e6 / max(cpu_us / min(cpus, n), main_us)
+        print(f"| {n} | {cpu_us:.0f} | {main_us:.0f} | {bound:,.0f} |")
     print(f"\nrates in env steps/s; (×): / the single env (gym.make, wrappers included) of the same round or the "
           f"best single rate; {_load()}")
 
