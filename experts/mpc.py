@@ -460,16 +460,18 @@ class LinearMPC:
         )  # fmt: skip
 
 
-# Per-variant defaults of MPCExpert (benchmarks/mpc.md; tuned at headings 0/90/200/300 and
-# 10 + 45 k deg, seeds 100+, 5 s; never at the reported 22.5 + 45 k): a lighter shape term with a
-# tighter rest-length box. The old defaults (theta_2 0.5, box +-0.11 m) kept the robot so round
-# that the LP mostly rocked it (30.6 cm/s); theta_2 0.1 alone rolls at 68 cm/s but flattens the
-# robot below 0.75 x rest height in every run, and neither the CoM-height floor (a 0.1 s linear
-# prediction does not see a tip coming) nor its weight (50 -> 1000) stops that. The box bounds
-# the flattening; theta_2 0.1 with a 0.07 m box still dipped below 0.75 in 3 of 8 runs, 0.3 in none.
+# Per-variant defaults of MPCExpert (benchmarks/mpc.md; tuned at headings 0 + 45 k and 10 + 45 k
+# deg, seeds 100+, never at the reported 22.5 + 45 k). A light shape term (theta_2 0.3; 0.5 mostly
+# rocked the robot, 30.6 cm/s) lets the robot vault onto an edge and fall; the dips below 0.75 x
+# rest happen in those falls. Two things bound them: a tight rest-length box (every actuated rest
+# length within 4 cm of neutral: a rounder robot squashes less when it lands) and the height floor
+# on the CoM height extrapolated 0.2 s past each knot (``height_lookahead``; the 0.1 s horizon alone
+# does not see a fall coming). 16 tuning runs of 10 s, 24 motors: box 7 cm 39.5 cm/s, 11/16 within
+# the rules (min CoM 0.73 x rest); box 5 cm 37.3, 16/16 (0.81); box 4 cm + look-ahead 43.2, 16/16
+# (0.87); 12 motors box 4 cm + look-ahead 46.6, 16/16 (0.86).
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
-    "six_bar": {"weights": MPCWeights(neutral=0.3), "max_rest_deviation": 0.07},
-    "six_bar_paired": {"weights": MPCWeights(neutral=0.3), "max_rest_deviation": 0.07},
+    "six_bar": {"weights": MPCWeights(neutral=0.3), "max_rest_deviation": 0.04, "height_lookahead": 0.2},
+    "six_bar_paired": {"weights": MPCWeights(neutral=0.3), "max_rest_deviation": 0.04, "height_lookahead": 0.2},
     # 6 motors: a tip needs a longer plan (as for iLQR): 7.3 cm/s with 20 knots, 5.8 with 10
     "six_bar_underactuated": {"weights": MPCWeights(neutral=0.1), "max_rest_deviation": 0.07, "horizon": 20},
     # 10 cm/s rods on a 1 m robot (benchmarks/rod_actuated.md; tuning headings 0/90/180/270, 10 s):

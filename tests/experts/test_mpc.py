@@ -439,9 +439,14 @@ def test_expert_variant_defaults_and_overrides():
         assert expert.mpc.horizon == d.get("horizon", 10)
         box = np.minimum(expert.rest_high, expert.neutral + d["max_rest_deviation"])
         np.testing.assert_allclose(expert.mpc.rest_high, box)
-        custom = MPCExpert(env, horizon=3, weights=MPCWeights(neutral=0.7), max_rest_deviation=None, **kw)
-        assert custom.mpc.weights.neutral == 0.7 and custom.mpc.horizon == 3
+        assert expert.mpc.height_lookahead == d.get("height_lookahead", 0.0) and expert.mpc.max_height is None
+        custom = MPCExpert(env, horizon=3, weights=MPCWeights(neutral=0.7), max_rest_deviation=None,
+                           height_lookahead=0.0, max_height_ratio=1.2, **kw)  # fmt: skip
+        assert custom.mpc.weights.neutral == 0.7 and custom.mpc.horizon == 3 and custom.mpc.height_lookahead == 0
+        assert custom.mpc.max_height == pytest.approx(1.2 * env.unwrapped.rest_com_height)
         np.testing.assert_allclose(custom.mpc.rest_high, custom.rest_high)
+        with pytest.raises(ValueError, match="max_height_ratio must be > min_height_ratio"):
+            MPCExpert(env, max_height_ratio=0.8, **kw)
     env = gym.make("Tensegrity/CenterPayload-v0")
     expert = MPCExpert(env, **kw)
     assert expert.mpc.weights.neutral == MPCWeights().neutral and expert.mpc.horizon == 10
