@@ -54,11 +54,12 @@ CLOCKS = {"cpu": time.thread_time, "wall": time.perf_counter}
 clock = time.thread_time  # the clock of the single-process rates (--clock)
 
 
-def env_rate(env_id: str, steps: int, timer=None, env_class=None, **kwargs) -> float:
+def env_rate(env_id: str, steps: int, timer=None, env_class=None, with_cpu: bool = False, **kwargs):
     """Env steps/s with uniformly random actions, resetting at episode ends (``gym.make``'s wrappers included).
 
     ``env_class``: build this env class (e.g. an older revision's ``TensegrityEnv``) with the registered kwargs of
-    ``env_id`` and Gymnasium's default wrappers, instead of the registered entry point."""
+    ``env_id`` and Gymnasium's default wrappers, instead of the registered entry point. ``with_cpu``: (rate,
+    CPU µs per step of this thread in the fastest repeat)."""
     timer = timer or clock
     env = gym.make(env_id, **kwargs) if env_class is None else _wrapped(env_id, env_class, **kwargs)
     env.reset(seed=0)
@@ -68,14 +69,16 @@ def env_rate(env_id: str, steps: int, timer=None, env_class=None, **kwargs) -> f
     best = 0.0
     for _ in range(REPEATS):
         env.reset(seed=0)
-        start = timer()
+        start, cpu = timer(), time.thread_time()
         for a in actions:
             _, _, terminated, truncated, _ = env.step(a)
             if terminated or truncated:
                 env.reset()
-        best = max(best, steps / (timer() - start))
+        rate = steps / (timer() - start)
+        if rate > best:
+            best, cpu_us = rate, 1e6 * (time.thread_time() - cpu) / steps
     env.close()
-    return best
+    return (best, cpu_us) if with_cpu else best
 
 
 def raw_rate(env_id: str, steps: int) -> float:
@@ -398,8 +401,10 @@ def native_table(args: argparse.Namespace, old_package: str | None = None) -> No
     best_single, best = 0.0, np.zeros(len(cols))
     ratios = []  # per round: every rate / that round's single env
     cpu = {}  # N -> (CPU µs per env step, all threads; of the stepping thread), from the fastest round
+    singles_cpu: list[float] = []  # the single env's CPU µs per step, every round
     for r in range(args.native_rounds):
-        single = env_rate(args.env, args.steps, timer=time.perf_counter)
+        single, single_cpu_us = env_rate(args.env, args.steps, timer=time.perf_counter, with_cpu=True)
+        singles_cpu.append(single_cpu_us)
         rates = []
         for n in sizes:
             rate, cpu_us, main_us = native_rate(args.env, args.steps, n, with_cpu=True)
@@ -417,12 +422,17 @@ def native_table(args: argparse.Namespace, old_package: str | None = None) -> No
     print("| best ratio of a round | 1.00 | " + " | ".join(f"{x:.2f}×" for x in ratios.max(axis=0)) + " |")
     # CPU time does not depend on the other jobs the way wall time does: the CPU per env step of all threads,
     # and of the thread that calls step() (the serial part: numpy, handoffs, its share of physics).
-    print(f"\n| envs | CPU µs per env step (all threads) | of it in the calling thread | "
-          f"bound on {cpus} idle cores: steps/s |\n|---|---|---|---|")
+    # CPU time depends less on the other jobs than wall time does (not at all on how long this process waits):
+    # the CPU per env step of all threads and of the thread that calls step() (the serial part: numpy,
+    # handoffs, its share of the physics) bound the rate on idle cores; compared with the single env's CPU time.
+    single_us = min(singles_cpu)
+    print(f"\nCPU time: the single env {single_us:.0f} µs per step (its best round)\n")
+    print(f"| envs | CPU µs per env step (all threads) | of it in the calling thread | bound on {cpus} idle cores: "
+          f"steps/s | bound / single env's CPU rate |\n|---|---|---|---|---|")  # fmt: skip
     for n in sizes:
         cpu_us, main_us = cpu[n]
-        bound = 1e6 / max(cpu_us / min(cpus, n), main_us)
-        print(f"| {n} | {cpu_us:.0f} | {main_us:.0f} | {bound:,.0f} |")
+        bound_us = max(cpu_us / min(cpus, n), main_us)
+        print(f"| {n} | {cpu_us:.0f} | {main_us:.0f} | {1e6 / bound_us:,.0f} | {single_us / bound_us:.2f}× |")
     print(f"\nrates in env steps/s; (×): / the single env (gym.make, wrappers included) of the same round or the "
           f"best single rate; {_load()}")
 
