@@ -10,10 +10,13 @@ N = 1 ... 64 beside the single env, in interleaved rounds (each round measures t
 ratio has its reference from the same minutes; with ``--baseline-rev`` also that revision's vector env at
 ``--ppo-envs`` envs), and SB3 PPO wall time on the native env vs ``SubprocVecEnv`` at the same N, interleaved
 too. The load average is printed beside each table: on a shared machine the wall-time ratios depend on it.
+``--fixed-cost`` measures the native env's own cost per batch step (physics replaced by a no-op, CPU time) of
+this checkout and ``--baseline-rev``, interleaved.
 
     python benchmarks/throughput.py [--steps 5000] [--workers 2] [--num-envs 1,2,4,8,16,32,64]
                                     [--ppo-steps 8192] [--ppo-envs 8] [--native-rounds 3] [--skip-table]
                                     [--clock cpu|wall] [--baseline-rev REV [--rounds 3] [--only-baseline]]
+    python benchmarks/throughput.py --baseline-rev REV --fixed-cost [--num-envs 1,8,64] [--rounds 3]
     python benchmarks/throughput.py --backend warp --num-envs 1024,4096,16384 [--device cuda:0] [--c-max-envs 64]
 
 ``--clock cpu`` (the default) times the single-process rates of the table (env, raw ``mj_step``, Ant-v5, the
@@ -210,6 +213,49 @@ def native_rate(env_id: str, steps: int, num_envs: int, vector_class=None, with_
     return best
 
 
+def fixed_cost_us(vector_class, env_id: str, num_envs: int, batches: int = 300) -> float:
+    """CPU µs (this thread) per batch step of ``vector_class`` with N envs in one thread and every env's physics
+    (``_do_substeps``) replaced by a no-op: the vector env's own cost per step (numpy, Python, read-outs of
+    an unchanging state), best of REPEATS runs of ``batches`` steps."""
+    spec = gym.spec(env_id)
+    envs = vector_class(num_envs=num_envs, num_threads=1, max_episode_steps=None, **spec.kwargs)
+    envs.reset(seed=0)
+    for e in envs.envs:
+        e._do_substeps = lambda: None
+    actions = np.random.default_rng(0).uniform(-1, 1, (batches, *envs.action_space.shape))
+    for a in actions[:20]:  # warm-up
+        envs.step(a)
+    best = math.inf
+    for _ in range(REPEATS):
+        start = time.thread_time()
+        for a in actions:
+            envs.step(a)
+        best = min(best, 1e6 * (time.thread_time() - start) / batches)
+    envs.close()
+    return best
+
+
+def fixed_cost_table(args: argparse.Namespace, old_package: str) -> None:
+    """--fixed-cost: the native env's cost per batch step without physics, this checkout vs --baseline-rev."""
+    from tensegrity_gym.vector import TensegrityVectorEnv
+
+    old_class = importlib.import_module(f"{old_package}.vector").TensegrityVectorEnv
+    print(f"{args.env}: native vector env, CPU µs per batch step with the physics replaced by a no-op (1 thread), "
+          f"this checkout vs {args.baseline_rev}, {args.rounds} interleaved rounds; {_load()}\n")
+    print(f"| round | " + " | ".join(f"N={n}: this / {args.baseline_rev}" for n in args.num_envs) + " |")
+    print("|" + "---|" * (len(args.num_envs) + 1))
+    best = {n: [math.inf, math.inf] for n in args.num_envs}
+    for r in range(args.rounds):
+        row = []
+        for n in args.num_envs:
+            new, old = fixed_cost_us(TensegrityVectorEnv, args.env, n), fixed_cost_us(old_class, args.env, n)
+            best[n] = [min(best[n][0], new), min(best[n][1], old)]
+            row.append(f"{new:.0f} / {old:.0f}")
+        print(f"| {r + 1} | " + " | ".join(row) + " |", flush=True)
+    print("| best | " + " | ".join(f"{b[0]:.0f} / {b[1]:.0f}" for b in best.values()) + " |")
+    print(f"\n{_load()}")
+
+
 def warp_rate(env_id: str, steps: int, num_envs: int, device: str | None) -> tuple[float, str, float]:
     """(env steps/s, device name, construction + first-step seconds) of the Warp backend with N worlds."""
     import torch
@@ -317,6 +363,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--rounds", type=int, default=3, help="lockstep rounds of --baseline-rev (default 3)")
     parser.add_argument("--native-rounds", type=int, default=3,
                         help="interleaved rounds of the native-env and PPO tables (default 3)")
+    parser.add_argument("--fixed-cost", action="store_true",
+                        help="with --baseline-rev: only the native env's CPU cost per batch step without physics")
     parser.add_argument("--only-baseline", action="store_true",
                         help="with --baseline-rev: stop after the before/after table")
     args = parser.parse_args(argv)
@@ -328,6 +376,11 @@ def main(argv: list[str] | None = None) -> None:
 
     with tempfile.TemporaryDirectory() as tmp:  # --baseline-rev's package, for the whole run
         old_package = revision_package(args.baseline_rev, tmp) if args.baseline_rev else None
+        if args.fixed_cost:
+            if old_package is None:
+                parser.error("--fixed-cost needs --baseline-rev")
+            fixed_cost_table(args, old_package)
+            return
         if not args.skip_table:
             if single_env_tables(args, old_package) == "stop":
                 return
