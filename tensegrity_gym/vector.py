@@ -4,8 +4,10 @@
 instances. The single envs own the model, the reset draws (face, yaw, heading from each env's own
 ``np_random``), the task objects and the physics read-outs; the vector env steps their ``MjData`` in a
 persistent thread pool (MuJoCo releases the GIL inside ``mj_step``) with the env's own substep sequence,
-then computes rewards, observations, terminations and the info of the whole batch in numpy. With the
-same seeds it returns exactly the single envs' trajectories (``tests/test_vector.py``).
+gathers each env's read-outs with one ``take`` from its MjData buffer (``TensegrityPhysics.buffer``), then
+computes rewards, observations, terminations and the info of the whole batch in numpy. With the same seeds
+it returns exactly the single envs' trajectories (``tests/test_vector.py``); ``benchmarks/throughput.md``
+has the costs.
 
     envs = gym.make_vec("Tensegrity/SixBar-v0", num_envs=8, vectorization_mode="vector_entry_point")
     obs, info = envs.reset(seed=0)            # env i seeded with 0 + i
@@ -118,7 +120,6 @@ class TensegrityVectorEnv(VectorEnv):
         self._terminate_when_unhealthy = e0._terminate_when_unhealthy
         self._ctrl_map_t = e0._ctrl_map.T.copy()  # (n_motors, A): motor @ map_t = ctrl of the actuated cables
         self._neutral_rest = e0._neutral_rest
-        self._rod_bodies, self._payload = ph.rod_bodies, ph.payload
         # ctrl indices of the integrator actuators (act order), and the actuated cables among all cables
         self._ctrl_index, self._actuated, self._all_actuated = e0._actuated, ph.actuated, ph._all_actuated
         # Plain heading tasks keep their command for the whole episode: no per-env task calls per step.
