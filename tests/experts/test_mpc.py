@@ -336,7 +336,7 @@ def test_height_is_measured_above_the_ground():
     x, _ = snap_to_ground(expert.model, x, expert._depth, expert._reach)
     lp = expert.mpc
     ref = LinearMPC(WorldZ(expert.model), lp.horizon, lp.neutral, (lp.rest_low, lp.rest_high), lp.min_height,
-                    lp.weights, input_bounds=expert._input_bounds)
+                    lp.weights, input_bounds=expert._input_bounds, height_lookahead=lp.height_lookahead)
     cmd = np.array([1.0, 0.0])
     a, b = lp.solve(x, np.zeros(expert.model.nu), cmd), ref.solve(x, np.zeros(expert.model.nu), cmd)
     np.testing.assert_array_equal(a.u, b.u)
