@@ -63,6 +63,7 @@ import numpy as np
 
 from tensegrity_gym.dynamics.limits import input_bounds as motor_input_bounds
 
+from .costs import _node_positions, support_edge_normal
 from .faults import FaultPlan
 from .observer import StateSource
 from .receding_horizon import _BLAS, make_model
@@ -550,6 +551,8 @@ class MPCExpert:
             variant's entry in ``VARIANT_DEFAULTS``, else none).
         height_lookahead: s; the height constraint bounds the CoM height extrapolated this far
             past each knot (:class:`LinearMPC`; ``"variant"``: the variant's entry, else 0).
+        tip_steer: in [0, 1]: blend of the command toward the best-facing support-edge normal
+            (:meth:`direction`; ``"variant"``: the variant's entry, else 0).
         weights: :class:`MPCWeights`; default the variant's entry in ``VARIANT_DEFAULTS``, else
             ``MPCWeights()``.
         solver: ``"highs"`` (LP), ``"osqp"`` / ``"qpoases"`` (QP with ``weights.input > 0``).
@@ -582,6 +585,7 @@ class MPCExpert:
         min_height_ratio: float = 0.85,
         max_height_ratio: float | None | str = "variant",
         height_lookahead: float | str = "variant",
+        tip_steer: float | str = "variant",
         weights: MPCWeights | None = None,
         solver: str = "highs",
         input_trust: float | None = None,
@@ -610,6 +614,11 @@ class MPCExpert:
             max_height_ratio = defaults.get("max_height_ratio")
         if height_lookahead == "variant":
             height_lookahead = defaults.get("height_lookahead", 0.0)
+        if tip_steer == "variant":
+            tip_steer = defaults.get("tip_steer", 0.0)
+        if not 0.0 <= tip_steer <= 1.0:
+            raise ValueError(f"tip_steer must be in [0, 1], got {tip_steer}")
+        self.tip_steer = float(tip_steer)
         if max_height_ratio is not None and not max_height_ratio > min_height_ratio:
             raise ValueError(f"max_height_ratio must be > min_height_ratio ({min_height_ratio}), got {max_height_ratio}")
         model_kwargs = dict(model_kwargs or {})
@@ -679,6 +688,18 @@ class MPCExpert:
         bound = np.where(np.repeat(clearance[low], 2) < self.contact_reach, self.slip_limit, 1e3)
         return np.asarray(x)[idx], J, bound
 
+    def direction(self, x: np.ndarray) -> np.ndarray:
+        """Unit x-y direction (2,) the LP's velocity term rewards at state ``x``: the env's command,
+        or with ``tip_steer`` > 0 the command blended toward the outward normal of the support
+        edge that faces it best (:func:`experts.costs.support_edge_normal`, as iLQR's cost)."""
+        command = np.asarray(self.env.unwrapped.command, dtype=float)[:2]
+        if not self.tip_steer:
+            return command
+        n = support_edge_normal(_node_positions(self.model, x), command)
+        d = (1.0 - self.tip_steer) * command + self.tip_steer * n
+        norm = float(np.linalg.norm(d))
+        return d / norm if norm > 1e-9 else command
+
     def reset(self) -> None:
         """Forget the previous input (call at the start of every episode); an observer restarts
         from the next observation."""
@@ -708,7 +729,7 @@ class MPCExpert:
         rest = self.model.rest_lengths(x)[0]
         u_lin = feasible_input(self.u_prev, rest, self.rest_low, self.rest_high, self.rate)
         with _BLAS.limit(limits=1, user_api="blas"):
-            self.solution = self.mpc.solve(x, u_lin, self.env.unwrapped.command)
+            self.solution = self.mpc.solve(x, u_lin, self.direction(x))
         self.solve_times.append(time.perf_counter() - start)
         self.solve_cpu_times.append(time.process_time() - cpu)
         lo, hi = self._input_bounds(x)

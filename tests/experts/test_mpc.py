@@ -483,6 +483,28 @@ def test_expert_slip_limit_and_qp_options():
         MPCExpert(env, model="mujoco", slip_limit=0.05)
 
 
+def test_expert_tip_steer_direction():
+    """tip_steer 0: the LP rewards the command; 1: the outward normal of the support edge that
+    faces the command best (experts.costs.support_edge_normal); outside [0, 1]: ValueError."""
+    from experts.costs import support_edge_normal
+
+    env = gym.make("Tensegrity/SixBarUnderactuated-v0", heading=0.7)
+    env.reset(seed=2)
+    kw = {"model_kwargs": {"compile": False}, "horizon": 3}
+    x = MPCExpert(env, **kw).source.state(None)
+    command = np.asarray(env.unwrapped.command)[:2]
+    np.testing.assert_array_equal(MPCExpert(env, tip_steer=0.0, **kw).direction(x), command)
+    steered = MPCExpert(env, tip_steer=1.0, **kw)
+    normal = support_edge_normal(steered.model.positions(x)[:12], command)
+    np.testing.assert_allclose(steered.direction(x), normal / np.linalg.norm(normal), atol=1e-12)
+    assert normal @ command > 0  # a support edge faces any heading within 90 deg
+    half = MPCExpert(env, tip_steer=0.5, **kw).direction(x)
+    np.testing.assert_allclose(half, (command + normal) / np.linalg.norm(command + normal), atol=1e-12)
+    for bad in (-0.1, 1.5):
+        with pytest.raises(ValueError, match="tip_steer must be in"):
+            MPCExpert(env, tip_steer=bad, **kw)
+
+
 @pytest.mark.slow
 def test_expert_rolls_along_the_command():
     """10 s on SixBar-v0 (preset table_4_3, flat), point-mass model: rolls, stays up."""
