@@ -1,7 +1,7 @@
 """Behaviour cloning of expert demonstrations into a contextual MLP policy (thesis sec. 6.3).
 
-    python -m training.bc --data tensegrity/sixbar-ilqr-v0 --out outputs/bc/sixbar
-    tensegrity-gym train-bc --data tensegrity/sixbar-ilqr-v0 --preset thesis --action-mode discrete
+The command line (``tensegrity-gym train-bc``, ``python -m training.bc``) is :mod:`training.bc_cli`,
+re-exported here; the observation features and history stacking are :mod:`training.policy_inputs`.
 
 Written in plain torch because ``imitation`` (the SB3-family BC/DAgger library) pins gymnasium 0.29
 and SB3 2.2 and cannot be installed with our stack; the whole method is a supervised regression.
@@ -25,7 +25,6 @@ rotation folded into the first layer: tens of microseconds per step, no torch ca
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -38,76 +37,25 @@ from typing import Any
 
 import numpy as np
 
+# Re-exported: tensegrity-gym train-bc and python -m training.bc run the command line through this module,
+# training.dagger extends its parser (training.bc_cli imports this one only inside its functions).
+from .bc_cli import build_parser, config_from_args, dataset_env, main, run  # noqa: F401
+from .policy_inputs import (  # noqa: F401  (VECTOR_PARTS: re-exported)
+    VECTOR_PARTS,
+    command_frame,
+    stack_history,
+    stack_permutation,
+    stacked_layout,
+    vector_slices,
+    without_command,
+)
+
 PRESETS: dict[str, dict[str, Any]] = {
     "thesis": {"hidden": (100, 100), "activation": "tanh"},  # thesis Fig. 6.1: 2 x 100, tanh
     "default": {"hidden": (256, 256, 256), "activation": "relu"},
 }
 ACTION_MODES = ("continuous", "discrete")
 DISCRETE_THRESHOLD = 1.0 / 3.0  # expert actions with |a| below this count as "hold" (0)
-
-
-# --- features: the observation in the command frame ------------------------------------------------
-
-
-VECTOR_PARTS = ("rod_vectors", "node_positions", "node_velocities", "payload_position", "payload_velocity")
-
-
-def vector_slices(layout: dict[str, slice]) -> list[slice]:
-    """Parts of an observation made of world-frame 3-vectors (rotated into the command frame)."""
-    return [sl for name, sl in layout.items() if name.split("@")[0] in VECTOR_PARTS]
-
-
-# --- history: the current observation plus the k-1 previous ones (without their commands) ----------
-
-
-def stacked_layout(layout: dict[str, slice], history: int) -> dict[str, slice]:
-    """Layout of a stacked observation: the current one, then ``name@j`` parts of the j-th previous one."""
-    out, start = dict(layout), layout["command"].stop
-    parts = [(n, sl.stop - sl.start) for n, sl in layout.items() if n != "command"]
-    for j in range(1, history):
-        for name, size in parts:
-            out[f"{name}@{j}"] = slice(start, start + size)
-            start += size
-    return out
-
-
-def _without_command(layout: dict[str, slice]) -> np.ndarray:
-    cmd = layout["command"]
-    return np.delete(np.arange(cmd.stop), np.arange(cmd.start, cmd.stop))
-
-
-def stack_history(obs: np.ndarray, layout: dict[str, slice], history: int) -> np.ndarray:
-    """(T, d) observations of one episode -> (T, d + (history-1)(d-2)); before the start, the first frame."""
-    if history == 1:
-        return obs
-    keep = _without_command(layout)
-    frames = [obs] + [obs[np.maximum(np.arange(len(obs)) - j, 0)][:, keep] for j in range(1, history)]
-    return np.concatenate(frames, axis=1)
-
-
-def stack_permutation(index: np.ndarray, sign: np.ndarray, layout: dict[str, slice], history: int) -> tuple[np.ndarray, np.ndarray]:
-    """A (G, d) gather permutation of single observations extended to stacked ones (G, d_stacked)."""
-    if history == 1:
-        return index, sign
-    keep = _without_command(layout)
-    rank = np.full(layout["command"].stop, -1)
-    rank[keep] = np.arange(len(keep))
-    d, k = layout["command"].stop, len(keep)
-    idx = [index] + [d + (j - 1) * k + rank[index[:, keep]] for j in range(1, history)]
-    sgn = [sign] + [sign[:, keep]] * (history - 1)
-    return np.concatenate(idx, axis=1), np.concatenate(sgn, axis=1)
-
-
-def command_frame(obs: np.ndarray, layout: dict[str, slice]) -> np.ndarray:
-    """Features (B, d - 2): ``obs`` (B, d) with its 3-vectors turned so the command is +x, command dropped."""
-    obs = np.asarray(obs, dtype=np.float64)
-    c, s = obs[:, layout["command"].start, None], obs[:, layout["command"].start + 1, None]
-    out = obs.copy()
-    for sl in vector_slices(layout):
-        x, y = obs[:, sl.start : sl.stop : 3], obs[:, sl.start + 1 : sl.stop : 3]
-        out[:, sl.start : sl.stop : 3] = c * x + s * y
-        out[:, sl.start + 1 : sl.stop : 3] = -s * x + c * y
-    return np.delete(out, np.arange(layout["command"].start, layout["command"].stop), axis=1)
 
 
 # --- the policy -------------------------------------------------------------------------------------
@@ -178,7 +126,7 @@ class BCPolicy:
         self.obs_mode = self.env_kwargs.get("obs_mode", "state")
         self.history, self.frame_size = history, frame_size or layout["command"].stop
         self._size = max(sl.stop for sl in layout.values())
-        self._frame_keep = _without_command({"command": layout["command"]})
+        self._frame_keep = without_command({"command": layout["command"]})
         self._buf, self._fresh = np.zeros(self._size, dtype=np.float32), True
         self._act = np.tanh if activation == "tanh" else (lambda x: np.maximum(x, 0.0, out=x))
         # Fast path: the command-frame rotation and the standardisation folded into layer 1. With
@@ -477,90 +425,6 @@ def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-
-
-# --- CLI --------------------------------------------------------------------------------------------
-
-
-def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    p = parser or argparse.ArgumentParser(prog="python -m training.bc", description=__doc__.split("\n")[0])
-    p.add_argument("--data", nargs="+", required=True,
-                   help="one or more Minari dataset ids (e.g. tensegrity/sixbar-ilqr-v0) and/or folders of "
-                        "episode_*.npz files (DAgger rounds, generator staging); required")  # fmt: skip
-    p.add_argument("--out", required=True,
-                   help="run folder to write: policy.pt, last.pt, env.json, config.json, train_log.csv, tb/; required")
-    p.add_argument("--env", default=None,
-                   help="env id; must equal the env the data was recorded on (default: taken from the first --data)")
-    p.add_argument("--episodes", type=int, default=None, help="use only the first N episodes of --data (default all)")
-    p.add_argument("--preset", default="default", choices=list(PRESETS),
-                   help="network preset: thesis = 2 x 100 tanh (thesis Fig. 6.1), default = 3 x 256 relu "
-                        "(default: default)")  # fmt: skip
-    p.add_argument("--hidden", type=int, nargs="+", default=None,
-                   help="hidden layer widths, e.g. 128 128 (overrides the preset's; default the preset's)")
-    p.add_argument("--action-mode", default="continuous", choices=ACTION_MODES,
-                   help="policy output: continuous = one tanh action per motor in [-1, 1] (MSE loss); discrete = "
-                        "{-1, 0, +1} per motor (3 logits, cross-entropy; expert actions rounded at +-1/3) "
-                        "(default continuous)")  # fmt: skip
-    p.add_argument("--obs-mode", default="sensors", choices=["sensors", "state"],
-                   help="policy input: sensors = rod unit vectors, rest-length deviations and command; state = "
-                        "the full simulator state vector (default sensors)")  # fmt: skip
-    p.add_argument("--no-symmetry", action="store_true",
-                   help="turn off the augmentation that relabels each sample by a random rotational symmetry of the "
-                        "robot (default on)")  # fmt: skip
-    p.add_argument("--history", type=int, default=1,
-                   help="observations per input: the current and history-1 previous ones (default 1)")  # fmt: skip
-    p.add_argument("--noise", type=float, default=0.05,
-                   help="std of the Gaussian noise added to every standardised input during training, in "
-                        "standard deviations of that input; 0 disables (default 0.05)")  # fmt: skip
-    p.add_argument("--epochs", type=int, default=100, help="maximum passes over the training set (default 100)")
-    p.add_argument("--patience", type=int, default=10,
-                   help="early stopping: stop after this many epochs without a lower validation loss (default 10)")
-    p.add_argument("--batch-size", type=int, default=1024, help="samples per gradient step (default 1024)")
-    p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate, > 0 (default 1e-3)")
-    p.add_argument("--seed", type=int, default=0,
-                   help="seed of the network init, train/validation episode split, batch order, augmentation and "
-                        "noise (default 0)")  # fmt: skip
-    p.add_argument("--max-minutes", type=float, default=None,
-                   help="stop training after this many minutes of wall time (default no limit)")
-    return p
-
-
-def config_from_args(args: argparse.Namespace) -> BCConfig:
-    return BCConfig(preset=args.preset, hidden=tuple(args.hidden) if args.hidden else None,
-                    action_mode=args.action_mode, obs_mode=args.obs_mode, symmetry=not args.no_symmetry, history=args.history,
-                    noise=args.noise, epochs=args.epochs, patience=args.patience, batch_size=args.batch_size,
-                    lr=args.lr, seed=args.seed, max_minutes=args.max_minutes)  # fmt: skip
-
-
-def dataset_env(sources: Sequence[str]) -> tuple[str, dict[str, Any]]:
-    """(env id, env kwargs other than the generator's) of the first Minari dataset or staged run in ``sources``."""
-    from experts.datasets import dataset_source_config
-
-    cfg = dataset_source_config(sources[0])
-    return cfg["env_id"], dict(cfg.get("env_kwargs", {}))
-
-
-def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    from experts.datasets import load_transitions
-
-    try:
-        config = config_from_args(args)
-        env_id, env_kwargs = dataset_env(args.data)
-        if args.env is not None and args.env != env_id:
-            parser.error(f"--env {args.env} differs from the dataset's env {env_id}")
-        obs, act = load_transitions(args.data, obs_key=config.obs_mode, limit=args.episodes)
-    except (ValueError, FileNotFoundError) as exc:
-        parser.error(str(exc))
-    report = train_bc(obs, act, env_id, args.out, config, env_kwargs=env_kwargs)
-    print(json.dumps(report, indent=2))
-    print(f"wrote {args.out}/policy.pt (load with training.load_policy({str(args.out)!r}))")
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    from tensegrity_gym.cli import module_main
-
-    return module_main('training.bc', argv)
 
 
 if __name__ == "__main__":

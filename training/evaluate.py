@@ -1,13 +1,8 @@
 """Evaluate a policy or an expert on held-out headings and on the square waypoint route.
 
-    tensegrity-gym evaluate outputs/rl/ppo_SixBar-v0_seed0
-    tensegrity-gym evaluate expert:gait --seconds 10
-    tensegrity-gym evaluate expert:ilqr --model mujoco --headings 0 90 --no-square
-    python -m training.evaluate expert:mpc --json mpc.json
-    tensegrity-gym evaluate pretrained/SixBar-v0/sensors --sensor-noise --no-square
-    tensegrity-gym evaluate expert:ilqr --observer ukf --sensor-noise --no-square
-    tensegrity-gym evaluate expert:mpc --workers 4                                  # 4 local processes
-    tensegrity-gym evaluate expert:mpc --workers 16 --backend ray --address auto    # a Ray cluster
+The command line (``tensegrity-gym evaluate``, ``python -m training.evaluate``) is
+:mod:`training.evaluate_cli`, re-exported here (``build_parser``, ``run``, ``main``); the figures
+are drawn by :mod:`training.evaluation_plots`.
 
 Heading episodes (thesis Figs. 6.2/6.3): one episode per commanded heading (default the 8 held-out
 headings 22.5 + 45 k degrees), episode ``i`` seeded ``seed + i`` (the env seeds the start face
@@ -28,7 +23,8 @@ the env's sensor observation (with node velocities) instead of the true state.
 
 Every ``policy.predict`` call is timed (``time.perf_counter``): median and p95 in microseconds
 (for an expert that is its control update). Writes, into ``--out``: ``runs.csv`` (one row per
-episode), ``summary.json``, ``tracks.png``, ``square.png`` and ``rest_lengths.png``.
+episode), ``summary.json``, ``tracks.png``, ``square.png`` and ``rest_lengths.png``
+(:mod:`training.evaluation_plots`).
 
 The episodes are independent (each is seeded): ``--workers N`` runs them on N local processes, or
 Ray actors with ``--backend ray`` (:mod:`experts.distributed`), with the same numbers as one worker
@@ -39,7 +35,6 @@ From Python: :func:`evaluate` (returns the same dictionary as ``summary.json``).
 
 from __future__ import annotations
 
-import argparse
 import csv
 import functools
 import json
@@ -53,6 +48,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+# The command line, re-exported: tensegrity-gym evaluate and python -m training.evaluate run it through
+# this module (training.evaluate_cli imports this one only inside its functions).
+from .evaluate_cli import build_parser, main, run  # noqa: F401
+from .evaluation_plots import plot_rest_lengths, plot_square, plot_tracks
 
 DEFAULT_ENV = "Tensegrity/SixBar-v0"
 # Held-out evaluation headings (deg): between the cardinal and diagonal directions.
@@ -177,6 +177,12 @@ def _load_saved(path: Path) -> Any:
 
         _LOADED[key] = training.load_policy(key)
     return _LOADED[key]
+
+
+def remember_loaded(path: str | Path, policy: Any) -> None:
+    """Record ``policy`` as this process's load of the saved policy folder ``path`` (the CLI has
+    loaded it to check it; the episodes run here then reuse it instead of loading it again)."""
+    _LOADED[str(Path(path).resolve())] = policy
 
 
 def _built(setup: _Setup, kind: str) -> tuple[Any, TimedPolicy]:
@@ -365,10 +371,10 @@ def evaluate(
         (out / "summary.json").write_text(json.dumps(_jsonable(result), indent=2) + "\n")
         files.append(out / "summary.json")
         if heading_records:
-            files.append(_plot_tracks(heading_records, out / "tracks.png", name))
+            files.append(plot_tracks(heading_records, out / "tracks.png", name))
         if square_record is not None:
-            files.append(_plot_square(square_record, square_info, out / "square.png", name))
-        files.append(_plot_rest_lengths(heading_records[:1], square_record, env_info, out / "rest_lengths.png", name))
+            files.append(plot_square(square_record, square_info, out / "square.png", name))
+        files.append(plot_rest_lengths(heading_records[:1], square_record, env_info, out / "rest_lengths.png", name))
         result["files"] = [str(f) for f in files]
     return result
 
@@ -424,264 +430,6 @@ def _write_csv(runs: list[dict], path: Path) -> Path:
         for r in runs:
             w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
     return path
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _plot_tracks(records: list[tuple[float, Any]], path: Path, name: str) -> Path:
-    """Fig. 6.2/6.3 style: every heading episode's CoM track from a common origin, commands dashed."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6.5, 6))
-    colors = plt.cm.hsv(np.linspace(0, 1, len(records), endpoint=False))
-    reach = max([0.3] + [float(np.abs(np.asarray(r.com)[:, :2] - np.asarray(r.com)[0, :2]).max()) for _, r in records])
-    for (heading, rec), c in zip(records, colors):
-        xy = np.asarray(rec.com)[:, :2] - np.asarray(rec.com)[0, :2]
-        d = np.array([math.cos(math.radians(heading)), math.sin(math.radians(heading))])
-        ax.plot([0, 1.1 * reach * d[0]], [0, 1.1 * reach * d[1]], "--", color=c, lw=0.9, alpha=0.7)
-        ax.plot(xy[:, 0], xy[:, 1], "-", color=c, lw=1.6, label=f"{heading:g} deg")
-        ax.plot(*xy[-1], "o", color=c, ms=4)
-    ax.plot(0, 0, "k+", ms=10)
-    ax.set(xlabel="x - x0 (m)", ylabel="y - y0 (m)", title=f"{name}: CoM tracks (dashed: command)")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
-
-
-def _plot_square(rec: Any, info: dict[str, Any], path: Path, name: str) -> Path:
-    """Fig. 6.4 style: the CoM track over the waypoint route with each waypoint's radius."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6.5, 6))
-    com = np.asarray(rec.com)
-    points, radius = np.asarray(info["waypoints"]), info["radius_m"]
-    for i, p in enumerate(points):
-        reached = i < info["waypoints_reached"]
-        ax.add_patch(plt.Circle(p, radius, fill=False, ls="--", color="tab:green" if reached else "tab:gray"))
-        ax.plot(*p, "s", color="tab:green" if reached else "tab:gray")
-        ax.annotate(str(i + 1), p, textcoords="offset points", xytext=(6, 6))
-    ax.plot(com[:, 0], com[:, 1], "r-", lw=1.5, label="centre of mass")
-    ax.plot(*com[0, :2], "ko", label="start")
-    status = (f"completed in {info['time_to_complete_s']:.1f} s" if info["completed"]
-              else f"{info['waypoints_reached']}/{info['n_waypoints']} waypoints, "
-                   f"ended ({info['end']}) at {info['duration_s']:.1f} s")  # fmt: skip
-    ax.set(xlabel="x (m)", ylabel="y (m)")
-    ax.set_title(f"{name}: square route, {status}", fontsize=10)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
-
-
-def _plot_rest_lengths(heading_records: list, square_record: Any, env_info: dict, path: Path, name: str) -> Path:
-    """Rest lengths of the actuated cables vs time: one heading episode and the square route."""
-    plt = _pyplot()
-    panels = [(f"heading {h:g} deg", r) for h, r in heading_records] + (
-        [("square route", square_record)] if square_record is not None else [])  # fmt: skip
-    fig, axes = plt.subplots(len(panels), 1, figsize=(9, 3.2 * len(panels)), squeeze=False)
-    dt, act = env_info["dt"], env_info["actuated"]
-    for ax, (title, rec) in zip(axes[:, 0], panels):
-        rest = np.asarray(rec.rest)[:, act]
-        t = np.arange(len(rest)) * dt
-        ax.plot(t, rest * 100, lw=0.8)
-        ax.set(xlabel="time (s)", ylabel="rest length (cm)", title=f"{name}: actuated cables, {title}")
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
-
-
-# --- command line ------------------------------------------------------------------------------
-
-
-def _number(what: str, positive: bool = True) -> Callable[[str], float]:
-    """An argparse type: a finite float (and > 0 if ``positive``); ``what`` names it in the error."""
-
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            value = float("nan")
-        if not (math.isfinite(value) and (value > 0 or not positive)):
-            raise argparse.ArgumentTypeError(f"must be {'a positive' if positive else 'a finite'} {what}, got {text!r}")
-        return value
-
-    return parse
-
-
-_positive, _positive_metres, _finite = _number("number of seconds"), _number("distance in metres"), _number("number of degrees", positive=False)
-
-
-def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    """The ``evaluate`` arguments (pass a subparser to add them to another CLI)."""
-    from experts.distributed import add_arguments
-    from tensegrity_gym.wrappers import DISTURBANCE_MODES
-
-    p = parser or argparse.ArgumentParser(prog="python -m training.evaluate", description=__doc__.split("\n")[0])
-    p.add_argument("policy", metavar="POLICY",
-                   help="a saved policy folder (anything training.load_policy loads), or expert:ilqr|mpc|minimax|gait")
-    p.add_argument("--env", default=None,
-                   help=f"env id for an expert (default {DEFAULT_ENV}); a saved policy uses its own env")
-    p.add_argument("--model", default=None, choices=["point_mass", "mujoco"],
-                   help="dynamics model of expert:ilqr / expert:mpc / expert:minimax (default point_mass)")
-    p.add_argument("--observer", default=None, choices=["ekf", "ukf"],
-                   help="expert:ilqr / mpc / minimax plan from this filter's estimate of the sensor observation "
-                        "(obs_mode sensors with node velocities) instead of the true state (default: true state)")
-    p.add_argument("--sensor-noise", action="store_true",
-                   help="Table 5.2 sensor noise on what the policy (or the observer) sees; a sensors pipeline "
-                        "adds its estimator on top (default off)")
-    p.add_argument("--disturbance", type=float, default=0.0, metavar="FRACTION",
-                   help="random disturbance on every motor's rest-length velocity, a fraction of max_cable_speed in "
-                        "[0, 1] (thesis sec. 6.4: 0.1), seeded with each episode; 0 disables (default 0)")
-    p.add_argument("--disturbance-mode", default="white", choices=list(DISTURBANCE_MODES),
-                   help="the disturbance: white (independent per step) or smooth (Ornstein-Uhlenbeck, 1 s) "
-                        "(default white)")
-    p.add_argument("--headings", type=_finite, nargs="+", default=list(DEFAULT_HEADINGS_DEG), metavar="DEG",
-                   help="commanded headings in degrees (default the 8 held-out headings 22.5 + 45 k)")
-    p.add_argument("--seconds", type=_positive, default=10.0,
-                   help="length of each heading episode in seconds (default 10)")
-    p.add_argument("--seed", type=int, default=0, help="episode i is reset with seed SEED + i (default 0)")
-    p.add_argument("--square", action=argparse.BooleanOptionalAction, default=True,
-                   help="also roll the 1 m square waypoint route, thesis Fig. 6.4 (default on)")
-    p.add_argument("--square-seconds", type=_positive, default=60.0,
-                   help="square route time limit in seconds (default 60)")
-    p.add_argument("--waypoint-radius", type=_positive_metres, default=None,
-                   help="distance in m at which a square-route waypoint counts as reached (default the env's, 0.2)")
-    p.add_argument("--out", default=None,
-                   help="folder for runs.csv, summary.json and the plots (default outputs/evaluate/NAME)")
-    p.add_argument("--json", default=None,
-                   help="also write the summary dictionary to this JSON file (default: only summary.json in --out)")
-    p.add_argument("--no-progress-bar", action="store_true",
-                   help="hide the tqdm progress bar over episodes (default shown)")
-    add_arguments(p, "episodes")
-    return p  # fmt: skip
-
-
-def _resolve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> tuple[Any, str, dict, dict, str]:
-    """(policy, env_id, env_kwargs, expert_kwargs, name) from the arguments; errors exit 2."""
-    import gymnasium as gym
-
-    import tensegrity_gym
-
-    if args.env is not None and args.env not in gym.registry:
-        parser.error(f"unknown env id {args.env!r} (tensegrity-gym registers: {', '.join(tensegrity_gym.ENV_IDS)})")
-    if args.policy.startswith(EXPERT_PREFIX):
-        import experts
-
-        expert = args.policy[len(EXPERT_PREFIX):]
-        if expert not in experts.EXPERTS:
-            parser.error(f"unknown expert {expert!r} in {args.policy!r} (known: "
-                         f"{', '.join(EXPERT_PREFIX + e for e in experts.EXPERTS)})")  # fmt: skip
-        if expert == "gait" and args.model is not None:
-            parser.error("--model applies to expert:ilqr, expert:mpc and expert:minimax only (the gait has no model)")
-        if expert == "gait" and args.observer is not None:
-            parser.error("--observer applies to expert:ilqr, expert:mpc and expert:minimax only (the gait reads no state)")
-        if args.observer is not None and args.model == "mujoco":
-            parser.error("--observer needs --model point_mass (the filters estimate the point-mass state)")
-        kw = {} if expert == "gait" else {"model": args.model or "point_mass"}
-        name = expert if expert == "gait" else f"{expert}_{kw['model']}"
-        env_kwargs: dict[str, Any] = {}
-        if args.observer is not None:
-            kw["observer"] = args.observer
-            env_kwargs = {"obs_mode": "sensors", "sensor_velocities": True}
-            name += f"_{args.observer}"
-        return args.policy, args.env or DEFAULT_ENV, env_kwargs, kw, name
-    if args.model is not None:
-        parser.error("--model applies to expert:ilqr, expert:mpc and expert:minimax only, not to a saved policy")
-    if args.observer is not None:
-        parser.error("--observer applies to expert:ilqr, expert:mpc and expert:minimax only (a sensors pipeline brings its own)")
-    path = Path(args.policy)
-    if not path.exists():
-        parser.error(f"no policy at {args.policy} (give a saved policy folder or expert:ilqr|expert:mpc|expert:gait)")
-    import training
-
-    try:
-        policy = training.load_policy(str(path))
-    except (FileNotFoundError, ValueError, OSError, ModuleNotFoundError, KeyError) as exc:
-        parser.error(f"cannot load the policy at {args.policy}: {exc}")
-    env_id = getattr(policy, "env_id", None)
-    if env_id is None:
-        parser.error(f"the policy at {args.policy} does not say which env it was trained on (no env_id)")
-    if args.env is not None and args.env != env_id:
-        parser.error(f"--env {args.env} does not match the env the policy at {args.policy} was trained on "
-                     f"({env_id}); leave --env out for a saved policy")  # fmt: skip
-    name = (path.parent if path.suffix == ".zip" else path).resolve().name
-    return policy, env_id, dict(getattr(policy, "env_kwargs", {}) or {}), {}, name
-
-
-def _print_report(result: dict[str, Any]) -> None:
-    runs, s = result["runs"], result["summary"]
-    heads = [r for r in runs if r["kind"] == "heading"]
-    if heads:
-        print(f"{'heading':>8} {'speed cm/s':>10} {'err deg':>8} {'min h/h0':>8} {'pen mm':>7} "
-              f"{'inf us':>8}  rules")  # fmt: skip
-        for r in heads:
-            status = "pass" if r["passed"] else "FAIL" + (" (terminated)" if r["terminated"] else "") + (
-                " (diverged)" if r["diverged"] else "")  # fmt: skip
-            print(f"{r['heading_deg']:>8.1f} {r['speed_along_command_cm_s']:>10.2f} {r['heading_error_deg']:>8.1f} "
-                  f"{r['min_com_height_ratio']:>8.3f} {r['peak_penetration_mm']:>7.2f} "
-                  f"{r['inference_us_median']:>8.0f}  {status}")  # fmt: skip
-    if "square" in s:
-        q = s["square"]
-        done = f"yes, in {q['time_to_complete_s']:.1f} s" if q["completed"] else f"no ({q['end']})"
-        print(f"square route: {q['waypoints_reached']}/{q['n_waypoints']} waypoints, completed {done}, "
-              f"mean speed {q['mean_speed_cm_s']:.2f} cm/s over {q['duration_s']:.1f} s")  # fmt: skip
-    print(f"summary ({s['name']} on {s['env_id']}): speed along command {s['mean_speed_along_command_cm_s']:.2f} cm/s"
-          f" | |heading error| {s['mean_abs_heading_error_deg']:.1f} deg | rules passed "
-          f"{s['pass_fraction'] * 100:.0f} % of {s['n_headings']} | inference median "
-          f"{s['inference_us_median']:.0f} us (p95 {s['inference_us_p95']:.0f} us)")  # fmt: skip
-
-
-def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    """Validate ``args`` (errors exit 2 through ``parser.error``), evaluate, print, write files."""
-    from experts.distributed import check_backend
-
-    try:
-        check_backend(args.workers, args.backend, args.address)
-    except ValueError as exc:
-        parser.error(str(exc))
-    policy, env_id, env_kwargs, expert_kwargs, name = _resolve(args, parser)
-    out = Path(args.out) if args.out else Path("outputs") / "evaluate" / name
-    if not args.policy.startswith(EXPERT_PREFIX):  # workers load the folder themselves (a loaded policy may not pickle)
-        _LOADED[str(Path(args.policy).resolve())] = policy  # this process has loaded it already
-        policy = Path(args.policy)
-    try:
-        result = evaluate(policy, env_id, env_kwargs, headings_deg=args.headings, seconds=args.seconds,
-                          square=args.square, square_seconds=args.square_seconds, seed=args.seed,
-                          waypoint_radius=args.waypoint_radius, expert_kwargs=expert_kwargs, out=out, name=name,
-                          progress=not args.no_progress_bar, sensor_noise=args.sensor_noise,
-                          disturbance=args.disturbance, disturbance_mode=args.disturbance_mode,
-                          workers=args.workers, backend=args.backend, address=args.address)  # fmt: skip
-    except (ValueError, TypeError) as exc:  # e.g. env kwargs the env rejects
-        parser.error(str(exc))
-    _print_report(result)
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(_jsonable(result), indent=2) + "\n")
-        result["files"].append(args.json)
-    for f in result["files"]:
-        print(f"wrote {f}")
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    from tensegrity_gym.cli import module_main
-
-    return module_main('training.evaluate', argv)
-
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -1,8 +1,9 @@
 """The BC policies' input layer as torch modules: observation -> command frame -> standardised features.
 
-:class:`CommandFrame` is what :mod:`training.bc` trains through; :class:`CommandFrameExtractor` is
-the same layer as an SB3 features extractor, so PPO can start from a BC network
-(``tensegrity-gym train-rl --init-from-bc PATH``) and see exactly the inputs the BC network saw.
+:class:`CommandFrame` is :func:`training.policy_inputs.command_frame` (numpy) in torch, and what
+:mod:`training.bc` trains through; :class:`CommandFrameExtractor` is the same layer as an SB3
+features extractor, so PPO can start from a BC network (``tensegrity-gym train-rl --init-from-bc
+PATH``) and see exactly the inputs the BC network saw.
 
 :class:`PrivilegedCriticPolicy` (``--privileged-critic``) is the asymmetric actor-critic variant:
 on ``obs_mode="both"`` the actor reads only the sensor observation (as above) and the critic the
@@ -21,6 +22,8 @@ import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, MlpExtractor
 
+from .policy_inputs import vector_slices
+
 
 class CommandFrame(torch.nn.Module):
     """(B, d) observations -> (B, d - 2) features: world 3-vectors turned so the command is +x, command
@@ -28,8 +31,6 @@ class CommandFrame(torch.nn.Module):
 
     def __init__(self, layout: dict[str, tuple[int, int]], mean: Any, std: Any) -> None:
         super().__init__()
-        from .bc import vector_slices
-
         slices = {k: slice(*v) if not isinstance(v, slice) else v for k, v in layout.items()}
         xi = np.concatenate([np.arange(s.start, s.stop, 3) for s in vector_slices(slices)])
         cmd = slices["command"].start

@@ -1,0 +1,113 @@
+"""Behaviour cloning of expert demonstrations into a contextual MLP policy (thesis sec. 6.3).
+
+The command line of :func:`training.bc.train_bc` (which says what is trained and written):
+
+    python -m training.bc --data tensegrity/sixbar-ilqr-v0 --out outputs/bc/sixbar
+    tensegrity-gym train-bc --data tensegrity/sixbar-ilqr-v0 --preset thesis --action-mode discrete
+
+``training.bc`` re-exports :func:`build_parser`, :func:`config_from_args`, :func:`dataset_env`,
+:func:`run` and :func:`main` (``tensegrity-gym train-bc`` and ``python -m training.bc`` run that
+module; :mod:`training.dagger` extends this parser); this module imports it only inside the
+functions, so either can be imported first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from .bc import BCConfig
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    """The ``train-bc`` arguments (pass a subparser to add them to another CLI; DAgger adds its own)."""
+    from .bc import ACTION_MODES, PRESETS
+
+    p = parser or argparse.ArgumentParser(prog="python -m training.bc", description=__doc__.split("\n")[0])
+    p.add_argument("--data", nargs="+", required=True,
+                   help="one or more Minari dataset ids (e.g. tensegrity/sixbar-ilqr-v0) and/or folders of "
+                        "episode_*.npz files (DAgger rounds, generator staging); required")  # fmt: skip
+    p.add_argument("--out", required=True,
+                   help="run folder to write: policy.pt, last.pt, env.json, config.json, train_log.csv, tb/; required")
+    p.add_argument("--env", default=None,
+                   help="env id; must equal the env the data was recorded on (default: taken from the first --data)")
+    p.add_argument("--episodes", type=int, default=None, help="use only the first N episodes of --data (default all)")
+    p.add_argument("--preset", default="default", choices=list(PRESETS),
+                   help="network preset: thesis = 2 x 100 tanh (thesis Fig. 6.1), default = 3 x 256 relu "
+                        "(default: default)")  # fmt: skip
+    p.add_argument("--hidden", type=int, nargs="+", default=None,
+                   help="hidden layer widths, e.g. 128 128 (overrides the preset's; default the preset's)")
+    p.add_argument("--action-mode", default="continuous", choices=ACTION_MODES,
+                   help="policy output: continuous = one tanh action per motor in [-1, 1] (MSE loss); discrete = "
+                        "{-1, 0, +1} per motor (3 logits, cross-entropy; expert actions rounded at +-1/3) "
+                        "(default continuous)")  # fmt: skip
+    p.add_argument("--obs-mode", default="sensors", choices=["sensors", "state"],
+                   help="policy input: sensors = rod unit vectors, rest-length deviations and command; state = "
+                        "the full simulator state vector (default sensors)")  # fmt: skip
+    p.add_argument("--no-symmetry", action="store_true",
+                   help="turn off the augmentation that relabels each sample by a random rotational symmetry of the "
+                        "robot (default on)")  # fmt: skip
+    p.add_argument("--history", type=int, default=1,
+                   help="observations per input: the current and history-1 previous ones (default 1)")  # fmt: skip
+    p.add_argument("--noise", type=float, default=0.05,
+                   help="std of the Gaussian noise added to every standardised input during training, in "
+                        "standard deviations of that input; 0 disables (default 0.05)")  # fmt: skip
+    p.add_argument("--epochs", type=int, default=100, help="maximum passes over the training set (default 100)")
+    p.add_argument("--patience", type=int, default=10,
+                   help="early stopping: stop after this many epochs without a lower validation loss (default 10)")
+    p.add_argument("--batch-size", type=int, default=1024, help="samples per gradient step (default 1024)")
+    p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate, > 0 (default 1e-3)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the network init, train/validation episode split, batch order, augmentation and "
+                        "noise (default 0)")  # fmt: skip
+    p.add_argument("--max-minutes", type=float, default=None,
+                   help="stop training after this many minutes of wall time (default no limit)")
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> BCConfig:
+    """The :class:`~training.bc.BCConfig` the arguments of :func:`build_parser` ask for."""
+    from .bc import BCConfig
+
+    return BCConfig(preset=args.preset, hidden=tuple(args.hidden) if args.hidden else None,
+                    action_mode=args.action_mode, obs_mode=args.obs_mode, symmetry=not args.no_symmetry, history=args.history,
+                    noise=args.noise, epochs=args.epochs, patience=args.patience, batch_size=args.batch_size,
+                    lr=args.lr, seed=args.seed, max_minutes=args.max_minutes)  # fmt: skip
+
+
+def dataset_env(sources: Sequence[str]) -> tuple[str, dict[str, Any]]:
+    """(env id, env kwargs other than the generator's) of the first Minari dataset or staged run in ``sources``."""
+    from experts.datasets import dataset_source_config
+
+    cfg = dataset_source_config(sources[0])
+    return cfg["env_id"], dict(cfg.get("env_kwargs", {}))
+
+
+def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    """Validate ``args`` (errors exit 2 through ``parser.error``), load the data, train, print the report."""
+    from experts.datasets import load_transitions
+
+    from .bc import train_bc
+
+    try:
+        config = config_from_args(args)
+        env_id, env_kwargs = dataset_env(args.data)
+        if args.env is not None and args.env != env_id:
+            parser.error(f"--env {args.env} differs from the dataset's env {env_id}")
+        obs, act = load_transitions(args.data, obs_key=config.obs_mode, limit=args.episodes)
+    except (ValueError, FileNotFoundError) as exc:
+        parser.error(str(exc))
+    report = train_bc(obs, act, env_id, args.out, config, env_kwargs=env_kwargs)
+    print(json.dumps(report, indent=2))
+    print(f"wrote {args.out}/policy.pt (load with training.load_policy({str(args.out)!r}))")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m training.bc``: parse ``argv`` (default ``sys.argv``) and :func:`run`."""
+    from tensegrity_gym.cli import module_main
+
+    return module_main("training.bc_cli", argv)
