@@ -79,8 +79,10 @@ def main() -> None:
     sp = [x["speed_along_command_cm_s"] for x in runs]
     cpu = np.array(r["cpu_ms"])
     n_pass = sum(bool(x["passed"]) for x in runs)
+    min_h = min(x["min_com_height_ratio"] for x in runs)
+    pen = max(x["peak_penetration_mm"] for x in runs)
     print(f"{a.env} {a.kwargs} speed {np.mean(sp):.1f} [{' '.join(f'{s:.0f}' for s in sp)}] pass {n_pass}/{len(runs)} "
-          f"minh {min(x['min_com_height_ratio'] for x in runs):.3f} pen {max(x['peak_penetration_mm'] for x in runs):.1f}mm "
+          f"minh {min_h:.3f} pen {pen:.1f}mm "
           f"cpu p50 {np.median(cpu):.2f} p95 {np.percentile(cpu, 95):.2f} max {cpu.max():.1f} ms "
           f"lp {r['lp']} wall {time.time() - t:.0f}s", flush=True)  # fmt: skip
     if a.out is not None:

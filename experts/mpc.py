@@ -620,7 +620,9 @@ class MPCExpert:
             raise ValueError(f"tip_steer must be in [0, 1], got {tip_steer}")
         self.tip_steer = float(tip_steer)
         if max_height_ratio is not None and not max_height_ratio > min_height_ratio:
-            raise ValueError(f"max_height_ratio must be > min_height_ratio ({min_height_ratio}), got {max_height_ratio}")
+            raise ValueError(
+                f"max_height_ratio must be > min_height_ratio ({min_height_ratio}), got {max_height_ratio}"
+            )
         model_kwargs = dict(model_kwargs or {})
         if model == "point_mass":
             model_kwargs.setdefault("friction_damping", POINT_MASS_FRICTION)
