@@ -38,9 +38,13 @@ class CPUTimed:
         self.expert.reset()
 
 
-def run(env: str, seconds: float, seed: int, headings: list[float], kwargs: dict[str, Any]) -> dict[str, Any]:
-    """Evaluate MPC with ``kwargs`` (``weights`` as a dict of :class:`MPCWeights` fields); the
-    ``training.evaluate`` result plus ``cpu_ms`` (every predict, ms) and the LP size."""
+def run(
+    env: str, seconds: float, seed: int, headings: list[float], kwargs: dict[str, Any],
+    env_kwargs: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Evaluate MPC with ``kwargs`` (``weights`` as a dict of :class:`MPCWeights` fields) on the env
+    made with ``env_kwargs`` (e.g. a terrain); the ``training.evaluate`` result plus ``cpu_ms``
+    (every predict, ms) and the LP size."""
     kw = dict(kwargs)
     if "weights" in kw:
         kw["weights"] = MPCWeights(**kw["weights"])
@@ -50,8 +54,8 @@ def run(env: str, seconds: float, seed: int, headings: list[float], kwargs: dict
         made.append(CPUTimed(MPCExpert(e, **kw)))
         return made[-1]
 
-    r = evaluate(factory, env_id=f"Tensegrity/{env}", headings_deg=headings, seconds=seconds, square=False,
-                 seed=seed, name="mpc")  # fmt: skip
+    r = evaluate(factory, env_id=f"Tensegrity/{env}", env_kwargs=env_kwargs, headings_deg=headings,
+                 seconds=seconds, square=False, seed=seed, name="mpc")  # fmt: skip
     lp = made[0].expert.mpc
     r["cpu_ms"] = [1e3 * t for m in made for t in m.cpu]
     r["lp"] = {"variables": lp.n_var, "constraints": lp.n_con, "horizon": lp.horizon,
@@ -67,10 +71,12 @@ def main() -> None:
     p.add_argument("--headings", type=float, nargs="+", default=list(DEFAULT_HEADINGS_DEG),
                    help="commanded headings in deg (default the held-out 22.5 + 45 k)")
     p.add_argument("--kwargs", default="{}", help="JSON of MPCExpert keywords ('weights': a dict of MPCWeights)")
+    p.add_argument("--env-kwargs", default="{}",
+                   help='JSON of env keywords, e.g. \'{"terrain": "incline", "incline_deg": 5}\' (default flat)')
     p.add_argument("--out", type=Path, default=None, help="write the result as JSON here")
     a = p.parse_args()
     t = time.time()
-    r = run(a.env, a.seconds, a.seed, a.headings, json.loads(a.kwargs))
+    r = run(a.env, a.seconds, a.seed, a.headings, json.loads(a.kwargs), json.loads(a.env_kwargs))
     runs = r["runs"]
     for x in runs:
         print(f"  {x['heading_deg']:6.1f} deg seed {x['seed']:3d}: {x['speed_along_command_cm_s']:5.1f} cm/s "
@@ -88,7 +94,7 @@ def main() -> None:
     if a.out is not None:
         a.out.parent.mkdir(parents=True, exist_ok=True)
         keep = {"config": {"env": a.env, "seconds": a.seconds, "seed": a.seed, "headings": a.headings,
-                           "kwargs": json.loads(a.kwargs)},
+                           "kwargs": json.loads(a.kwargs), "env_kwargs": json.loads(a.env_kwargs)},
                 "runs": runs, "summary": r["summary"], "lp": r["lp"],
                 "cpu_ms": {"p50": float(np.median(cpu)), "p95": float(np.percentile(cpu, 95)),
                            "max": float(cpu.max()), "n": len(cpu)}}  # fmt: skip
