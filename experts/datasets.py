@@ -34,13 +34,12 @@ import contextlib
 import dataclasses
 import json
 import math
-import multiprocessing as mp
 import os
 import shutil
 import tempfile
 import time
 import warnings
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -320,12 +319,8 @@ def episode_path(folder: Path, index: int) -> Path:
 _WORKER: dict[str, Any] = {}
 
 
-def _init_worker(config: GenerationConfig, actor_path: str | None, beta: float) -> None:
-    actor = None
-    if actor_path is not None:
-        from training import load_policy
-
-        actor = load_policy(actor_path)
+def _init_worker(config: GenerationConfig, load_actor: Callable[[], Any] | None, beta: float) -> None:
+    actor = None if load_actor is None else load_actor()
     _WORKER.update(config=config, actor=actor, beta=beta, grounds={})
     _ground(None if config.terrains is None else episode_terrain_index(config, config.seed))
 
@@ -376,14 +371,26 @@ def write_episode(folder: Path, index: int, data: dict[str, np.ndarray]) -> Path
     return path
 
 
-def _run_one(job: tuple[int, str]) -> tuple[int, float]:
-    index, folder = job
+def _record_timed(index: int) -> tuple[dict[str, np.ndarray], float]:
+    """Episode ``index`` and its recording time (s), on a worker (:func:`_init_worker` first)."""
     start = time.perf_counter()
-    write_episode(Path(folder), index, _record_one(index))
-    return index, time.perf_counter() - start
+    data = _record_one(index)
+    return data, time.perf_counter() - start
 
 
-BACKENDS = ("multiprocessing", "ray")
+# Where the workers run (experts.distributed); "multiprocessing" is the older name of "process".
+BACKENDS = ("process", "ray", "multiprocessing")
+
+
+def _backend(backend: str, workers: int, address: str | None) -> str:
+    """``backend`` with the old alias resolved, checked with :func:`experts.distributed.check_backend`."""
+    from experts.distributed import check_backend
+
+    if backend not in BACKENDS:
+        raise ValueError(f"backend (--backend) must be one of {', '.join(BACKENDS[:2])}, got {backend!r}")
+    backend = "process" if backend == "multiprocessing" else backend
+    check_backend(workers, backend, address)
+    return backend
 
 
 def collect_episodes(
@@ -391,51 +398,45 @@ def collect_episodes(
     folder: str | Path,
     indices: Iterable[int],
     workers: int = 1,
-    actor_path: str | None = None,
+    load_actor: Callable[[], Any] | None = None,
     beta: float = 0.0,
     progress: bool = True,
-    backend: str = "multiprocessing",
+    backend: str = "process",
     address: str | None = None,
 ) -> list[float]:
     """Record episodes ``indices`` of ``config`` into ``folder`` (one ``.npz`` each); wall time per episode (s).
 
-    Episodes already in ``folder`` are skipped. ``backend="multiprocessing"``: ``workers > 1`` runs a
-    process pool (spawned). ``backend="ray"``: ``workers`` Ray actors on the cluster at ``address``
-    (None: a local Ray instance; see :mod:`experts.distributed`), the same files.
+    Episodes already in ``folder`` are skipped. The episodes run on ``workers`` workers of ``backend``
+    (``"process"``: spawned local processes, ``"ray"``: Ray actors on the cluster at ``address``, None:
+    a local Ray instance; :func:`experts.distributed.run_jobs`). Each worker returns its episodes'
+    arrays and this process writes them (:func:`write_episode`, an atomic rename) as they finish, so
+    a cluster needs no shared file system, a killed worker loses only its unfinished episode (it is
+    recorded again by a fresh worker) and ``--resume`` works everywhere.
+
+    ``load_actor``: for DAgger, a zero-argument callable that returns the actor (a policy with
+    ``predict``, e.g. ``functools.partial(training.load_policy, folder)``); each worker calls it once.
+    It is passed in rather than imported here so that ``experts`` never imports ``training``.
     """
-    if not (isinstance(workers, int) and workers >= 1):
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    if address is not None and backend != "ray":
-        raise ValueError("address is for backend='ray' (--backend ray)")
+    from experts.distributed import WorkersLost, imap_jobs
+
+    backend = _backend(backend, workers, address)
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     todo = [i for i in indices if not episode_path(folder, i).exists()]
     times: list[float] = []
     bar = tqdm(total=len(todo), desc=f"episodes ({workers} worker{'s' if workers > 1 else ''})", unit="ep",
                disable=not progress)  # fmt: skip
-    jobs = [(i, str(folder)) for i in todo]
-    if backend == "ray":
-        from experts.distributed import collect_ray
-
-        for seconds in collect_ray(config, folder, todo, workers, actor_path=actor_path, beta=beta, address=address):
+    try:
+        for job, (data, seconds) in imap_jobs(_record_timed, todo, workers, backend, address,
+                                              _init_worker, (config, load_actor, beta)):  # fmt: skip
+            write_episode(folder, todo[job], data)
             times.append(seconds)
             bar.update()
-    elif workers == 1 or len(todo) <= 1:
-        _init_worker(config, actor_path, beta)
-        try:
-            for job in jobs:
-                times.append(_run_one(job)[1])
-                bar.update()
-        finally:
-            _close_worker()
-    else:
-        with mp.get_context("spawn").Pool(min(workers, len(todo)), _init_worker, (config, actor_path, beta)) as pool:
-            for _, seconds in pool.imap_unordered(_run_one, jobs):
-                times.append(seconds)
-                bar.update()
-    bar.close()
+    except WorkersLost as exc:
+        raise WorkersLost(f"{exc}; the finished episodes are kept in {folder}: rerun with --resume to finish") from exc
+    finally:
+        _close_worker()  # a run here (one worker) built its env and expert in this process
+        bar.close()
     return times
 
 
@@ -457,7 +458,7 @@ def dataset_exists(dataset_id: str) -> bool:
 
 def generate(
     config: GenerationConfig, workers: int = 1, resume: bool = False, progress: bool = True,
-    backend: str = "multiprocessing", address: str | None = None,
+    backend: str = "process", address: str | None = None,
 ) -> dict[str, Any]:  # fmt: skip
     """Generate the dataset of ``config`` (see the module docstring); returns a report dict.
 
@@ -465,15 +466,11 @@ def generate(
     Raises ``ValueError`` if the dataset already exists, if an interrupted run exists and
     ``resume`` is False, or if ``resume`` finds a run with a different configuration.
     """
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    if address is not None and backend != "ray":
-        raise ValueError("--address is for --backend ray")
+    backend = _backend(backend, workers, address)
     session: contextlib.AbstractContextManager[Any] = contextlib.nullcontext()
     if backend == "ray":
-        from experts.distributed import connected, require_ray
+        from experts.distributed import connected
 
-        require_ray()
         session = connected(address, workers)  # joined before anything is staged; the run reuses it
     if dataset_exists(config.dataset_id):
         raise ValueError(f"Minari dataset {config.dataset_id!r} already exists; pick another id or version, "
@@ -793,9 +790,10 @@ def build_parser(parser: Any = None) -> Any:
                         "(default: the ground of --env-kwargs, flat)")  # fmt: skip
     p.add_argument("--workers", type=int, default=1,
                    help="parallel episode-recording processes, or Ray actors with --backend ray (default 1)")
-    p.add_argument("--backend", default="multiprocessing", choices=BACKENDS,
-                   help="where the workers run: local processes, or Ray actors on a cluster (needs the 'cluster' extra, "
-                        "pip install 'tensegrity-gym[cluster]') (default multiprocessing)")
+    p.add_argument("--backend", default="process", choices=BACKENDS,
+                   help="where the workers run: process (local processes; 'multiprocessing' is its older name) or "
+                        "ray (Ray actors on a cluster, needs the 'cluster' extra: pip install "
+                        "'tensegrity-gym[cluster]') (default process)")  # fmt: skip
     p.add_argument("--address", default=None, metavar="auto|HOST:PORT",
                    help="with --backend ray: the Ray cluster to join, 'auto' for the one started on this machine by "
                         "`ray start --head`, or HOST:PORT of its head node (default: a private local Ray instance)")
@@ -822,8 +820,6 @@ def run(args: Any, parser: Any) -> int:
             heading_correction=args.heading_correction or None, obs_noise=args.obs_noise,
             disturbance=args.disturbance, disturbance_mode=args.disturbance_mode, terrains=args.terrains,
         )  # fmt: skip
-        if not args.workers >= 1:
-            raise ValueError(f"--workers must be >= 1, got {args.workers}")
         report = generate(config, workers=args.workers, resume=args.resume, backend=args.backend, address=args.address)
     except (ValueError, json.JSONDecodeError) as exc:
         parser.error(str(exc))

@@ -23,7 +23,8 @@ An exception raised by ``fn`` is not a death: it stops the run and is raised her
 joins the cluster of this machine (``ray start --head``), ``HOST:PORT`` (or ``ray://HOST:10001``)
 a remote one. A Ray session that is already initialised (e.g. ``ray.init`` in a notebook) is used
 as it is. Every node needs the same tensegrity-gym install (and, for DAgger, the actor policy
-path). Generate's Ray backend (:func:`collect_ray`) records its episodes through the same layer.
+path). ``generate`` and DAgger record their episodes through the same layer
+(:func:`experts.datasets.collect_episodes`).
 """
 
 from __future__ import annotations
@@ -35,7 +36,6 @@ import multiprocessing as mp
 import re
 import sys
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from pathlib import Path
 from typing import Any
 
 MAX_WORKER_FAILURES = 3  # worker deaths a run survives (each re-runs the jobs it had not finished)
@@ -317,43 +317,3 @@ def run_jobs(
                 on_result(index, result)
             bar.update()
     return results
-
-
-# --- generate's Ray backend ----------------------------------------------------------------------
-
-
-def _record(index: int) -> tuple[dict[str, Any], float]:
-    """Episode ``index`` of this worker's generation config (after :func:`experts.datasets._init_worker`)."""
-    import time
-
-    from experts import datasets
-
-    start = time.perf_counter()
-    data = datasets._record_one(index)
-    return data, time.perf_counter() - start
-
-
-def collect_ray(
-    config: Any,
-    folder: Path,
-    indices: Sequence[int],
-    workers: int,
-    actor_path: str | None = None,
-    beta: float = 0.0,
-    address: str | None = None,
-) -> Iterator[float]:
-    """Record episodes ``indices`` into ``folder`` on ``workers`` Ray actors; yields each episode's
-    recording time (s) as soon as its file is written (in completion order). Each actor builds the
-    generation env and expert once (:func:`experts.datasets._init_worker`); the driver writes each
-    episode with :func:`experts.datasets.write_episode` (an atomic rename), so a cluster needs no
-    shared file system and ``--resume`` works as on one machine."""
-    from experts import datasets
-
-    indices = list(indices)
-    try:
-        for job, (data, seconds) in imap_jobs(_record, indices, workers, "ray", address,
-                                              datasets._init_worker, (config, actor_path, beta)):  # fmt: skip
-            datasets.write_episode(folder, indices[job], data)
-            yield seconds
-    except WorkersLost as exc:
-        raise WorkersLost(f"{exc}; the finished episodes are kept in {folder}: rerun with --resume to finish") from exc

@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import functools
 import json
 import shutil
 import sys
@@ -35,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from .bc import BCConfig, build_parser as bc_parser, config_from_args, train_bc
+from .policies import load_policy
 
 ROUND_SEED_STRIDE = 100_000  # round k's episodes use seeds dataset_seed + k * stride + i
 
@@ -103,8 +105,8 @@ def dagger(
         episodes.mkdir(parents=True, exist_ok=True)
         (episodes / "config.json").write_text(json.dumps(cfg.to_json(), indent=2))
         actor = previous if estimator is None else write_pipeline(previous, env_id, env_kwargs, estimator)
-        collect_episodes(cfg, episodes, range(episodes_per_round), workers=workers, actor_path=str(actor),
-                         beta=b, progress=progress)  # fmt: skip
+        collect_episodes(cfg, episodes, range(episodes_per_round), workers=workers,
+                         load_actor=functools.partial(load_policy, str(actor)), beta=b, progress=progress)  # fmt: skip
         speed, n_ep, steps = rollout_speed(episodes)
         new_obs, new_act = load_transitions([episodes], obs_key="estimate" if estimator else config.obs_mode)
         obs, act = obs + new_obs, act + new_act

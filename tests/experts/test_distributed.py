@@ -1,6 +1,6 @@
-"""experts.distributed on Ray: generate's Ray backend records the multiprocessing backend's episodes, a
-killed Ray worker loses no finished episode (the run goes on, or stops for --resume), and run_jobs on Ray
-actors gives the serial results with a killed actor's job run again."""
+"""experts.distributed under generation: the Ray backend records the process backend's episodes, a killed
+worker (a Ray actor or a pool process) loses no finished episode (the run goes on, or stops for --resume),
+and run_jobs on Ray actors gives the serial results with a killed actor's job run again."""
 
 from __future__ import annotations
 
@@ -59,6 +59,7 @@ def _assert_same_episodes(a, b):
 
 
 def _worker_pids():
+    """PIDs of Ray's job actors."""
     pids = []
     for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
         try:
@@ -69,13 +70,27 @@ def _worker_pids():
     return pids
 
 
-def _kill_a_worker_midway(stage, episodes):
-    """Wait until 2 episodes are on disk, SIGKILL one Ray worker; the finished episodes' actions then."""
-    stale = set(_worker_pids())  # actors of an earlier run that are still exiting
+def _pool_pids():
+    """PIDs of this process's spawned pool workers (not multiprocessing's resource tracker)."""
+    pids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            cmdline = (stat.parent / "cmdline").read_bytes()
+        except (OSError, IndexError, ValueError):
+            continue
+        if ppid == os.getpid() and b"spawn_main" in cmdline:
+            pids.append(int(stat.parent.name))
+    return pids
+
+
+def _kill_a_worker_midway(stage, episodes, pids=_worker_pids):
+    """Wait until 2 episodes are on disk, SIGKILL one worker (of ``pids()``); the finished episodes' actions then."""
+    stale = set(pids())  # workers of an earlier run that are still exiting
     deadline = time.time() + 60
-    while time.time() < deadline and not (len(list(stage.glob("episode_*.npz"))) >= 2 and set(_worker_pids()) - stale):
+    while time.time() < deadline and not (len(list(stage.glob("episode_*.npz"))) >= 2 and set(pids()) - stale):
         time.sleep(0.005)
-    os.kill(min(set(_worker_pids()) - stale), signal.SIGKILL)
+    os.kill(min(set(pids()) - stale), signal.SIGKILL)
     finished = {p.name: np.load(p)["actions"] for p in stage.glob("episode_*.npz")}
     assert 2 <= len(finished) < episodes, "the worker was not killed midway"
     return finished
@@ -104,12 +119,15 @@ def _run_in_thread(fn, *args, **kwargs):
     return thread, result
 
 
-def test_a_killed_worker_is_replaced_and_its_episode_recorded_again(ray_session, tmp_path):
+@pytest.mark.parametrize("backend", ["ray", "process"])
+def test_a_killed_worker_is_replaced_and_its_episode_recorded_again(backend, tmp_path, request):
+    if backend == "ray":
+        request.getfixturevalue("ray_session")
     config = GenerationConfig("tensegrity/test-replace-v0", episodes=24, seconds=3, seed=3, **GAIT)
-    stage = tmp_path / "ray"
+    stage = tmp_path / backend
     thread, result = _run_in_thread(collect_episodes, config, stage, range(config.episodes), workers=2,
-                                    progress=False, backend="ray")  # fmt: skip
-    finished = _kill_a_worker_midway(stage, config.episodes)
+                                    progress=False, backend=backend)  # fmt: skip
+    finished = _kill_a_worker_midway(stage, config.episodes, _worker_pids if backend == "ray" else _pool_pids)
     thread.join(120)
     assert "error" not in result, result.get("error")
     assert len(result["value"]) == config.episodes and len(list(stage.glob("episode_*.npz"))) == config.episodes
@@ -173,7 +191,8 @@ def test_without_ray_the_ray_backend_fails_at_start_naming_the_extra(monkeypatch
     "argv, message",
     [
         (["--backend", "dask"], "invalid choice"),
-        (["--address", "auto"], "--address is for --backend ray"),
+        (["--address", "auto"], "address (--address) is for backend 'ray' (--backend ray)"),
+        (["--workers", "0"], "workers (--workers) must be an integer >= 1"),
     ],
 )
 def test_cli_rejects_bad_backend_arguments(argv, message, capsys):
