@@ -170,9 +170,9 @@ class JobWorker:
 # --- the driver side -----------------------------------------------------------------------------
 
 
-def _lost(failures: int, index: int, exc: BaseException, finished: int) -> WorkersLost:
+def _lost(failures: int, where: str, exc: BaseException, finished: int) -> WorkersLost:
     first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-    return WorkersLost(f"{failures} workers died (the last while running job {index}: {first}); "
+    return WorkersLost(f"{failures} workers died (the last {where}: {first}); "
                        f"{finished} finished jobs were handed back")  # fmt: skip
 
 
@@ -185,7 +185,7 @@ def _on_processes(payload: bytes, jobs: list[Any], workers: int) -> Iterator[tup
     while todo:
         pool = ProcessPoolExecutor(min(workers, len(todo)), mp.get_context("spawn"), _start_worker, (payload,))
         futures = {pool.submit(_run_job, jobs[i]): i for i in todo}
-        broken: tuple[int, BaseException] | None = None
+        broken: BaseException | None = None
         try:
             pending = set(futures)
             while pending and broken is None:
@@ -195,7 +195,7 @@ def _on_processes(payload: bytes, jobs: list[Any], workers: int) -> Iterator[tup
                     try:
                         result = future.result()
                     except BrokenProcessPool as exc:
-                        broken = broken or (index, exc)
+                        broken = broken or exc
                         continue
                     todo.remove(index)
                     finished += 1
@@ -210,7 +210,8 @@ def _on_processes(payload: bytes, jobs: list[Any], workers: int) -> Iterator[tup
         if broken is not None:
             failures += 1
             if failures > MAX_WORKER_FAILURES:
-                raise _lost(failures, broken[0], broken[1], finished)
+                # a broken pool fails every unfinished future alike: which job its dead process ran is unknown
+                raise _lost(failures, f"broke the process pool with {len(todo)} jobs unfinished", broken, finished)
 
 
 def _on_ray(payload: bytes, jobs: list[Any], workers: int, address: str | None) -> Iterator[tuple[int, Any]]:
@@ -247,7 +248,7 @@ def _on_ray(payload: bytes, jobs: list[Any], workers: int, address: str | None) 
                         raise
                     failures += 1
                     if failures > MAX_WORKER_FAILURES:
-                        raise _lost(failures, index, exc, finished) from exc
+                        raise _lost(failures, f"while running job {index}", exc, finished) from exc
                     queue.append(index)
                     submit(start())
                     continue

@@ -55,7 +55,7 @@ def test_more_deaths_than_allowed_raise_workers_lost_after_the_finished_jobs(tmp
     monkeypatch.setattr(distributed, "MAX_WORKER_FAILURES", 0)
     jobs = [(x, str(tmp_path / "killed") if x == 5 else None, str(tmp_path)) for x in range(6)]
     seen = []
-    with pytest.raises(WorkersLost, match=r"1 workers died .*job 5"):
+    with pytest.raises(WorkersLost, match=r"1 workers died \(the last broke the process pool with [1-6] jobs unfinished"):
         run_jobs(square_or_die, jobs, workers=2, on_result=lambda i, r: seen.append(i))
     assert 5 not in seen and len(seen) >= 1  # the jobs before the death were handed back
 
