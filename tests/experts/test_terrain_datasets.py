@@ -21,15 +21,9 @@ from experts.datasets import (  # noqa: E402
 )
 from tensegrity_gym.terrain import TERRAINS, Terrain  # noqa: E402
 
-GAIT = {"expert": "gait", "expert_kwargs": {}}
+from test_datasets import GAIT, private_roots  # noqa: E402,F401  (datasets and staging under tmp_path)
+
 POOL = ["flat", "incline:5", "rough:0.03:2", "hills:0.2:1"]
-
-
-@pytest.fixture(autouse=True)
-def private_roots(tmp_path, monkeypatch):
-    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
-    monkeypatch.setenv("TENSEGRITY_GYM_CACHE", str(tmp_path / "cache"))
-    return tmp_path
 
 
 def test_specs_parse_to_env_kwargs():
