@@ -50,8 +50,6 @@ from tqdm import tqdm
 
 FORMAT_VERSION = 1
 STEPS_PER_SECOND = 100  # the envs' 10 ms control step
-# Env kwargs a terrain spec sets (and ``env_kwargs`` may not, with ``terrains``).
-TERRAIN_KWARGS = ("terrain", "incline_deg", "rough_height", "hill_height", "terrain_seed")
 TERRAIN_STREAM = 0x7E44A1  # seeds the per-episode terrain draw apart from the env's own draws
 
 
@@ -61,10 +59,10 @@ def parse_terrain(spec: str | dict[str, Any]) -> dict[str, Any]:
 
     ``spec`` is ``"flat"``, ``"incline:DEG"``, ``"rough:HEIGHT_M[:SEED]"``, ``"hills:HEIGHT_M[:SEED]"``
     (e.g. ``"incline:5"``, ``"rough:0.03:2"``; seed default 0) or a dict of env kwargs among
-    :data:`TERRAIN_KWARGS` (``{"terrain": "rough", "rough_height": 0.03, "terrain_seed": 2}``).
+    :data:`tensegrity_gym.terrain.ENV_KWARGS` (``{"terrain": "rough", "rough_height": 0.03, "terrain_seed": 2}``).
     Raises ``ValueError`` naming the spec for anything else or out of range.
     """
-    from tensegrity_gym.terrain import TERRAINS, Terrain
+    from tensegrity_gym.terrain import ENV_KWARGS, TERRAINS, Terrain
 
     if isinstance(spec, str):
         kind, *args = spec.strip().split(":")
@@ -87,17 +85,15 @@ def parse_terrain(spec: str | dict[str, Any]) -> dict[str, Any]:
         elif kind in ("rough", "hills"):
             out.update({"rough_height" if kind == "rough" else "hill_height": values[0], "terrain_seed": seed})
     elif isinstance(spec, dict):
-        unknown = sorted(set(spec) - set(TERRAIN_KWARGS))
+        unknown = sorted(set(spec) - set(ENV_KWARGS))
         if unknown or "terrain" not in spec:
-            raise ValueError(f"terrain spec {spec!r}: needs 'terrain' and only keys among {TERRAIN_KWARGS}"
+            raise ValueError(f"terrain spec {spec!r}: needs 'terrain' and only keys among {tuple(ENV_KWARGS)}"
                              + (f" (unknown: {unknown})" if unknown else ""))  # fmt: skip
         out = dict(spec)
     else:
         raise ValueError(f"terrain spec must be a string or a dict of env kwargs, got {spec!r}")
-    kw = {"incline_deg": "incline_deg", "rough_height": "rough_height", "hill_height": "hill_height",
-          "terrain_seed": "rough_seed"}  # fmt: skip
     try:
-        Terrain(out["terrain"], **{kw[k]: v for k, v in out.items() if k in kw})
+        Terrain.from_env_kwargs(**out)
     except (ValueError, TypeError) as exc:
         raise ValueError(f"terrain spec {spec!r}: {exc}") from None
     if "terrain_seed" in out and not (isinstance(out["terrain_seed"], int) and out["terrain_seed"] >= 0):
@@ -163,7 +159,9 @@ class GenerationConfig:
         if self.terrains is not None:
             if isinstance(self.terrains, str | dict) or len(self.terrains) == 0:
                 raise ValueError(f"terrains must be None or a non-empty list of terrain specs, got {self.terrains!r}")
-            clash = sorted(set(self.env_kwargs) & set(TERRAIN_KWARGS))
+            from tensegrity_gym.terrain import ENV_KWARGS
+
+            clash = sorted(set(self.env_kwargs) & set(ENV_KWARGS))
             if clash:
                 raise ValueError(f"env_kwargs may not set {clash} together with terrains: each episode draws its terrain")
             object.__setattr__(self, "terrains", tuple(parse_terrain(t) for t in self.terrains))

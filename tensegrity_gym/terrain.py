@@ -25,6 +25,9 @@ TERRAINS = ("flat", "incline", "rough", "hills")
 # Standard deviation (m) of the Gaussian filter over white noise: ~0.3 m bumps for "rough",
 # metre-scale hills (peaks ~2-3 m apart, like NTRT's hilly ground) for "hills".
 SMOOTHING_LENGTH = {"rough": 0.15, "hills": 0.6}
+# The envs' terrain kwargs and the Terrain fields they set.
+ENV_KWARGS = {"terrain": "kind", "incline_deg": "incline_deg", "rough_height": "rough_height",
+              "hill_height": "hill_height", "terrain_seed": "rough_seed"}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -51,6 +54,14 @@ class Terrain:
     size: float = 20.0
     resolution: float = 0.05  # m between heightfield samples
     hill_height: float = 0.2
+
+    @classmethod
+    def from_env_kwargs(cls, **kwargs: Any) -> Terrain:
+        """The terrain an env builds from its kwargs :data:`ENV_KWARGS` (``terrain``, ``terrain_seed``, ...)."""
+        unknown = sorted(set(kwargs) - set(ENV_KWARGS))
+        if unknown:
+            raise ValueError(f"unknown terrain kwargs {unknown}; allowed: {sorted(ENV_KWARGS)}")
+        return cls(**{ENV_KWARGS[k]: v for k, v in kwargs.items()})
 
     def __post_init__(self) -> None:
         if self.kind not in TERRAINS:

@@ -73,3 +73,10 @@ def test_hill_resets_start_on_the_surface_not_in_it(env_id):
         assert info["ground_penetration"] <= 1e-3
         assert min(z - u.terrain.height_at(x, y) for x, y, z in u.physics.node_positions()) < 0.015
         assert info["com_height"] == pytest.approx(u.rest_com_height, rel=0.1)
+
+
+def test_from_env_kwargs_maps_the_env_names_and_rejects_others():
+    t = Terrain.from_env_kwargs(terrain="rough", rough_height=0.02, terrain_seed=4)
+    assert (t.kind, t.rough_height, t.rough_seed) == ("rough", 0.02, 4)
+    with pytest.raises(ValueError, match=r"unknown terrain kwargs \['rough_seed'\]"):
+        Terrain.from_env_kwargs(terrain="rough", rough_seed=4)

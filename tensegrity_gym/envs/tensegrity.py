@@ -186,8 +186,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         if rod_bend_deg is not None and variant != "center_payload":
             raise ValueError("rod_bend_deg applies only to variant='center_payload'")
         self.topology = make_topology(variant, **topo_kwargs)
-        self.terrain = Terrain(terrain, incline_deg=incline_deg, rough_height=rough_height, rough_seed=terrain_seed,
-                               hill_height=hill_height)  # fmt: skip
+        self.terrain = Terrain.from_env_kwargs(terrain=terrain, incline_deg=incline_deg, rough_height=rough_height,
+                                               terrain_seed=terrain_seed, hill_height=hill_height)  # fmt: skip
         self.rest = rest_states(variant, self.params, timestep, self.topology.rod_bend_deg if self.topology.has_payload else None)
         self._xml = build_mjcf(self.topology, self.params, self.terrain, timestep)
 
