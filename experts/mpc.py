@@ -325,7 +325,8 @@ class LinearMPC:
             v, Jv = m.com_velocity(x)
             a = np.array([0.0, 0.0, 1.0])
             if getattr(getattr(m, "terrain", None), "kind", "flat") != "flat":
-                a = np.linalg.lstsq(m.com_position(x)[1].T, Jz, rcond=None)[0]
+                n = m.ground(m.com_position(x)[0][:2])[1][0]
+                a = n / n[2]  # (-h_x, -h_y, 1): the gradient of the height above the ground in the CoM position
             z, Jz = z + T * float(a @ v), Jz + T * (a @ Jv)
         return z, Jz
 
