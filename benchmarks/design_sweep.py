@@ -33,6 +33,7 @@ import rolling  # noqa: E402  (benchmarks/ is not a package: the episode runner 
 from experts.distributed import WorkersLost, add_arguments, check_backend, run_jobs  # noqa: E402
 from tensegrity_gym.mjcf import rest_length_bounds  # noqa: E402
 from tensegrity_gym.params import get_preset  # noqa: E402
+from training.evaluation_plots import pyplot  # noqa: E402
 
 PARAMS = {"stiffness": "cable stiffness (N/m)", "pretension": "pretension (N)"}
 DEFAULT_LEVELS = [50.0, 75.0, 100.0, 150.0, 200.0]
@@ -293,10 +294,7 @@ def trends(summary: list[dict]) -> str:
 
 
 def plot(summary: list[dict], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for ax, p in zip(axes, PARAMS):

@@ -44,6 +44,7 @@ from tqdm import tqdm
 
 import tensegrity_gym  # noqa: F401  (registers the envs)
 from tensegrity_gym.equilibrium import transform_free_bodies
+from training.evaluation_plots import pyplot
 
 VARIANTS = {
     "SixBar": "Tensegrity/SixBar-v0",
@@ -260,10 +261,7 @@ def contact_limits(rows: list[dict]) -> list[str]:
 
 
 def plots(rows: list[dict], tracks: list[tuple[str, float, np.ndarray]], out: Path) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     files = []
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))

@@ -40,6 +40,7 @@ from tqdm import tqdm
 import tensegrity_gym  # noqa: F401  (registers the envs)
 from tensegrity_gym.estimation import make_estimator
 from tensegrity_gym.wrappers import SensorNoise
+from training.evaluation_plots import pyplot
 
 QUANTILES = (0.025, 0.25, 0.5, 0.75, 0.975)
 ROWS = ("Node X-Position [m]", "Node Y-Position [m]", "Node Z-Position [m]", "Node X-Velocity [m/s]",
@@ -174,10 +175,7 @@ def format_table(summaries: dict[str, dict[str, Any]]) -> str:
 
 def box_plots(parts: dict[str, dict[str, np.ndarray]], out: Path) -> None:
     """Figs. 5.6-5.11 style: per filter, node position, node velocity and cable length errors."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     groups = {"position": (ROWS[:3], "m"), "velocity": (ROWS[3:6], "m/s"), "cable_length": (ROWS[6:], "m")}
     for name, p in parts.items():

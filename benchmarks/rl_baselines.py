@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from training.evaluation_plots import pyplot
+
 THESIS_CM_S = {"Tensegrity/SixBar-v0": 38.2, "Tensegrity/SixBarPaired-v0": 37.9}  # thesis Table 4.4, MPC
 # (headings in degrees, first seed): the held-out set, then two more to count passes on.
 HEADING_SETS = {"held-out": ([22.5 + 45.0 * k for k in range(8)], 0), "set B": ([45.0 * k for k in range(8)], 1000),
@@ -42,10 +44,7 @@ def learning_curve(run: Path) -> tuple[np.ndarray, np.ndarray] | None:
 
 def plot_learning_curves(items: list[tuple[str, tuple[np.ndarray, np.ndarray]]], env_id: str, path: Path) -> Path:
     """One line per (label, (timesteps, mean return)); the legend sits beside the axes."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(12, 5))
     colours = plt.get_cmap("tab20").colors

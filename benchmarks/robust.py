@@ -54,6 +54,7 @@ from experts.minimax import QwwNotNegativeDefinite
 from tensegrity_gym.episode import run_episode
 from tensegrity_gym.wrappers import ActuatorDisturbance, SensorNoise
 from training.evaluate import DEFAULT_HEADINGS_DEG, MAX_PENETRATION_M, MIN_COM_HEIGHT_RATIO
+from training.evaluation_plots import pyplot
 
 CONTROLLERS = ("ilqr", "ilqr_ukf", "minimax_ukf", "minimax")
 TABLE_CONTROLLERS = ("ilqr", "ilqr_ukf", "minimax_ukf")  # the thesis's Fig. 6.7 rows (a), (b), (c)
@@ -262,15 +263,6 @@ LABELS = {"ilqr": "(a) iLQR, true state", "ilqr_ukf": "(b) iLQR on UKF", "minima
           "minimax": "minimax iDG, true state"}  # fmt: skip
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def load_trace(folder: Path, preset: str, heading: float, controller: str, disturbance: str) -> dict | None:
     f = folder / f"{preset}_{heading:g}_{controller}_{disturbance}.npz"
     return dict(np.load(f)) if f.is_file() else None
@@ -280,7 +272,7 @@ def plot_figures(traces: Path, out: Path, preset: str, disturbances: list[str],
                  heading: float = FIG_6_7_HEADING) -> list[Path]:  # fmt: skip
     """Figs. 6.6 (CoM x, y vs time, iLQR on UKF), 6.7 (CoM tracks of (a)-(c), one panel per
     disturbance), 6.9 / 6.10 (rest lengths vs time, iLQR and minimax on UKF) from the saved traces."""
-    plt = _pyplot()
+    plt = pyplot()
     files = []
     dist = "random" if "random" in disturbances else disturbances[0]
     tr = load_trace(traces, preset, heading, "ilqr_ukf", dist)
@@ -324,7 +316,7 @@ def plot_figures(traces: Path, out: Path, preset: str, disturbances: list[str],
 
 def plot_gamma_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
     """Speed vs gamma and heading error vs gamma (episodes within the rules annotated)."""
-    plt = _pyplot()
+    plt = pyplot()
     summ = summarize(rows)
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
     for d in dict.fromkeys(s["disturbance"] for s in summ):
@@ -347,9 +339,7 @@ def plot_gamma_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
 def _save(fig: Any, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
+    pyplot().close(fig)
     return path
 
 

@@ -31,6 +31,7 @@ import experts
 import tensegrity_gym  # noqa: F401
 from experts.distributed import add_arguments, check_backend, run_jobs
 from tensegrity_gym.episode import ENERGY_DEFINITIONS, run_episode
+from training.evaluation_plots import pyplot
 
 VARIANTS = {
     "SixBar": "Tensegrity/SixBar-v0",
@@ -144,10 +145,7 @@ def cot_table(rows: list[dict]) -> str:
 
 
 def plot(rows: list[dict], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     groups = sorted({(r["variant"], r["expert"], r["model"]) for r in rows})
     fig, axes = plt.subplots(1, len(groups), figsize=(4.5 * len(groups), 4.5), squeeze=False)

@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 
 
-def _pyplot():
+def pyplot():  # noqa: ANN201 (matplotlib.pyplot, imported on first use)
+    """matplotlib.pyplot on the headless Agg back-end (imported on first use: plotting is optional)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -26,7 +27,7 @@ def _pyplot():
 
 def plot_tracks(records: list[tuple[float, Any]], path: Path, name: str) -> Path:
     """Fig. 6.2/6.3 style: every heading episode's CoM track from a common origin, commands dashed."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 6))
     colors = plt.cm.hsv(np.linspace(0, 1, len(records), endpoint=False))
     reach = max([0.3] + [float(np.abs(np.asarray(r.com)[:, :2] - np.asarray(r.com)[0, :2]).max()) for _, r in records])
@@ -49,7 +50,7 @@ def plot_tracks(records: list[tuple[float, Any]], path: Path, name: str) -> Path
 
 def plot_square(rec: Any, info: dict[str, Any], path: Path, name: str) -> Path:
     """Fig. 6.4 style: the CoM track over the waypoint route with each waypoint's radius."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 6))
     com = np.asarray(rec.com)
     points, radius = np.asarray(info["waypoints"]), info["radius_m"]
@@ -76,7 +77,7 @@ def plot_square(rec: Any, info: dict[str, Any], path: Path, name: str) -> Path:
 
 def plot_rest_lengths(heading_records: list, square_record: Any, env_info: dict, path: Path, name: str) -> Path:
     """Rest lengths of the actuated cables vs time: one heading episode and the square route."""
-    plt = _pyplot()
+    plt = pyplot()
     panels = [(f"heading {h:g} deg", r) for h, r in heading_records] + (
         [("square route", square_record)] if square_record is not None else [])  # fmt: skip
     fig, axes = plt.subplots(len(panels), 1, figsize=(9, 3.2 * len(panels)), squeeze=False)
