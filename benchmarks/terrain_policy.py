@@ -23,10 +23,12 @@ rules (CoM never below 0.75 x rest height above the ground below it, penetration
 termination), lowest CoM / rest, peak penetration, and policy / expert speed. Acceptance (issue
 16): the policy keeps >= 80 % of the expert's speed on ``uphill5`` and on ``rough3`` and is within
 the rules in >= 7 of 8 episodes on each. Each (controller, group) is one ``evaluate`` call whose
-rows are kept in ``--out/runs.csv`` (a rerun skips the groups already there); ``table.md`` is
-rewritten from all of them.
+rows are kept in ``--out/runs.csv`` (a rerun skips the groups already there; ``--rerun`` runs the
+chosen groups and controllers again and replaces their rows, e.g. a new policy beside the teacher
+rows already measured); ``table.md`` is rewritten from all of them.
 
     python benchmarks/terrain_policy.py                                   # every group, 2 processes
+    python benchmarks/terrain_policy.py --controllers policy --rerun      # a new policy, the teacher's rows kept
     python benchmarks/terrain_policy.py --groups rough3 --controllers policy --seed 100 --out /tmp/val
 """
 
@@ -100,6 +102,18 @@ def _load(path: Path) -> list[dict[str, Any]]:
         return list(csv.DictReader(fh))
 
 
+def plan(rows: list[dict[str, Any]], groups: list[str], controllers: list[str], rerun: bool = False
+         ) -> tuple[list[dict[str, Any]], list[tuple[str, str]]]:
+    """The rows of ``runs.csv`` to keep and the (group, controller) pairs to run, experts first (the
+    slow ones, so both processes stay busy): every requested pair not in ``rows``, or (``rerun``)
+    every requested pair, its old rows dropped."""
+    if rerun:
+        rows = [r for r in rows if r["group"] not in groups or r["controller"] not in controllers]
+    done = {(r["group"], r["controller"]) for r in rows}
+    todo = [(g, c) for g in groups for c in controllers if (g, c) not in done]
+    return rows, sorted(todo, key=lambda j: j[1] != "expert")
+
+
 def summarise(rows: list[dict[str, Any]]) -> dict[tuple[str, str], dict[str, float]]:
     """Per (group, controller): mean and slowest speed (cm/s), episodes, within rules, lowest CoM ratio, peak penetration."""
     out: dict[tuple[str, str], dict[str, float]] = {}
@@ -158,6 +172,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "heightfield seed 5 (default: held-out)")
     p.add_argument("--seconds", type=float, default=10.0, help="episode length in seconds (default 10)")
     p.add_argument("--workers", type=int, default=2, help="parallel processes, one (group, controller) each (default 2)")
+    p.add_argument("--rerun", action="store_true",
+                   help="run the chosen --groups x --controllers again, replacing their rows in runs.csv (default: "
+                        "skip those already there)")  # fmt: skip
     p.add_argument("--out", type=Path, default=OUT, help=f"folder for runs.csv and table.md (default {OUT})")
     return p
 
@@ -175,11 +192,8 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--validation needs its own --out (results/terrain_policy holds the held-out runs)")
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "runs.csv"
-    rows = _load(path)
-    done = {(r["group"], r["controller"]) for r in rows}
-    jobs = [(g, c, args.policy, args.seed, args.seconds, args.validation) for g in args.groups for c in args.controllers
-            if (g, c) not in done]  # experts first: they are the slow ones, so both processes stay busy
-    jobs.sort(key=lambda j: j[1] != "expert")
+    rows, todo = plan(_load(path), args.groups, args.controllers, args.rerun)
+    jobs = [(g, c, args.policy, args.seed, args.seconds, args.validation) for g, c in todo]
     with mp.get_context("spawn").Pool(min(args.workers, max(1, len(jobs)))) as pool:
         for new in tqdm(pool.imap_unordered(run_group, jobs), total=len(jobs), desc="groups", unit="group"):
             rows += new

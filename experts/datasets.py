@@ -21,7 +21,9 @@ the one drawn uniformly from the pool by its seed (:func:`episode_terrain_index`
 weight it). Each worker builds one env and one expert per terrain it meets (the expert's point-mass
 model takes the env's terrain, ``PointMassModel.from_env``); ``generate`` compiles every terrain's
 model before the workers start. Inclines rise along +x; the heading and yaw are drawn per episode,
-so an incline's direction relative to the command is uniform too. The episode's terrain is recorded
+so an incline's direction relative to the command is uniform too, unless a pool entry narrows the
+commanded heading to a window (``incline:5@-45:45``: uniform in [-45, 45] deg from +x, i.e. within
+45 deg of straight uphill; :func:`episode_heading`). The episode's terrain is recorded
 at every step in ``infos["terrain"]`` (``index`` into the pool, ``kind`` index into
 :data:`tensegrity_gym.terrain.TERRAINS`, ``incline_deg``, ``height`` m, ``seed``).
 
@@ -51,6 +53,8 @@ from tqdm import tqdm
 FORMAT_VERSION = 1
 STEPS_PER_SECOND = 100  # the envs' 10 ms control step
 TERRAIN_STREAM = 0x7E44A1  # seeds the per-episode terrain draw apart from the env's own draws
+HEADING_STREAM = 0x4EAD1E  # seeds the per-episode heading draw of a pool entry with a heading window
+HEADING_KEY = "heading_deg"  # a pool entry's window [lo, hi] of commanded headings (deg from +x; not an env kwarg)
 
 
 def parse_terrain(spec: str | dict[str, Any]) -> dict[str, Any]:
@@ -60,12 +64,24 @@ def parse_terrain(spec: str | dict[str, Any]) -> dict[str, Any]:
     ``spec`` is ``"flat"``, ``"incline:DEG"``, ``"rough:HEIGHT_M[:SEED]"``, ``"hills:HEIGHT_M[:SEED]"``
     (e.g. ``"incline:5"``, ``"rough:0.03:2"``; seed default 0) or a dict of env kwargs among
     :data:`tensegrity_gym.terrain.ENV_KWARGS` (``{"terrain": "rough", "rough_height": 0.03, "terrain_seed": 2}``).
+    Either may carry a window of commanded headings, ``SPEC@LO:HI`` or the key :data:`HEADING_KEY`
+    (``[LO, HI]``): degrees from +x (an incline's uphill), LO <= HI <= LO + 360; episodes on that entry
+    are commanded a heading drawn uniformly from it (:func:`episode_heading`) instead of the env's
+    uniform draw, e.g. ``"incline:5@-45:45"`` climbs within 45 deg of straight uphill.
     Raises ``ValueError`` naming the spec for anything else or out of range.
     """
     from tensegrity_gym.terrain import ENV_KWARGS, TERRAINS, Terrain
 
+    window: Any = None
     if isinstance(spec, str):
-        kind, *args = spec.strip().split(":")
+        ground, _, heading = spec.strip().partition("@")
+        if heading:
+            try:
+                window = [float(v) for v in heading.split(":")]
+            except ValueError:
+                message = f"terrain spec {spec!r}: the heading window @LO:HI must be two numbers (deg)"
+                raise ValueError(message) from None
+        kind, *args = ground.split(":")
         arity = {"flat": (0, 0), "incline": (1, 1), "rough": (1, 2), "hills": (1, 2)}
         if kind not in arity:
             raise ValueError(f"terrain spec {spec!r}: kind must be one of {TERRAINS} "
@@ -85,11 +101,12 @@ def parse_terrain(spec: str | dict[str, Any]) -> dict[str, Any]:
         elif kind in ("rough", "hills"):
             out.update({"rough_height" if kind == "rough" else "hill_height": values[0], "terrain_seed": seed})
     elif isinstance(spec, dict):
-        unknown = sorted(set(spec) - set(ENV_KWARGS))
-        if unknown or "terrain" not in spec:
-            raise ValueError(f"terrain spec {spec!r}: needs 'terrain' and only keys among {tuple(ENV_KWARGS)}"
+        out = {k: v for k, v in spec.items() if k != HEADING_KEY}
+        window = spec.get(HEADING_KEY)
+        unknown = sorted(set(out) - set(ENV_KWARGS))
+        if unknown or "terrain" not in out:
+            raise ValueError(f"terrain spec {spec!r}: needs 'terrain' and only keys among {(*ENV_KWARGS, HEADING_KEY)}"
                              + (f" (unknown: {unknown})" if unknown else ""))  # fmt: skip
-        out = dict(spec)
     else:
         raise ValueError(f"terrain spec must be a string or a dict of env kwargs, got {spec!r}")
     try:
@@ -98,7 +115,21 @@ def parse_terrain(spec: str | dict[str, Any]) -> dict[str, Any]:
         raise ValueError(f"terrain spec {spec!r}: {exc}") from None
     if "terrain_seed" in out and not (isinstance(out["terrain_seed"], int) and out["terrain_seed"] >= 0):
         raise ValueError(f"terrain spec {spec!r}: terrain_seed must be an integer >= 0")
+    if window is not None:
+        try:
+            lo, hi = (float(v) for v in window)
+        except (TypeError, ValueError):
+            raise ValueError(f"terrain spec {spec!r}: the heading window must be two numbers [LO, HI] (deg)") from None
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi <= lo + 360):
+            raise ValueError(f"terrain spec {spec!r}: the heading window needs finite LO <= HI <= LO + 360 (deg), "
+                             f"got [{lo}, {hi}]")  # fmt: skip
+        out[HEADING_KEY] = [lo, hi]
     return out
+
+
+def terrain_env_kwargs(entry: dict[str, Any] | None) -> dict[str, Any]:
+    """The env kwargs of a pool entry (:func:`parse_terrain`): all but its heading window."""
+    return {k: v for k, v in (entry or {}).items() if k != HEADING_KEY}
 
 
 @dataclass(frozen=True)
@@ -121,7 +152,8 @@ class GenerationConfig:
         disturbance_mode: its ``ActuatorDisturbance`` mode, ``"white"`` or ``"smooth"``.
         terrains: None (the ground of ``env_kwargs``), or a pool of terrains (:func:`parse_terrain`
             specs, stored as env-kwarg dicts); each episode draws one uniformly by its seed
-            (:func:`episode_terrain`). ``env_kwargs`` may not set terrain kwargs then.
+            (:func:`episode_terrain`), and its commanded heading from the entry's heading window if it
+            has one (:func:`episode_heading`). ``env_kwargs`` may not set terrain kwargs then.
     """
 
     dataset_id: str
@@ -203,7 +235,19 @@ def episode_terrain_index(config: GenerationConfig, seed: int) -> int | None:
 def episode_terrain(config: GenerationConfig, seed: int) -> dict[str, Any] | None:
     """The terrain env kwargs of the episode reset with ``seed`` (None: ``config.env_kwargs``' ground)."""
     index = episode_terrain_index(config, seed)
-    return None if index is None else dict(config.terrains[index])
+    return None if index is None else terrain_env_kwargs(config.terrains[index])
+
+
+def episode_heading(config: GenerationConfig, seed: int) -> float | None:
+    """Commanded heading (rad from +x) of the episode reset with ``seed``, drawn uniformly from its pool
+    entry's heading window (its own random stream, from ``seed`` alone); None: the env draws it
+    (no pool, or an entry without a window)."""
+    index = episode_terrain_index(config, seed)
+    window = None if index is None else config.terrains[index].get(HEADING_KEY)
+    if window is None:
+        return None
+    rng = np.random.default_rng(np.random.SeedSequence([HEADING_STREAM, int(seed)]))
+    return math.radians(float(rng.uniform(window[0], window[1])))
 
 
 def terrain_info(env: gym.Env, index: int, rows: int) -> dict[str, np.ndarray]:
@@ -225,7 +269,7 @@ def make_env(config: GenerationConfig, terrain: dict[str, Any] | None = None) ->
     from tensegrity_gym.wrappers import ActuatorDisturbance, DomainRandomization, SensorNoise
 
     env = gym.make(config.env_id, max_episode_steps=config.max_steps, obs_mode="both",
-                   heading_correction=config.heading_correction, **config.env_kwargs, **(terrain or {}))  # fmt: skip
+                   heading_correction=config.heading_correction, **config.env_kwargs, **terrain_env_kwargs(terrain))  # fmt: skip
     if config.rod_mass > 0:
         env = DomainRandomization(env, rod_mass=config.rod_mass)
     if config.obs_noise:  # on what the robot measures; the state stays the privileged truth
@@ -328,18 +372,20 @@ def _ground(index: int | None) -> dict[str, Any]:
     import experts
 
     w = _WORKER
-    if index not in w["grounds"]:
-        config, actor = w["config"], w["actor"]
-        env = make_env(config, None if index is None else config.terrains[index])
+    config, actor = w["config"], w["actor"]
+    terrain = None if index is None else terrain_env_kwargs(config.terrains[index])
+    key = json.dumps(terrain, sort_keys=True)  # entries that differ only in their heading window share one ground
+    if key not in w["grounds"]:
+        env = make_env(config, terrain)
         estimator = None
         if isinstance(getattr(actor, "estimator", None), str):  # a sensors pipeline: it acts on a filter's estimate
             from tensegrity_gym.estimation import make_estimator
 
             estimator = make_estimator(actor.estimator, env, **actor.estimator_kwargs)
-        w["grounds"][index] = {"env": env, "expert": experts.make(config.expert, env, **config.expert_kwargs),
-                               "estimator": estimator}  # fmt: skip
-    w.update(w["grounds"][index])
-    return w["grounds"][index]
+        w["grounds"][key] = {"env": env, "expert": experts.make(config.expert, env, **config.expert_kwargs),
+                             "estimator": estimator}  # fmt: skip
+    w.update(w["grounds"][key])
+    return w["grounds"][key]
 
 
 def _close_worker() -> None:
@@ -354,7 +400,9 @@ def _record_one(index: int) -> dict[str, np.ndarray]:
     seed = w["config"].seed + index
     pool_index = episode_terrain_index(w["config"], seed)
     g = _ground(pool_index)
-    data = record_episode(g["env"], g["expert"], seed, actor=w["actor"], beta=w["beta"], estimator=g["estimator"])
+    heading = episode_heading(w["config"], seed)
+    data = record_episode(g["env"], g["expert"], seed, actor=w["actor"], beta=w["beta"], estimator=g["estimator"],
+                          options=None if heading is None else {"heading": heading})  # fmt: skip
     if pool_index is not None:
         data.update(terrain_info(g["env"], pool_index, len(data["obs/state"])))
     return data
@@ -478,7 +526,8 @@ def generate(
     # workers start, which would otherwise all compile it at once).
     import experts
 
-    for terrain in config.terrains or [None]:
+    grounds = {json.dumps(terrain_env_kwargs(t), sort_keys=True): t for t in config.terrains or [None]}
+    for terrain in grounds.values():
         with make_env(config, terrain) as env:
             experts.make(config.expert, env, **config.expert_kwargs)
     stage = staging_dir(config.dataset_id)
@@ -784,7 +833,9 @@ def build_parser(parser: Any = None) -> Any:
     p.add_argument("--terrains", nargs="+", default=None, metavar="SPEC",
                    help="terrain randomisation: a pool of terrains, each episode draws one uniformly by its seed "
                         "(repeat a spec to weight it); SPEC is flat, incline:DEG, rough:HEIGHT_M[:SEED] or "
-                        "hills:HEIGHT_M[:SEED], e.g. --terrains flat incline:5 rough:0.03:1 hills:0.2:1 "
+                        "hills:HEIGHT_M[:SEED], optionally with @LO:HI, a window of commanded headings in deg from +x "
+                        "(an incline's uphill), e.g. --terrains flat incline:5 incline:5@-45:45 rough:0.03:1 "
+                        "hills:0.2:1 "
                         "(default: the ground of --env-kwargs, flat)")  # fmt: skip
     p.add_argument("--workers", type=int, default=1,
                    help="parallel episode-recording processes, or Ray actors with --backend ray (default 1)")

@@ -19,6 +19,13 @@ filter's estimate from the (noisy) sensor observation, exactly as it will be dep
 pipeline (``training.policies.EstimatedStatePolicy``); the expert labels from the true state, and
 the round is trained on those estimates. Round 0 learns from the dataset's true states. Each
 round's folder gets ``estimated/pipeline.json`` (that pipeline), and so does ``--out``.
+
+Terrain pool (``--terrains SPEC...``, :func:`experts.datasets.parse_terrain`): the pool the learner
+episodes draw their ground (and, with ``@LO:HI``, their commanded heading) from, instead of the
+dataset's, e.g. rounds weighted to climbing, ``--terrains incline:5@-45:45 incline:5@-45:45
+rough:0.03:2``. A round keeps the pool it was started with (``round_k/episodes/config.json``), so
+more rounds with another pool can follow the earlier ones in the same ``--out`` (``--rounds`` the
+new total): the finished rounds are reused as they are and round k >= 1 trains on all of them.
 """
 
 from __future__ import annotations
@@ -67,8 +74,12 @@ def dagger(
     config: BCConfig | None = None,
     progress: bool = True,
     estimator: str | None = None,
+    terrains: list[str | dict[str, Any]] | None = None,
 ) -> list[dict[str, Any]]:
-    """Run DAgger (see the module docstring); returns one log row per round."""
+    """Run DAgger (see the module docstring); returns one log row per round.
+
+    ``terrains``: the terrain pool of the rounds started by this call (None: the dataset's).
+    """
     from experts.datasets import GenerationConfig, collect_episodes, dataset_source_config, load_transitions
 
     if rounds < 1 or episodes_per_round < 1 or workers < 1:
@@ -85,6 +96,9 @@ def dagger(
     gen = dataset_source_config(data[0])
     fields = {f.name for f in dataclasses.fields(GenerationConfig)}
     base = {k: v for k, v in gen.items() if k in fields}
+    if terrains is not None:
+        base["terrains"] = list(terrains)
+        GenerationConfig(**base)  # a bad spec or a clash with the dataset's env kwargs fails before any work
     env_id, env_kwargs = base["env_id"], dict(base.get("env_kwargs", {}))
     if estimator is not None and not env_kwargs.get("sensor_velocities"):
         raise ValueError(f"estimator {estimator!r} needs a dataset recorded with env kwarg sensor_velocities=True "
@@ -101,11 +115,9 @@ def dagger(
         b = beta * decay ** (k - 1)
         folder = out / f"round_{k}"
         episodes = folder / "episodes"
-        cfg = GenerationConfig(**{**base, "episodes": episodes_per_round, "seed": base["seed"] + k * ROUND_SEED_STRIDE})
-        episodes.mkdir(parents=True, exist_ok=True)
-        (episodes / "config.json").write_text(json.dumps(cfg.to_json(), indent=2))
+        cfg = round_config(base, episodes, episodes_per_round, base["seed"] + k * ROUND_SEED_STRIDE)
         actor = previous if estimator is None else write_pipeline(previous, env_id, env_kwargs, estimator)
-        collect_episodes(cfg, episodes, range(episodes_per_round), workers=workers,
+        collect_episodes(cfg, episodes, range(cfg.episodes), workers=workers,
                          load_actor=functools.partial(load_policy, str(actor)), beta=b, progress=progress)  # fmt: skip
         speed, n_ep, steps = rollout_speed(episodes)
         new_obs, new_act = load_transitions([episodes], obs_key="estimate" if estimator else config.obs_mode)
@@ -125,6 +137,22 @@ def dagger(
         write_pipeline(out, env_id, env_kwargs, estimator)
     _write_rows(out / "dagger_log.csv", rows)
     return rows
+
+
+def round_config(base: dict[str, Any], episodes: Path, count: int, seed: int) -> Any:
+    """The ``GenerationConfig`` of a round's learner episodes in folder ``episodes``: the one it was
+    started with if ``episodes/config.json`` exists (a resumed or finished round keeps its pool),
+    else ``base`` with ``count`` episodes from ``seed``, written there."""
+    from experts.datasets import GenerationConfig
+
+    saved = episodes / "config.json"
+    if saved.is_file():
+        fields = {f.name for f in dataclasses.fields(GenerationConfig)}
+        return GenerationConfig(**{k: v for k, v in json.loads(saved.read_text()).items() if k in fields})
+    cfg = GenerationConfig(**{**base, "episodes": count, "seed": seed})
+    episodes.mkdir(parents=True, exist_ok=True)
+    saved.write_text(json.dumps(cfg.to_json(), indent=2))
+    return cfg
 
 
 def write_pipeline(folder: Path, env_id: str, env_kwargs: dict[str, Any], estimator: str) -> Path:
@@ -164,6 +192,12 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="DAgger on estimated inputs: the learner (a --obs-mode state policy) acts on this filter's "
                         "estimate from the noisy sensors in every round, and is trained on those estimates; the "
                         "dataset must have sensor_velocities=True (default: the learner sees the true state)")
+    p.add_argument("--terrains", nargs="+", default=None, metavar="SPEC",
+                   help="terrain pool of the learner episodes of the rounds this run starts (repeat a spec to weight "
+                        "it), as tensegrity-gym generate --terrains: flat, incline:DEG, rough:HEIGHT_M[:SEED], "
+                        "hills:HEIGHT_M[:SEED], each optionally with @LO:HI, a window of commanded headings in deg "
+                        "from +x (an incline's uphill), e.g. incline:5@-45:45; rounds already started keep theirs "
+                        "(default: the dataset's pool)")  # fmt: skip
     p.add_argument("--init", default=None,
                    help="round 0: start from this trained policy folder instead of behaviour cloning on --data "
                         "(default: train BC)")  # fmt: skip
@@ -174,7 +208,8 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     try:
         rows = dagger(args.data, args.out, rounds=args.rounds, episodes_per_round=args.episodes_per_round,
                       beta=args.beta, decay=args.decay, workers=args.workers, init_episodes=args.episodes,
-                      init=args.init, config=config_from_args(args), estimator=args.estimator)  # fmt: skip
+                      init=args.init, config=config_from_args(args), estimator=args.estimator,
+                      terrains=args.terrains)  # fmt: skip
     except (ValueError, FileNotFoundError) as exc:
         parser.error(str(exc))
     for row in rows:

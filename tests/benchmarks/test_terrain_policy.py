@@ -35,6 +35,17 @@ def test_summary_and_verdicts_are_the_known_answers():
     assert "rough3: policy >= 80 % of the expert's speed and >= 7/8 within the rules: **met**" in text
 
 
+def test_plan_skips_measured_pairs_and_rerun_replaces_only_the_chosen_ones():
+    rows = _rows("uphill5", "expert", [40.0] * 8, 8) + _rows("uphill5", "policy", [20.0] * 8, 8) \
+        + _rows("rough3", "expert", [50.0] * 8, 8)
+    kept, todo = tp.plan(rows, ["uphill5", "rough3"], ["policy", "expert"])
+    assert kept == rows and todo == [("rough3", "policy")]
+    kept, todo = tp.plan(rows, ["uphill5", "rough3"], ["policy"], rerun=True)  # a new policy, the teacher rows kept
+    assert kept == rows[:8] + rows[16:] and todo == [("uphill5", "policy"), ("rough3", "policy")]
+    kept, todo = tp.plan(rows, ["rough3"], ["policy", "expert"], rerun=True)
+    assert kept == rows[:16] and todo == [("rough3", "expert"), ("rough3", "policy")]  # experts first
+
+
 def test_groups_follow_the_held_out_convention():
     terrain, headings = tp.GROUPS["uphill5"]
     assert terrain == {"terrain": "incline", "incline_deg": 5.0} and headings == (0.0,) * 8

@@ -11,8 +11,10 @@ pytest.importorskip("minari")
 
 from experts import datasets  # noqa: E402
 from experts.datasets import (  # noqa: E402
+    HEADING_KEY,
     GenerationConfig,
     collect_episodes,
+    episode_heading,
     episode_path,
     episode_terrain,
     episode_terrain_index,
@@ -41,10 +43,55 @@ def test_specs_parse_to_env_kwargs():
     ("hills:3", "hill_height must be in"), ("rough:x", "must be numbers"), ("rough:0.03:1.5", "must be numbers"),
     ({"terrain": "rough", "foo": 1}, "unknown: \\['foo'\\]"), ({"incline_deg": 5}, "needs 'terrain'"),
     ({"terrain": "rough", "terrain_seed": -1}, "terrain_seed must be an integer >= 0"), (3, "must be a string"),
+    ("incline:5@10", "heading window"), ("incline:5@a:b", "heading window @LO:HI"),
+    ("incline:5@30:-30", "LO <= HI <= LO \\+ 360"), ("flat@0:400", "LO <= HI <= LO \\+ 360"),
+    ({"terrain": "flat", HEADING_KEY: 5}, "two numbers"),
+    ({"terrain": "flat", HEADING_KEY: [0, float("nan")]}, "finite"),
 ])  # fmt: skip
 def test_bad_specs_raise_naming_the_spec(spec, message):
     with pytest.raises(ValueError, match=message):
         parse_terrain(spec)
+
+
+def test_heading_windows_parse_and_round_trip():
+    assert parse_terrain("incline:5@-45:45") == {"terrain": "incline", "incline_deg": 5.0, HEADING_KEY: [-45.0, 45.0]}
+    assert parse_terrain("rough:0.03:2@90:90") == {"terrain": "rough", "rough_height": 0.03, "terrain_seed": 2,
+                                                   HEADING_KEY: [90.0, 90.0]}  # fmt: skip
+    entry = parse_terrain("incline:5@-45:45")
+    assert parse_terrain(json.loads(json.dumps(entry))) == entry  # as the dataset metadata stores it
+    assert datasets.terrain_env_kwargs(entry) == {"terrain": "incline", "incline_deg": 5.0}
+
+
+def test_episode_heading_is_drawn_in_the_window_from_the_seed():
+    config = GenerationConfig("tensegrity/test-terrain-v0", terrains=["incline:5@-30:20", "flat"], **GAIT)
+    headings = {s: episode_heading(config, s) for s in range(200)}
+    windowed = [np.degrees(h) for s, h in headings.items() if episode_terrain_index(config, s) == 0]
+    assert all(headings[s] is None for s in headings if episode_terrain_index(config, s) == 1)  # the env draws it
+    assert len(windowed) > 60 and min(windowed) >= -30 and max(windowed) <= 20
+    assert min(windowed) < -25 and max(windowed) > 15  # uniform over the window, not one value
+    assert [episode_heading(config, s) for s in range(20)] == [headings[s] for s in range(20)]  # a function of the seed
+    assert episode_heading(GenerationConfig("tensegrity/test-terrain-v0", **GAIT), 3) is None
+
+
+def test_windowed_episodes_are_commanded_their_drawn_heading(tmp_path):
+    config = GenerationConfig("tensegrity/test-terrain-v0", terrains=["incline:5@100:110", "incline:5"], seconds=0.03,
+                              seed=20, episodes=6, **GAIT)  # fmt: skip
+    collect_episodes(config, tmp_path / "eps", range(6), progress=False)
+    kinds = set()
+    for i in range(6):
+        ep, seed = load_episode(episode_path(tmp_path / "eps", i)), 20 + i
+        command = ep["info/command"][0]
+        heading = episode_heading(config, seed)
+        kinds.add(heading is None)
+        if heading is not None:
+            np.testing.assert_allclose(command, [np.cos(heading), np.sin(heading)], atol=1e-9)
+            assert 100 <= np.degrees(np.arctan2(command[1], command[0])) <= 110
+    assert kinds == {True, False}  # both entries drawn
+    datasets._init_worker(config, None, 0.0)
+    try:  # the two entries share one ground: same env kwargs, only the heading window differs
+        assert datasets._ground(0) is datasets._ground(1)
+    finally:
+        datasets._close_worker()
 
 
 def test_config_normalises_the_pool_and_refuses_clashes():
