@@ -36,6 +36,7 @@ import numpy as np
 from tqdm import tqdm
 
 import experts
+from experts.costs import RollingWeights
 import tensegrity_gym  # noqa: F401  (registers the envs)
 from tensegrity_gym.episode import run_episode
 from training.evaluate import DEFAULT_HEADINGS_DEG, MAX_PENETRATION_M, MIN_COM_HEIGHT_RATIO
@@ -58,7 +59,16 @@ HORIZON = 20
 OUT = Path(__file__).parent / "results" / "terrain"
 FIELDS = ["group", "variant", "model", "terrain", "angle_deg", "direction", "heading_deg", "seed", "horizon",
           "speed_along_command_cm_s", "speed_uphill_cm_s", "passed", "min_com_height_ratio", "peak_penetration_mm",
-          "terminated", "duration_s", "heading_error_deg", "solve_ms_median", "wall_s"]  # fmt: skip
+          "terminated", "duration_s", "heading_error_deg", "solve_ms_median", "wall_s",
+          "max_speed_cm_s", "speed_weight", "seconds", "peak_speed_1s_cm_s", "in_control"]  # fmt: skip
+# Columns added with the downhill speed cap; rows of an older runs.csv read them as these.
+NEW_FIELDS = {"max_speed_cm_s": "", "speed_weight": "", "seconds": "10", "peak_speed_1s_cm_s": "nan", "in_control": ""}
+# "In control" downhill with a speed cap v_max (all must hold): within the rules; the CoM's horizontal
+# speed over every 1 s window <= CONTROL_SPEED_FACTOR x v_max; |heading error| <= CONTROL_HEADING_DEG;
+# and the robot goes the commanded way (speed along the command > 0).
+CONTROL_SPEED_FACTOR = 1.5
+CONTROL_HEADING_DEG = 15.0
+SPEED_WINDOW_S = 1.0
 
 
 class AboveGroundHeight:
@@ -86,10 +96,17 @@ class AboveGroundHeight:
         return c, jac
 
 
-def make_expert(env: gym.Env, model: str, horizon: int | None = HORIZON) -> Any:
+def make_expert(env: gym.Env, model: str, horizon: int | None = HORIZON, max_speed: float | None = None,
+                speed_weight: float | None = None) -> Any:
     """The iLQR expert of ``env`` with the ``terrain``-aware or the ``flat`` point-mass model and
-    ``horizon`` knots (None: the expert's default)."""
-    kwargs = {} if horizon is None else {"horizon": int(horizon)}
+    ``horizon`` knots (None: the expert's default); ``max_speed`` (m/s) caps the CoM's horizontal
+    speed in the cost (``RollingWeights.max_speed``, weight ``speed_weight``; None: no cap, the
+    expert's defaults)."""
+    kwargs: dict[str, Any] = {} if horizon is None else {"horizon": int(horizon)}
+    if max_speed is not None:
+        kwargs["weights"] = {"max_speed": float(max_speed)}
+        if speed_weight is not None:
+            kwargs["weights"]["speed"] = float(speed_weight)
     if model == "flat":
         return experts.make("ilqr", env, model="point_mass", model_kwargs={"terrain": None}, **kwargs)
     expert = experts.make("ilqr", env, model="point_mass", **kwargs)
@@ -99,12 +116,29 @@ def make_expert(env: gym.Env, model: str, horizon: int | None = HORIZON) -> Any:
     return expert
 
 
+def peak_window_speed(com: np.ndarray, dt: float, window_s: float = SPEED_WINDOW_S) -> float:
+    """Largest horizontal CoM speed (m/s) over any ``window_s`` window of the (T, 3) CoM track
+    sampled every ``dt`` s (the whole track if it is shorter)."""
+    n = min(max(int(round(window_s / dt)), 1), len(com) - 1)
+    if n < 1:
+        return 0.0
+    return float(np.max(np.linalg.norm(com[n:, :2] - com[:-n, :2], axis=1)) / (n * dt))
+
+
+def in_control(row: dict[str, Any]) -> bool | str:
+    """The "in control" verdict of a capped run (see ``CONTROL_SPEED_FACTOR``); ``""`` without a cap."""
+    if row["max_speed_cm_s"] in ("", None):
+        return ""
+    return bool(row["passed"] and row["peak_speed_1s_cm_s"] <= CONTROL_SPEED_FACTOR * float(row["max_speed_cm_s"])
+                and abs(row["heading_error_deg"]) <= CONTROL_HEADING_DEG and row["speed_along_command_cm_s"] > 0)  # fmt: skip
+
+
 def run_one(variant: str, model: str, terrain: dict[str, Any], heading_deg: float, seed: int, seconds: float,
-            horizon: int | None = HORIZON) -> dict:
-    """One episode; returns the CSV row (see ``FIELDS``)."""
+            horizon: int | None = HORIZON, max_speed: float | None = None, speed_weight: float | None = None) -> dict:
+    """One episode; returns the CSV row (see ``FIELDS``). ``max_speed`` (m/s): the cost's speed cap."""
     env = gym.make(VARIANTS[variant], heading=math.radians(heading_deg), max_episode_steps=int(round(seconds * 100)),
                    **terrain)  # fmt: skip
-    policy = make_expert(env, model, horizon)
+    policy = make_expert(env, model, horizon, max_speed, speed_weight)
     start = time.perf_counter()
     rec = run_episode(env, policy, seed=seed)
     wall = time.perf_counter() - start
@@ -113,20 +147,26 @@ def run_one(variant: str, model: str, terrain: dict[str, Any], heading_deg: floa
     uphill = (com[-1, 0] - com[0, 0]) / s["duration_s"] if s["duration_s"] else 0.0
     passed = (s["peak_penetration_m"] <= MAX_PENETRATION_M and s["min_com_height_ratio"] >= MIN_COM_HEIGHT_RATIO
               and not rec.terminated and len(rec.com) - 1 >= int(round(seconds * 100)))  # fmt: skip
+    peak = peak_window_speed(com, env.unwrapped.dt)
     env.close()
-    return {
+    row = {
         "variant": variant, "model": model, "terrain": terrain.get("terrain", "flat"), "heading_deg": heading_deg,
         "seed": seed, "horizon": horizon, "speed_along_command_cm_s": 100 * s["speed_along_command_m_s"], "speed_uphill_cm_s": 100 * uphill,
         "passed": bool(passed), "min_com_height_ratio": s["min_com_height_ratio"],
         "peak_penetration_mm": 1e3 * s["peak_penetration_m"], "terminated": bool(rec.terminated),
         "duration_s": s["duration_s"], "heading_error_deg": s["heading_error_deg"],
         "solve_ms_median": 1e3 * float(np.median(policy.solve_times)), "wall_s": wall,
+        "max_speed_cm_s": "" if max_speed is None else 100 * float(max_speed),
+        "speed_weight": "" if max_speed is None else policy.cost.w.speed, "seconds": seconds,
+        "peak_speed_1s_cm_s": 100 * peak,
     }  # fmt: skip
+    row["in_control"] = in_control(row)
+    return row
 
 
 def plan(args: argparse.Namespace) -> list[dict[str, Any]]:
     """Every episode to run: dicts with group, variant, model, terrain kwargs, angle, direction, heading, seed."""
-    seeds = range(args.seeds)
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
     jobs = []
     for variant in args.variants if args.incline else []:
         for model in args.models:
@@ -149,31 +189,47 @@ def plan(args: argparse.Namespace) -> list[dict[str, Any]]:
     return jobs
 
 
+def _cap(value: Any) -> str:
+    """A speed cap (cm/s) as the key and the table print it: ``""`` for none."""
+    return "" if value in ("", None) else f"{float(value):g}"
+
+
 def _key(job: dict[str, Any]) -> tuple:
+    weight = _cap(job["speed_weight"]) if _cap(job["max_speed_cm_s"]) else ""
     return (job["group"], job["variant"], job["model"], job["terrain"] if isinstance(job["terrain"], str)
             else job["terrain"].get("terrain", "flat"), float(job["angle_deg"]), job["direction"],
-            float(job["heading_deg"]), int(job["seed"]), str(job["horizon"]))  # fmt: skip
+            float(job["heading_deg"]), int(job["seed"]), str(job["horizon"]), _cap(job["max_speed_cm_s"]),
+            weight, f"{float(job['seconds']):g}")  # fmt: skip
 
 
-def _load(path: Path) -> list[dict[str, Any]]:
+def _load(path: Path) -> tuple[list[dict[str, Any]], bool]:
+    """The rows of ``path`` and whether its header is the current ``FIELDS`` (an older file lacks
+    the speed-cap columns: they read as ``NEW_FIELDS``)."""
     if not path.exists():
-        return []
+        return [], True
     rows = []
     with open(path) as f:
-        for r in csv.DictReader(f):
+        reader = csv.DictReader(f)
+        current = reader.fieldnames == FIELDS
+        for r in reader:
+            r = {**NEW_FIELDS, **r}
             for k in ("angle_deg", "heading_deg", "speed_along_command_cm_s", "speed_uphill_cm_s", "min_com_height_ratio",
-                      "peak_penetration_mm", "duration_s", "heading_error_deg", "solve_ms_median", "wall_s"):  # fmt: skip
+                      "peak_penetration_mm", "duration_s", "heading_error_deg", "solve_ms_median", "wall_s", "seconds",
+                      "peak_speed_1s_cm_s"):  # fmt: skip
                 r[k] = float(r[k])
             r["seed"] = int(r["seed"])
             r["passed"], r["terminated"] = r["passed"] == "True", r["terminated"] == "True"
+            r["in_control"] = {"True": True, "False": False}.get(r["in_control"], "")
             rows.append(r)
-    return rows
+    return rows, current
 
 
 def table(rows: list[dict[str, Any]]) -> str:
     """Markdown table of means per group."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
+        if _cap(r["max_speed_cm_s"]):
+            continue  # in the speed-cap table
         key = (r["group"], r["variant"], r["model"], r["terrain"], r["angle_deg"], r["direction"], str(r["horizon"]))
         groups.setdefault(key, []).append(r)
     lines = [
@@ -181,6 +237,7 @@ def table(rows: list[dict[str, Any]]) -> str:
         "| per episode | within rules | min CoM ratio | peak penetration (mm) | target |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
+    capped = [r for r in rows if _cap(r["max_speed_cm_s"])]
     for (group, variant, model, terrain, angle, direction, horizon), rs in sorted(groups.items(), key=lambda kv: (
             kv[0][0] != "incline", kv[0][1], kv[0][2], kv[0][4], kv[0][5])):  # fmt: skip
         v = [r["speed_along_command_cm_s"] for r in rs]
@@ -201,6 +258,42 @@ def table(rows: list[dict[str, Any]]) -> str:
         verdict = "met" if ratio >= ROUGH_TARGET_FRACTION else "NOT met"
         lines.append(f"\nRough 3 cm / flat speed (held-out headings, SixBar, horizon {horizon}): {100 * ratio:.0f} % "
                      f"(target >= {100 * ROUGH_TARGET_FRACTION:.0f} %: {verdict})")  # fmt: skip
+    if capped:
+        lines.append("\n" + downhill_table(rows))
+    return "\n".join(lines)
+
+
+def downhill_table(rows: list[dict[str, Any]]) -> str:
+    """Markdown table of the incline runs with a speed cap, beside the uncapped ones of the same
+    variant, angle, direction, horizon, episode length and seeds (the runs of one command)."""
+    inc = [r for r in rows if r["group"] == "incline"]
+    capped = {(r["variant"], r["angle_deg"], r["direction"], str(r["horizon"]), r["seconds"]) for r in inc
+              if _cap(r["max_speed_cm_s"])}  # fmt: skip
+    groups: dict[tuple, list[dict]] = {}
+    for r in inc:
+        base = (r["variant"], r["angle_deg"], r["direction"], str(r["horizon"]), r["seconds"])
+        if base in capped:
+            groups.setdefault(base + (_cap(r["max_speed_cm_s"]), _cap(r["speed_weight"])), []).append(r)
+    lines = [
+        f"Speed cap (`--max-speed`): in control = within rules, CoM speed over every {SPEED_WINDOW_S:g} s <= "
+        f"{CONTROL_SPEED_FACTOR:g} x cap, |heading error| <= {CONTROL_HEADING_DEG:g} deg, moving the commanded way.\n",
+        "| variant (motors) | angle (deg) | direction | horizon | seconds | cap (cm/s) | speed weight | seeds | speed along "
+        "command (cm/s) | per episode | peak 1 s speed (cm/s) | heading error (deg), max abs | peak penetration (mm) "
+        "| min CoM ratio | within rules | in control |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for (variant, angle, direction, horizon, seconds, cap, weight), rs in sorted(groups.items(), key=lambda kv: (
+            kv[0][0], kv[0][1], kv[0][2], kv[0][5] != "", float(kv[0][5] or 0))):  # fmt: skip
+        v = [r["speed_along_command_cm_s"] for r in rs]
+        seeds = sorted(r["seed"] for r in rs)
+        control = f"{sum(r['in_control'] is True for r in rs)}/{len(rs)}" if cap else "n/a (no cap)"
+        lines.append(
+            f"| {variant} ({MOTORS[variant]}) | {angle:g} | {direction} | {horizon} | {seconds:g} | {cap or 'none'} | "
+            f"{weight or '-'} | {seeds[0]}-{seeds[-1]} | {np.mean(v):.1f} | {' '.join(f'{x:.0f}' for x in v)} | "
+            f"{max(r['peak_speed_1s_cm_s'] for r in rs):.0f} | {max(abs(r['heading_error_deg']) for r in rs):.1f} | "
+            f"{max(r['peak_penetration_mm'] for r in rs):.1f} | {min(r['min_com_height_ratio'] for r in rs):.2f} | "
+            f"{sum(r['passed'] for r in rs)}/{len(rs)} | {control} |"
+        )
     return "\n".join(lines)
 
 
@@ -211,7 +304,7 @@ def plot(rows: list[dict[str, Any]], path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    inc = [r for r in rows if r["group"] == "incline"]
+    inc = [r for r in rows if r["group"] == "incline" and not _cap(r["max_speed_cm_s"])]
     lines = sorted({(r["variant"], r["model"], r["direction"], str(r["horizon"])) for r in inc})
     for (variant, model, direction, horizon) in lines:
         rs = [r for r in inc if (r["variant"], r["model"], r["direction"], str(r["horizon"])) == (variant, model, direction, horizon)]
@@ -247,7 +340,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="expert models: 'terrain' (the env's ground) and/or 'flat' (a floor at z = 0, before)")  # fmt: skip
     p.add_argument("--angles", nargs="+", type=float, default=list(ANGLES), help="incline angles (deg), each in [0, 45)")
     p.add_argument("--directions", nargs="+", default=["up", "down"], choices=["up", "down"], help="straight up or down the slope")
-    p.add_argument("--seeds", type=int, default=4, help="episodes (seeds 0..N-1: start face and yaw) per incline group")
+    p.add_argument("--seeds", type=int, default=4,
+                   help="episodes (seeds FIRST..FIRST+N-1: start face and yaw) per incline group, >= 1")
+    p.add_argument("--first-seed", type=int, default=0, help="first seed of the incline groups, >= 0")
+    p.add_argument("--max-speed", nargs="+", default=["none"], metavar="M_S",
+                   help="speed caps (m/s, > 0) of the expert's cost (RollingWeights.max_speed) for the incline sweep, "
+                        "each run once per cap; 'none': no cap (the default expert)")  # fmt: skip
+    p.add_argument("--speed-weight", type=float, default=None,
+                   help="weight of the speed-cap term per (m/s)^2 above the cap, >= 0 (default: RollingWeights.speed)")
     p.add_argument("--seconds", type=float, default=10.0, help="episode length (s), > 0")
     p.add_argument("--no-incline", dest="incline", action="store_false", help="skip the incline sweep")
     p.add_argument("--no-held-out", dest="held_out", action="store_false",
@@ -274,11 +374,26 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--seeds must be >= 1 and --headings in 1-8, got {args.seeds}, {args.headings}")
     if not (math.isfinite(args.seconds) and args.seconds > 0):
         parser.error(f"--seconds must be > 0, got {args.seconds}")
+    if args.first_seed < 0:
+        parser.error(f"--first-seed must be >= 0, got {args.first_seed}")
+    try:
+        caps = [None if c.lower() == "none" else float(c) for c in args.max_speed]
+    except ValueError:
+        parser.error(f"--max-speed takes speeds in m/s or 'none', got {args.max_speed}")
+    if any(c is not None and not (math.isfinite(c) and c > 0) for c in caps):
+        parser.error(f"--max-speed must be > 0 m/s (or 'none'), got {args.max_speed}")
+    if args.speed_weight is not None and not (math.isfinite(args.speed_weight) and args.speed_weight >= 0):
+        parser.error(f"--speed-weight must be >= 0, got {args.speed_weight}")
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "runs.csv"
-    rows = _load(path)
+    rows, current = _load(path)
+    if not current:  # an older header: rewrite it with the new columns before appending
+        _write(path, rows)
     done = {_key(r) for r in rows}
-    jobs = [{**j, "horizon": args.horizon} for j in plan(args)]
+    weight = RollingWeights.speed if args.speed_weight is None else args.speed_weight
+    jobs = [{**j, "horizon": args.horizon, "seconds": args.seconds, "max_speed_cm_s": "" if c is None else 100 * c,
+             "speed_weight": weight, "max_speed": c} for j in plan(args)
+            for c in (caps if j["group"] == "incline" else [None])]  # fmt: skip
     jobs = [j for j in jobs if _key(j) not in done]
     new = not path.exists()
     with open(path, "a", newline="") as f:
@@ -287,7 +402,7 @@ def main(argv: list[str] | None = None) -> int:
             w.writeheader()
         for job in tqdm(jobs, desc="episodes", unit="episode"):
             row = run_one(job["variant"], job["model"], job["terrain"], job["heading_deg"], job["seed"], args.seconds,
-                          args.horizon)
+                          args.horizon, job["max_speed"], args.speed_weight)
             row.update(group=job["group"], angle_deg=job["angle_deg"], direction=job["direction"])
             w.writerow({k: row[k] for k in FIELDS})
             f.flush()
@@ -300,6 +415,15 @@ def main(argv: list[str] | None = None) -> int:
     print(md)
     print("wrote", ", ".join(map(str, files)))
     return 0
+
+
+def _write(path: Path, rows: list[dict[str, Any]]) -> None:
+    """Rewrite ``path`` with the header ``FIELDS``."""
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=FIELDS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r[k] for k in FIELDS})
 
 
 if __name__ == "__main__":

@@ -86,3 +86,55 @@ def test_above_ground_height_is_the_models_com_height():
     assert c[2] == pytest.approx(com[2] - slope * com[0], abs=1e-12)
     np.testing.assert_allclose(jac[2], model.com_position(x)[1][2] - slope * model.com_position(x)[1][0], atol=1e-12)
     np.testing.assert_array_equal(jac[:2], model.com_position(x)[1][:2])
+
+
+def test_peak_window_speed_of_a_track():
+    b = load_benchmark("terrain")
+    t = np.arange(0, 3.0 + 1e-9, 0.01)
+    x = np.where(t < 2.0, 0.5 * t, 1.0)  # 0.5 m/s for 2 s, then still
+    com = np.stack([x, np.zeros_like(t), np.full_like(t, 0.3)], axis=1)
+    assert b.peak_window_speed(com, 0.01) == pytest.approx(0.5, rel=1e-9)
+    assert b.peak_window_speed(com[:51], 0.01) == pytest.approx(0.5, rel=1e-9)  # shorter than the window
+    assert b.peak_window_speed(com[:1], 0.01) == 0.0
+
+
+def test_terrain_benchmark_speed_caps_run_beside_the_uncapped_expert(tmp_path):
+    b = load_benchmark("terrain")
+    # An older runs.csv (no speed-cap columns) is rewritten with them and its row kept.
+    old = [f for f in b.FIELDS if f not in b.NEW_FIELDS]
+    with (tmp_path / "runs.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=old)
+        w.writeheader()
+        w.writerow({**dict.fromkeys(old, "0"), "group": "incline", "variant": "SixBar", "model": "terrain",
+                    "terrain": "incline", "direction": "up", "passed": "True", "terminated": "False", "horizon": "20"})
+    argv = ["--variants", "SixBar", "--angles", "15", "--directions", "down", "--seeds", "1", "--first-seed", "7",
+            "--seconds", "0.05", "--no-held-out", "--horizon", "3", "--max-speed", "none", "0.3", "--out", str(tmp_path)]
+    assert b.main(argv) == 0
+    rows = list(csv.DictReader((tmp_path / "runs.csv").open()))
+    assert [(r["direction"], r["seed"], r["max_speed_cm_s"], r["speed_weight"], r["in_control"]) for r in rows] == [
+        ("up", "0", "", "", ""), ("down", "7", "", "", ""), ("down", "7", "30.0", "100.0", "True")]
+    assert float(rows[0]["seconds"]) == 10.0 and float(rows[2]["seconds"]) == 0.05
+    assert b.main(argv) == 0  # resumed: nothing new
+    assert len(list(csv.DictReader((tmp_path / "runs.csv").open()))) == 3
+    md = (tmp_path / "table.md").read_text()
+    assert "| SixBar (24) | 15 | down | 3 | 0.05 | none | - | 7-7 |" in md and "| SixBar (24) | 15 | down | 3 | 0.05 | 30 | 100 | 7-7 |" in md
+
+
+@pytest.mark.parametrize("argv, match", [(["--max-speed", "0"], "--max-speed"), (["--max-speed", "fast"], "--max-speed"),
+                                         (["--speed-weight", "-1"], "--speed-weight"), (["--first-seed", "-1"], "--first-seed")])
+def test_terrain_benchmark_rejects_bad_speed_cap_arguments(argv, match, capsys, tmp_path):
+    b = load_benchmark("terrain")
+    with pytest.raises(SystemExit):
+        b.main([*argv, "--out", str(tmp_path)])
+    assert match in capsys.readouterr().err
+
+
+def test_in_control_needs_every_condition():
+    b = load_benchmark("terrain")
+    ok = {"max_speed_cm_s": 30.0, "passed": True, "peak_speed_1s_cm_s": 44.0, "heading_error_deg": -14.0,
+          "speed_along_command_cm_s": 25.0}
+    assert b.in_control(ok) is True
+    assert b.in_control({**ok, "max_speed_cm_s": ""}) == ""
+    for change in ({"passed": False}, {"peak_speed_1s_cm_s": 46.0}, {"heading_error_deg": 16.0},
+                   {"speed_along_command_cm_s": -1.0}):
+        assert b.in_control({**ok, **change}) is False
