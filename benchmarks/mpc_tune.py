@@ -23,15 +23,17 @@ from training.evaluate import DEFAULT_HEADINGS_DEG, evaluate
 
 
 class CPUTimed:
-    """Wraps an :class:`MPCExpert`: CPU time (``time.process_time``, s) of every ``predict``."""
+    """Wraps an :class:`MPCExpert`: CPU time (``time.process_time``, s) of every ``predict``, and
+    of its outer plan's part (``reference``, 0 without one or between re-plans)."""
 
     def __init__(self, expert: MPCExpert) -> None:
-        self.expert, self.cpu = expert, []
+        self.expert, self.cpu, self.ref = expert, [], []
 
     def predict(self, *args: Any, **kwargs: Any) -> tuple[np.ndarray, None]:
         t = time.process_time()
         out = self.expert.predict(*args, **kwargs)
         self.cpu.append(time.process_time() - t)
+        self.ref.append(self.expert.reference_cpu_times[-1] if self.expert.reference is not None else 0.0)
         return out
 
     def reset(self) -> None:
@@ -44,7 +46,7 @@ def run(
 ) -> dict[str, Any]:
     """Evaluate MPC with ``kwargs`` (``weights`` as a dict of :class:`MPCWeights` fields) on the env
     made with ``env_kwargs`` (e.g. a terrain); the ``training.evaluate`` result plus ``cpu_ms``
-    (every predict, ms) and the LP size."""
+    (every predict, ms), ``reference_cpu_ms`` (the outer plan's part of it, ms) and the LP size."""
     kw = dict(kwargs)
     if "weights" in kw:
         kw["weights"] = MPCWeights(**kw["weights"])
@@ -58,6 +60,7 @@ def run(
                  seconds=seconds, square=False, seed=seed, name="mpc")  # fmt: skip
     lp = made[0].expert.mpc
     r["cpu_ms"] = [1e3 * t for m in made for t in m.cpu]
+    r["reference_cpu_ms"] = [1e3 * t for m in made for t in m.ref]
     r["lp"] = {"variables": lp.n_var, "constraints": lp.n_con, "horizon": lp.horizon,
                "nonzeros": int(len(lp._src)) if lp._mask is not None else None}  # fmt: skip
     return r
@@ -83,13 +86,16 @@ def main() -> None:
               f"min CoM {x['min_com_height_ratio']:.3f} pen {x['peak_penetration_mm']:.1f} mm "
               f"{'pass' if x['passed'] else 'FAIL'}")  # fmt: skip
     sp = [x["speed_along_command_cm_s"] for x in runs]
-    cpu = np.array(r["cpu_ms"])
+    total = np.array(r["cpu_ms"])
+    ref = np.array(r["reference_cpu_ms"])
+    cpu = total - ref  # the LP's part: linearise, assemble, solve
     n_pass = sum(bool(x["passed"]) for x in runs)
     min_h = min(x["min_com_height_ratio"] for x in runs)
     pen = max(x["peak_penetration_mm"] for x in runs)
     print(f"{a.env} {a.kwargs} speed {np.mean(sp):.1f} [{' '.join(f'{s:.0f}' for s in sp)}] pass {n_pass}/{len(runs)} "
           f"minh {min_h:.3f} pen {pen:.1f}mm "
           f"cpu p50 {np.median(cpu):.2f} p95 {np.percentile(cpu, 95):.2f} max {cpu.max():.1f} ms "
+          f"outer plan {ref.mean():.2f} ms/update (p95 of re-plans {np.percentile(ref[ref > 0], 95) if ref.any() else 0:.1f}) "
           f"lp {r['lp']} wall {time.time() - t:.0f}s", flush=True)  # fmt: skip
     if a.out is not None:
         a.out.parent.mkdir(parents=True, exist_ok=True)
@@ -97,7 +103,11 @@ def main() -> None:
                            "kwargs": json.loads(a.kwargs), "env_kwargs": json.loads(a.env_kwargs)},
                 "runs": runs, "summary": r["summary"], "lp": r["lp"],
                 "cpu_ms": {"p50": float(np.median(cpu)), "p95": float(np.percentile(cpu, 95)),
-                           "max": float(cpu.max()), "n": len(cpu)}}  # fmt: skip
+                           "max": float(cpu.max()), "n": len(cpu)},
+                "reference_cpu_ms": {"per_update_mean": float(ref.mean()),
+                                     "replans": int((ref > 0).sum()),
+                                     "per_replan_p50": float(np.median(ref[ref > 0])) if ref.any() else 0.0},
+                "total_cpu_ms": {"p50": float(np.median(total)), "p95": float(np.percentile(total, 95))}}  # fmt: skip
         a.out.write_text(json.dumps(keep, indent=1, default=float))
 
 

@@ -69,6 +69,9 @@ from .observer import StateSource
 from .receding_horizon import _BLAS, make_model
 
 SOLVERS = ("highs", "osqp", "qpoases")
+REFERENCES = (None, "ilqr")  # MPCExpert(reference=...): no outer plan, or experts.mpc_reference.ILQRReference
+# theta_3 per m of rest-length deviation from the outer plan while tracking one (benchmarks/mpc.md)
+REFERENCE_TRACKING = 1.0
 # Viscous ground friction (N s/m per point) of the point-mass model used by MPCExpert. The
 # model's default (~99 N s/m, critical damping of a node on the ground) lets the LP push off
 # sliding ground nodes; MuJoCo's capsules roll freely about their axes and give no such thrust
@@ -330,11 +333,19 @@ class LinearMPC:
             z, Jz = z + T * float(a @ v), Jz + T * (a @ Jv)
         return z, Jz
 
-    def solve(self, x0: np.ndarray, u0: np.ndarray, command: np.ndarray) -> MPCSolution:
+    def solve(self, x0: np.ndarray, u0: np.ndarray, command: np.ndarray, rest_ref: np.ndarray | None = None
+              ) -> MPCSolution:
         """Solve one update from state ``x0`` (nx,) linearised at input ``u0`` (nu,), heading
-        ``command`` (2,) (unit vector, world x-y). Returns the plan and its predicted features."""
+        ``command`` (2,) (unit vector, world x-y). ``rest_ref`` (N, A): the centre of the theta_3
+        term at knots 1..N (m; default ``r_0`` at every knot, the thesis's linearisation point),
+        e.g. an outer plan's rest lengths (:mod:`experts.mpc_reference`). Returns the plan and
+        its predicted features."""
         t0 = time.perf_counter()
         N, nu, nA, w = self.horizon, self.nu, self.n_rest, self.weights
+        if rest_ref is not None:
+            rest_ref = np.asarray(rest_ref, dtype=float)
+            if rest_ref.shape != (N, nA) or not np.all(np.isfinite(rest_ref)):
+                raise ValueError(f"rest_ref must be a finite ({N}, {nA}) array, got shape {rest_ref.shape}")
         x0 = np.asarray(x0, dtype=float)
         u0 = np.clip(np.asarray(u0, dtype=float), -1.0, 1.0)
         A, B, c = self.linearize(x0, u0)
@@ -410,7 +421,8 @@ class LinearMPC:
             lba[N * nA + N : N * nA + 2 * N] = Qz - self.max_height
         uba[N * nA :] = np.inf
         base = N * nA + self._n_h * N
-        neutral, rr0 = np.tile(self.neutral, N), np.tile(r0, N)
+        neutral = np.tile(self.neutral, N)
+        rr0 = np.tile(r0, N) if rest_ref is None else rest_ref.ravel()
         for b, ref in enumerate((-neutral, neutral, -rr0, rr0)[: 2 * self._n_l1]):
             lba[base + b * N * nA : base + (b + 1) * N * nA] = ref
         if E:  # tau - y >= -bound  and  tau + y >= -bound, with y = Q^e + P^e u
@@ -554,6 +566,16 @@ class MPCExpert:
             past each knot (:class:`LinearMPC`; ``"variant"``: the variant's entry, else 0).
         tip_steer: in [0, 1]: blend of the command toward the best-facing support-edge normal
             (:meth:`direction`; ``"variant"``: the variant's entry, else 0).
+        reference: ``None`` or ``"ilqr"``: track a multi-tip outer plan
+            (:class:`experts.mpc_reference.ILQRReference`, re-planned every few updates): the LP is
+            linearised at the plan's input and its theta_3 term is centred on the plan's rest
+            lengths (weight ``reference_kwargs["tracking"]``); ``"variant"``: the variant's entry.
+        reference_kwargs: for the reference: ``tracking`` (theta_3 while tracking, per m of
+            rest-length deviation from the plan summed over the cables; default
+            ``REFERENCE_TRACKING``), ``model_kwargs`` (its point-mass model; default the iLQR
+            expert's), and the keywords of :class:`~experts.mpc_reference.ILQRReference`
+            (``horizon``, ``replan_every``, ``iterations``, ``weights``, ``min_height_ratio``);
+            default the variant's entry.
         weights: :class:`MPCWeights`; default the variant's entry in ``VARIANT_DEFAULTS``, else
             ``MPCWeights()``.
         solver: ``"highs"`` (LP), ``"osqp"`` / ``"qpoases"`` (QP with ``weights.input > 0``).
@@ -587,6 +609,8 @@ class MPCExpert:
         max_height_ratio: float | None | str = "variant",
         height_lookahead: float | str = "variant",
         tip_steer: float | str = "variant",
+        reference: str | None = "variant",
+        reference_kwargs: dict[str, Any] | None = None,
         weights: MPCWeights | None = None,
         solver: str = "highs",
         input_trust: float | None = None,
@@ -620,6 +644,15 @@ class MPCExpert:
         if not 0.0 <= tip_steer <= 1.0:
             raise ValueError(f"tip_steer must be in [0, 1], got {tip_steer}")
         self.tip_steer = float(tip_steer)
+        if reference == "variant":
+            reference = defaults.get("reference")
+            if reference_kwargs is None:
+                reference_kwargs = defaults.get("reference_kwargs")
+        if reference not in REFERENCES:
+            raise ValueError(f"reference must be one of {REFERENCES}, got {reference!r}")
+        reference_kwargs = dict(reference_kwargs or {})
+        if reference is None and reference_kwargs:
+            raise ValueError("reference_kwargs given without a reference (reference='ilqr')")
         if max_height_ratio is not None and not max_height_ratio > min_height_ratio:
             raise ValueError(
                 f"max_height_ratio must be > min_height_ratio ({min_height_ratio}), got {max_height_ratio}"
@@ -641,6 +674,9 @@ class MPCExpert:
         self.max_height_ratio = max_height_ratio
         w = weights or MPCWeights()
         w = MPCWeights(**{**w.__dict__, "discount": discount})
+        self.reference = None
+        if reference is not None:
+            self.reference, w = self._make_reference(env, reference_kwargs, w)
         self.snap = snap and model == "point_mass"
         if self.snap:
             self._depth = ground_contact_depth(self.model)
@@ -663,6 +699,21 @@ class MPCExpert:
         self.fault_plan = FaultPlan(env, self.model, -np.ones(nu), np.ones(nu), min_height_ratio, aware=fault_aware)
         self._intact_rate = self.rate.copy()
         self.reset()
+
+    def _make_reference(self, env: gym.Env, kwargs: dict[str, Any], w: MPCWeights) -> tuple[Any, MPCWeights]:
+        """The outer plan (:class:`~experts.mpc_reference.ILQRReference`) from ``reference_kwargs``
+        and the LP weights with theta_3 set to its ``tracking`` weight."""
+        from .mpc_reference import REFERENCE_KEYS, ILQRReference
+
+        allowed = (*REFERENCE_KEYS, "tracking", "model_kwargs")
+        unknown = sorted(set(kwargs) - set(allowed))
+        if unknown:
+            raise ValueError(f"unknown reference_kwargs key(s) {unknown}; allowed: {sorted(allowed)}")
+        tracking = kwargs.pop("tracking", REFERENCE_TRACKING)
+        if not (np.isfinite(tracking) and tracking > 0):
+            raise ValueError(f"reference_kwargs['tracking'] must be > 0, got {tracking!r}")
+        model = make_model("point_mass", env, **kwargs.pop("model_kwargs", {}))
+        return ILQRReference(env, model, **kwargs), MPCWeights(**{**w.__dict__, "linearization": float(tracking)})
 
     def _max_height(self, rest_height: float) -> float | None:
         """The LP's CoM-height ceiling (m) for a robot of settled rest height ``rest_height`` (m)."""
@@ -711,6 +762,9 @@ class MPCExpert:
         self.solution: MPCSolution | None = None
         self.solve_times: list[float] = []  # s, wall clock of each predict (linearise, assemble, solve)
         self.solve_cpu_times: list[float] = []  # s, CPU time (time.process_time) of the same
+        self.reference_cpu_times: list[float] = []  # s, CPU time of each predict's outer plan (0 between re-plans)
+        if self.reference is not None:
+            self.reference.reset()
 
     def predict(
         self, observation: Any = None, state: Any = None, episode_start: Any = None, deterministic: bool = True
@@ -723,6 +777,13 @@ class MPCExpert:
             self.min_height = self.fault_plan.min_height
             self.rate = self._intact_rate * self.fault_plan.model_motor_scale()
         x = self.source.state(observation)
+        ref = None
+        if self.reference is not None:  # the outer plan sees the state as it is (no snap), as the iLQR expert
+            ref_cpu = time.process_time()
+            plan = self.fault_plan
+            ref = self.reference.update(x, self.u_prev, self.env.unwrapped.command, self.mpc.horizon,
+                                        plan.u_min, plan.u_max)  # fmt: skip
+            self.reference_cpu_times.append(time.process_time() - ref_cpu)
         shift = 0.0
         if self.snap:
             x, shift = snap_to_ground(self.model, x, self._depth, self._reach)
@@ -730,9 +791,9 @@ class MPCExpert:
         if self.mpc.max_height is not None:
             self.mpc.max_height = self._max_height(self.fault_plan.rest_height) - shift
         rest = self.model.rest_lengths(x)[0]
-        u_lin = feasible_input(self.u_prev, rest, self.rest_low, self.rest_high, self.rate)
+        u_lin = feasible_input(self.u_prev if ref is None else ref.u[0], rest, self.rest_low, self.rest_high, self.rate)
         with _BLAS.limit(limits=1, user_api="blas"):
-            self.solution = self.mpc.solve(x, u_lin, self.direction(x))
+            self.solution = self.mpc.solve(x, u_lin, self.direction(x), None if ref is None else ref.rest)
         self.solve_times.append(time.perf_counter() - start)
         self.solve_cpu_times.append(time.process_time() - cpu)
         lo, hi = self._input_bounds(x)
@@ -745,6 +806,7 @@ class MPCExpert:
 
 
 __all__ = [
-    "LinearMPC", "MPCExpert", "MPCSolution", "MPCWeights", "SOLVERS", "VARIANT_DEFAULTS",
+    "LinearMPC", "MPCExpert", "MPCSolution", "MPCWeights", "REFERENCES", "REFERENCE_TRACKING", "SOLVERS",
+    "VARIANT_DEFAULTS",
     "feasible_input", "ground_contact_depth", "snap_to_ground",
 ]  # fmt: skip
