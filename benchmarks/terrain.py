@@ -17,8 +17,17 @@ Models (``--models``):
   measured above the ground below the CoM (``model.com_height``; see :class:`AboveGroundHeight`).
 * ``flat``: the expert before issue 16 -- a flat floor at z = 0 in the model and in the cost.
 
+Downhill speed cap (``--max-speed``, m/s): the incline runs are repeated with the cost's cap on the
+CoM's horizontal speed (``RollingWeights.max_speed``; ``--speed-weight``, and ``--height-weight``
+for those braking runs only), beside the default expert (``none``), and tabulated together with
+the peak speed over 1 s and an "in control" verdict (within the rules, every 1 s window at most
+1.5 x the cap, |heading error| <= 15 deg, moving the commanded way). Without a cap the expert and
+its numbers are those of before (checked bit for bit on 5 deg up and flat, 3 s, seed 0).
+
     python benchmarks/terrain.py                                  # the committed results
     python benchmarks/terrain.py --variants SixBar --angles 5 --directions up --seeds 2 --models flat terrain
+    python benchmarks/terrain.py --variants SixBar --angles 5 10 15 20 --directions down --seeds 4 --no-held-out \
+        --max-speed none 0.3 --height-weight 8000 --out benchmarks/results/terrain_downhill
 """
 
 from __future__ import annotations
@@ -60,9 +69,9 @@ OUT = Path(__file__).parent / "results" / "terrain"
 FIELDS = ["group", "variant", "model", "terrain", "angle_deg", "direction", "heading_deg", "seed", "horizon",
           "speed_along_command_cm_s", "speed_uphill_cm_s", "passed", "min_com_height_ratio", "peak_penetration_mm",
           "terminated", "duration_s", "heading_error_deg", "solve_ms_median", "wall_s",
-          "max_speed_cm_s", "speed_weight", "seconds", "peak_speed_1s_cm_s", "in_control"]  # fmt: skip
+          "max_speed_cm_s", "speed_weight", "height_weight", "seconds", "peak_speed_1s_cm_s", "in_control"]  # fmt: skip
 # Columns added with the downhill speed cap; rows of an older runs.csv read them as these.
-NEW_FIELDS = {"max_speed_cm_s": "", "speed_weight": "", "seconds": "10", "peak_speed_1s_cm_s": "nan", "in_control": ""}
+NEW_FIELDS = {"max_speed_cm_s": "", "speed_weight": "", "height_weight": "", "seconds": "10", "peak_speed_1s_cm_s": "nan", "in_control": ""}
 # "In control" downhill with a speed cap v_max (all must hold): within the rules; the CoM's horizontal
 # speed over every 1 s window <= CONTROL_SPEED_FACTOR x v_max; |heading error| <= CONTROL_HEADING_DEG;
 # and the robot goes the commanded way (speed along the command > 0).
@@ -97,16 +106,17 @@ class AboveGroundHeight:
 
 
 def make_expert(env: gym.Env, model: str, horizon: int | None = HORIZON, max_speed: float | None = None,
-                speed_weight: float | None = None) -> Any:
+                speed_weight: float | None = None, height_weight: float | None = None) -> Any:
     """The iLQR expert of ``env`` with the ``terrain``-aware or the ``flat`` point-mass model and
     ``horizon`` knots (None: the expert's default); ``max_speed`` (m/s) caps the CoM's horizontal
-    speed in the cost (``RollingWeights.max_speed``, weight ``speed_weight``; None: no cap, the
-    expert's defaults)."""
+    speed in the cost (``RollingWeights.max_speed``, weight ``speed_weight``, and the CoM height
+    weight ``height_weight`` of that braking expert; None: no cap, the expert's defaults)."""
     kwargs: dict[str, Any] = {} if horizon is None else {"horizon": int(horizon)}
     if max_speed is not None:
         kwargs["weights"] = {"max_speed": float(max_speed)}
-        if speed_weight is not None:
-            kwargs["weights"]["speed"] = float(speed_weight)
+        for name, value in (("speed", speed_weight), ("height", height_weight)):
+            if value is not None:
+                kwargs["weights"][name] = float(value)
     if model == "flat":
         return experts.make("ilqr", env, model="point_mass", model_kwargs={"terrain": None}, **kwargs)
     expert = experts.make("ilqr", env, model="point_mass", **kwargs)
@@ -134,11 +144,13 @@ def in_control(row: dict[str, Any]) -> bool | str:
 
 
 def run_one(variant: str, model: str, terrain: dict[str, Any], heading_deg: float, seed: int, seconds: float,
-            horizon: int | None = HORIZON, max_speed: float | None = None, speed_weight: float | None = None) -> dict:
-    """One episode; returns the CSV row (see ``FIELDS``). ``max_speed`` (m/s): the cost's speed cap."""
+            horizon: int | None = HORIZON, max_speed: float | None = None, speed_weight: float | None = None,
+            height_weight: float | None = None) -> dict:
+    """One episode; returns the CSV row (see ``FIELDS``). ``max_speed`` (m/s): the cost's speed cap
+    (with ``speed_weight`` and ``height_weight``, see :func:`make_expert`)."""
     env = gym.make(VARIANTS[variant], heading=math.radians(heading_deg), max_episode_steps=int(round(seconds * 100)),
                    **terrain)  # fmt: skip
-    policy = make_expert(env, model, horizon, max_speed, speed_weight)
+    policy = make_expert(env, model, horizon, max_speed, speed_weight, height_weight)
     start = time.perf_counter()
     rec = run_episode(env, policy, seed=seed)
     wall = time.perf_counter() - start
@@ -157,7 +169,8 @@ def run_one(variant: str, model: str, terrain: dict[str, Any], heading_deg: floa
         "duration_s": s["duration_s"], "heading_error_deg": s["heading_error_deg"],
         "solve_ms_median": 1e3 * float(np.median(policy.solve_times)), "wall_s": wall,
         "max_speed_cm_s": "" if max_speed is None else 100 * float(max_speed),
-        "speed_weight": "" if max_speed is None else policy.cost.w.speed, "seconds": seconds,
+        "speed_weight": "" if max_speed is None else policy.cost.w.speed,
+        "height_weight": "" if max_speed is None else policy.cost.w.height, "seconds": seconds,
         "peak_speed_1s_cm_s": 100 * peak,
     }  # fmt: skip
     row["in_control"] = in_control(row)
@@ -195,11 +208,13 @@ def _cap(value: Any) -> str:
 
 
 def _key(job: dict[str, Any]) -> tuple:
-    weight = _cap(job["speed_weight"]) if _cap(job["max_speed_cm_s"]) else ""
+    capped = bool(_cap(job["max_speed_cm_s"]))
+    weight = _cap(job["speed_weight"]) if capped else ""
+    height = _cap(job["height_weight"]) if capped else ""
     return (job["group"], job["variant"], job["model"], job["terrain"] if isinstance(job["terrain"], str)
             else job["terrain"].get("terrain", "flat"), float(job["angle_deg"]), job["direction"],
             float(job["heading_deg"]), int(job["seed"]), str(job["horizon"]), _cap(job["max_speed_cm_s"]),
-            weight, f"{float(job['seconds']):g}")  # fmt: skip
+            weight, height, f"{float(job['seconds']):g}")  # fmt: skip
 
 
 def _load(path: Path) -> tuple[list[dict[str, Any]], bool]:
@@ -273,23 +288,25 @@ def downhill_table(rows: list[dict[str, Any]]) -> str:
     for r in inc:
         base = (r["variant"], r["angle_deg"], r["direction"], str(r["horizon"]), r["seconds"])
         if base in capped:
-            groups.setdefault(base + (_cap(r["max_speed_cm_s"]), _cap(r["speed_weight"])), []).append(r)
+            groups.setdefault(base + (_cap(r["max_speed_cm_s"]), _cap(r["speed_weight"]), _cap(r["height_weight"])),
+                              []).append(r)  # fmt: skip
     lines = [
         f"Speed cap (`--max-speed`): in control = within rules, CoM speed over every {SPEED_WINDOW_S:g} s <= "
         f"{CONTROL_SPEED_FACTOR:g} x cap, |heading error| <= {CONTROL_HEADING_DEG:g} deg, moving the commanded way.\n",
-        "| variant (motors) | angle (deg) | direction | horizon | seconds | cap (cm/s) | speed weight | seeds | speed along "
+        "| variant (motors) | angle (deg) | direction | horizon | seconds | cap (cm/s) | speed weight | height weight "
+        "| seeds | speed along "
         "command (cm/s) | per episode | peak 1 s speed (cm/s) | heading error (deg), max abs | peak penetration (mm) "
         "| min CoM ratio | within rules | in control |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for (variant, angle, direction, horizon, seconds, cap, weight), rs in sorted(groups.items(), key=lambda kv: (
+    for (variant, angle, direction, horizon, seconds, cap, weight, height), rs in sorted(groups.items(), key=lambda kv: (
             kv[0][0], kv[0][1], kv[0][2], kv[0][5] != "", float(kv[0][5] or 0))):  # fmt: skip
         v = [r["speed_along_command_cm_s"] for r in rs]
         seeds = sorted(r["seed"] for r in rs)
         control = f"{sum(r['in_control'] is True for r in rs)}/{len(rs)}" if cap else "n/a (no cap)"
         lines.append(
             f"| {variant} ({MOTORS[variant]}) | {angle:g} | {direction} | {horizon} | {seconds:g} | {cap or 'none'} | "
-            f"{weight or '-'} | {seeds[0]}-{seeds[-1]} | {np.mean(v):.1f} | {' '.join(f'{x:.0f}' for x in v)} | "
+            f"{weight or '-'} | {height or '-'} | {seeds[0]}-{seeds[-1]} | {np.mean(v):.1f} | {' '.join(f'{x:.0f}' for x in v)} | "
             f"{max(r['peak_speed_1s_cm_s'] for r in rs):.0f} | {max(abs(r['heading_error_deg']) for r in rs):.1f} | "
             f"{max(r['peak_penetration_mm'] for r in rs):.1f} | {min(r['min_com_height_ratio'] for r in rs):.2f} | "
             f"{sum(r['passed'] for r in rs)}/{len(rs)} | {control} |"
@@ -348,6 +365,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "each run once per cap; 'none': no cap (the default expert)")  # fmt: skip
     p.add_argument("--speed-weight", type=float, default=None,
                    help="weight of the speed-cap term per (m/s)^2 above the cap, >= 0 (default: RollingWeights.speed)")
+    p.add_argument("--height-weight", type=float, default=None,
+                   help="CoM-height weight (per m^2 below the floor) of the capped runs only, >= 0 (default: "
+                        "RollingWeights.height); the uncapped runs keep the expert's defaults")  # fmt: skip
     p.add_argument("--seconds", type=float, default=10.0, help="episode length (s), > 0")
     p.add_argument("--no-incline", dest="incline", action="store_false", help="skip the incline sweep")
     p.add_argument("--no-held-out", dest="held_out", action="store_false",
@@ -382,8 +402,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--max-speed takes speeds in m/s or 'none', got {args.max_speed}")
     if any(c is not None and not (math.isfinite(c) and c > 0) for c in caps):
         parser.error(f"--max-speed must be > 0 m/s (or 'none'), got {args.max_speed}")
-    if args.speed_weight is not None and not (math.isfinite(args.speed_weight) and args.speed_weight >= 0):
-        parser.error(f"--speed-weight must be >= 0, got {args.speed_weight}")
+    for name in ("speed_weight", "height_weight"):
+        value = getattr(args, name)
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            parser.error(f"--{name.replace('_', '-')} must be >= 0, got {value}")
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "runs.csv"
     rows, current = _load(path)
@@ -391,8 +413,9 @@ def main(argv: list[str] | None = None) -> int:
         _write(path, rows)
     done = {_key(r) for r in rows}
     weight = RollingWeights.speed if args.speed_weight is None else args.speed_weight
+    height = RollingWeights.height if args.height_weight is None else args.height_weight
     jobs = [{**j, "horizon": args.horizon, "seconds": args.seconds, "max_speed_cm_s": "" if c is None else 100 * c,
-             "speed_weight": weight, "max_speed": c} for j in plan(args)
+             "speed_weight": weight, "height_weight": height, "max_speed": c} for j in plan(args)
             for c in (caps if j["group"] == "incline" else [None])]  # fmt: skip
     jobs = [j for j in jobs if _key(j) not in done]
     new = not path.exists()
@@ -402,7 +425,7 @@ def main(argv: list[str] | None = None) -> int:
             w.writeheader()
         for job in tqdm(jobs, desc="episodes", unit="episode"):
             row = run_one(job["variant"], job["model"], job["terrain"], job["heading_deg"], job["seed"], args.seconds,
-                          args.horizon, job["max_speed"], args.speed_weight)
+                          args.horizon, job["max_speed"], args.speed_weight, args.height_weight)
             row.update(group=job["group"], angle_deg=job["angle_deg"], direction=job["direction"])
             w.writerow({k: row[k] for k in FIELDS})
             f.flush()

@@ -108,20 +108,23 @@ def test_terrain_benchmark_speed_caps_run_beside_the_uncapped_expert(tmp_path):
         w.writerow({**dict.fromkeys(old, "0"), "group": "incline", "variant": "SixBar", "model": "terrain",
                     "terrain": "incline", "direction": "up", "passed": "True", "terminated": "False", "horizon": "20"})
     argv = ["--variants", "SixBar", "--angles", "15", "--directions", "down", "--seeds", "1", "--first-seed", "7",
-            "--seconds", "0.05", "--no-held-out", "--horizon", "3", "--max-speed", "none", "0.3", "--out", str(tmp_path)]
+            "--seconds", "0.05", "--no-held-out", "--horizon", "3", "--max-speed", "none", "0.3", "--height-weight", "8000", "--out", str(tmp_path)]
     assert b.main(argv) == 0
     rows = list(csv.DictReader((tmp_path / "runs.csv").open()))
-    assert [(r["direction"], r["seed"], r["max_speed_cm_s"], r["speed_weight"], r["in_control"]) for r in rows] == [
-        ("up", "0", "", "", ""), ("down", "7", "", "", ""), ("down", "7", "30.0", "100.0", "True")]
+    assert [(r["direction"], r["seed"], r["max_speed_cm_s"], r["speed_weight"], r["height_weight"], r["in_control"])
+            for r in rows] == [("up", "0", "", "", "", ""), ("down", "7", "", "", "", ""),
+                               ("down", "7", "30.0", "100.0", "8000.0", "True")]  # fmt: skip
     assert float(rows[0]["seconds"]) == 10.0 and float(rows[2]["seconds"]) == 0.05
     assert b.main(argv) == 0  # resumed: nothing new
     assert len(list(csv.DictReader((tmp_path / "runs.csv").open()))) == 3
     md = (tmp_path / "table.md").read_text()
-    assert "| SixBar (24) | 15 | down | 3 | 0.05 | none | - | 7-7 |" in md and "| SixBar (24) | 15 | down | 3 | 0.05 | 30 | 100 | 7-7 |" in md
+    assert "| SixBar (24) | 15 | down | 3 | 0.05 | none | - | - | 7-7 |" in md
+    assert "| SixBar (24) | 15 | down | 3 | 0.05 | 30 | 100 | 8000 | 7-7 |" in md
 
 
 @pytest.mark.parametrize("argv, match", [(["--max-speed", "0"], "--max-speed"), (["--max-speed", "fast"], "--max-speed"),
-                                         (["--speed-weight", "-1"], "--speed-weight"), (["--first-seed", "-1"], "--first-seed")])
+                                         (["--speed-weight", "-1"], "--speed-weight"), (["--first-seed", "-1"], "--first-seed"),
+                                         (["--height-weight", "nan"], "--height-weight")])
 def test_terrain_benchmark_rejects_bad_speed_cap_arguments(argv, match, capsys, tmp_path):
     b = load_benchmark("terrain")
     with pytest.raises(SystemExit):
