@@ -267,7 +267,7 @@ def table(summary: list[dict]) -> str:
     for s in summary:
         lines.append(
             f"| {s['expert']} | {s['param']} | {s['level_pct']:.0f} | {s['value']:.0f} | {s['runs']} | "
-            f"{s['speed']:.1f} ± {s['se']:.1f} | {s['kept']}/{s['runs']} | {s['speed_kept']:.1f} | {s['cot']:.0f} | "
+            f"{s['speed']:.1f} ± {s['se']:.1f} | {s['kept']}/{s['runs']} | {_cm_s(s['speed_kept'])} | {s['cot']:.0f} | "
             f"{s['cot_tension']:.0f} | {s['min_com']:.2f} | {s['pen_mm']:.1f} | {s['terminated']} | "
             f"{s['duration']:.1f} | {s['mean_tension']:.0f} | {s['at_lower']:.1%} | {s['sat']:.1%} | "
             f"{s['slack']:.1%} | {s['headroom_cm']:.1f} |"
@@ -291,6 +291,11 @@ def trends(summary: list[dict]) -> str:
             where = f"{vertex:.0f}" if math.isfinite(vertex) and x.min() < vertex < x.max() else "none inside the range"
             lines.append(f"| {e} | {p} | {slope:+.1f} | {where} | {THESIS_TREND[p]} |")
     return "\n".join(lines)
+
+
+def _cm_s(speed: float) -> str:
+    """A speed for the table, "–" when no run is left to average (NaN)."""
+    return "–" if math.isnan(speed) else f"{speed:.1f}"
 
 
 def plot(summary: list[dict], path: Path) -> None:
