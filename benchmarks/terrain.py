@@ -227,6 +227,8 @@ def _load(path: Path) -> tuple[list[dict[str, Any]], bool]:
         reader = csv.DictReader(f)
         current = reader.fieldnames == FIELDS
         for r in reader:
+            if r["group"] == "group":  # a header written twice by two processes starting together
+                continue
             r = {**NEW_FIELDS, **r}
             for k in ("angle_deg", "heading_deg", "speed_along_command_cm_s", "speed_uphill_cm_s", "min_com_height_ratio",
                       "peak_penetration_mm", "duration_s", "heading_error_deg", "solve_ms_median", "wall_s", "seconds",
@@ -295,7 +297,7 @@ def downhill_table(rows: list[dict[str, Any]]) -> str:
         f"{CONTROL_SPEED_FACTOR:g} x cap, |heading error| <= {CONTROL_HEADING_DEG:g} deg, moving the commanded way.\n",
         "| variant (motors) | angle (deg) | direction | horizon | seconds | cap (cm/s) | speed weight | height weight "
         "| seeds | speed along "
-        "command (cm/s) | per episode | peak 1 s speed (cm/s) | heading error (deg), max abs | peak penetration (mm) "
+        "command (cm/s) | per episode | peak 1 s speed (cm/s): max (median) | heading error (deg), max abs | peak penetration (mm) "
         "| min CoM ratio | within rules | in control |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -307,7 +309,8 @@ def downhill_table(rows: list[dict[str, Any]]) -> str:
         lines.append(
             f"| {variant} ({MOTORS[variant]}) | {angle:g} | {direction} | {horizon} | {seconds:g} | {cap or 'none'} | "
             f"{weight or '-'} | {height or '-'} | {seeds[0]}-{seeds[-1]} | {np.mean(v):.1f} | {' '.join(f'{x:.0f}' for x in v)} | "
-            f"{max(r['peak_speed_1s_cm_s'] for r in rs):.0f} | {max(abs(r['heading_error_deg']) for r in rs):.1f} | "
+            f"{max(r['peak_speed_1s_cm_s'] for r in rs):.0f} ({np.median([r['peak_speed_1s_cm_s'] for r in rs]):.0f}) | "
+            f"{max(abs(r['heading_error_deg']) for r in rs):.1f} | "
             f"{max(r['peak_penetration_mm'] for r in rs):.1f} | {min(r['min_com_height_ratio'] for r in rs):.2f} | "
             f"{sum(r['passed'] for r in rs)}/{len(rs)} | {control} |"
         )
@@ -423,6 +426,7 @@ def main(argv: list[str] | None = None) -> int:
         w = csv.DictWriter(f, fieldnames=FIELDS)
         if new:
             w.writeheader()
+            f.flush()  # a second process resuming the same file sees the header
         for job in tqdm(jobs, desc="episodes", unit="episode"):
             row = run_one(job["variant"], job["model"], job["terrain"], job["heading_deg"], job["seed"], args.seconds,
                           args.horizon, job["max_speed"], args.speed_weight, args.height_weight)
