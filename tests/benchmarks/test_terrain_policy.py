@@ -68,9 +68,9 @@ def test_cli_rejects_bad_options(capsys):
 
 @pytest.mark.slow
 def test_shipped_policy_on_the_held_out_acceptance_episodes():
-    """Issue 16 on 8 x 10 s held-out episodes: rough 3 cm meets it (>= 80 % of the teacher's speed,
-    >= 7/8 within the rules; measured 83 %, 8/8); straight up 5 deg does not (measured 51 %, 8/8),
-    so there the test holds the measured level: 8/8 within the rules and >= 45 % of the teacher.
+    """Issue 16 on 8 x 10 s held-out episodes: straight up 5 deg and on rough 3 cm the policy keeps
+    >= 80 % of the teacher's speed and is within the rules in >= 7 of 8 episodes (measured 94 % and
+    91 %, 8/8 each).
 
     The policy is rolled here; the teacher's speeds are the ones the benchmark measured on the same
     episodes (benchmarks/results/terrain_policy/runs.csv; the simulation is step-deterministic)."""
@@ -80,7 +80,7 @@ def test_shipped_policy_on_the_held_out_acceptance_episodes():
     for group in tp.ACCEPTANCE_GROUPS:
         rows += tp.run_group((group, "policy", str(tp.POLICY), 0, 10.0))
     policy = tp.summarise(rows)
-    rough, uphill = policy[("rough3", "policy")], policy[("uphill5", "policy")]
-    assert rough["passed"] >= tp.MIN_PASSED and rough["speed"] >= tp.MIN_SPEED_FRACTION * expert[("rough3", "expert")]["speed"]
-    assert uphill["passed"] == 8 and uphill["speed"] >= 0.45 * expert[("uphill5", "expert")]["speed"], uphill
-    assert tp.acceptance({**expert, **policy}) == {"uphill5": False, "rough3": True}
+    for group in tp.ACCEPTANCE_GROUPS:
+        p, e = policy[(group, "policy")], expert[(group, "expert")]
+        assert p["passed"] >= tp.MIN_PASSED and p["speed"] >= tp.MIN_SPEED_FRACTION * e["speed"], (group, p, e)
+    assert tp.acceptance({**expert, **policy}) == {"uphill5": True, "rough3": True}
