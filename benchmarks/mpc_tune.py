@@ -23,17 +23,20 @@ from training.evaluate import DEFAULT_HEADINGS_DEG, evaluate
 
 
 class CPUTimed:
-    """Wraps an :class:`MPCExpert`: CPU time (``time.process_time``, s) of every ``predict``, and
-    of its outer plan's part (``reference``, 0 without one or between re-plans)."""
+    """Wraps an :class:`MPCExpert`: CPU time (``time.process_time``, s) of every ``predict``, of
+    its outer plan's part (``ref``: 0 without a reference, the slicing between re-plans), and
+    whether the update re-planned (``replanned``)."""
 
     def __init__(self, expert: MPCExpert) -> None:
-        self.expert, self.cpu, self.ref = expert, [], []
+        self.expert, self.cpu, self.ref, self.replanned = expert, [], [], []
 
     def predict(self, *args: Any, **kwargs: Any) -> tuple[np.ndarray, None]:
         t = time.process_time()
         out = self.expert.predict(*args, **kwargs)
         self.cpu.append(time.process_time() - t)
-        self.ref.append(self.expert.reference_cpu_times[-1] if self.expert.reference is not None else 0.0)
+        reference = self.expert.reference
+        self.ref.append(self.expert.reference_cpu_times[-1] if reference is not None else 0.0)
+        self.replanned.append(reference is not None and reference.age == 1)  # age 0 at a re-plan, then + 1
         return out
 
     def reset(self) -> None:
@@ -61,6 +64,7 @@ def run(
     lp = made[0].expert.mpc
     r["cpu_ms"] = [1e3 * t for m in made for t in m.cpu]
     r["reference_cpu_ms"] = [1e3 * t for m in made for t in m.ref]
+    r["replanned"] = [b for m in made for b in m.replanned]
     r["lp"] = {"variables": lp.n_var, "constraints": lp.n_con, "horizon": lp.horizon,
                "nonzeros": int(len(lp._src)) if lp._mask is not None else None}  # fmt: skip
     return r
@@ -89,13 +93,15 @@ def main() -> None:
     total = np.array(r["cpu_ms"])
     ref = np.array(r["reference_cpu_ms"])
     cpu = total - ref  # the LP's part: linearise, assemble, solve
+    replans = ref[np.array(r["replanned"], dtype=bool)]
     n_pass = sum(bool(x["passed"]) for x in runs)
     min_h = min(x["min_com_height_ratio"] for x in runs)
     pen = max(x["peak_penetration_mm"] for x in runs)
     print(f"{a.env} {a.kwargs} speed {np.mean(sp):.1f} [{' '.join(f'{s:.0f}' for s in sp)}] pass {n_pass}/{len(runs)} "
           f"minh {min_h:.3f} pen {pen:.1f}mm "
           f"cpu p50 {np.median(cpu):.2f} p95 {np.percentile(cpu, 95):.2f} max {cpu.max():.1f} ms "
-          f"outer plan {ref.mean():.2f} ms/update (p95 of re-plans {np.percentile(ref[ref > 0], 95) if ref.any() else 0:.1f}) "
+          f"outer plan {ref.mean():.2f} ms/update amortised ({len(replans)} re-plans, p50 / p95 "
+          f"{np.median(replans) if len(replans) else 0:.1f} / {np.percentile(replans, 95) if len(replans) else 0:.1f} ms) "
           f"lp {r['lp']} wall {time.time() - t:.0f}s", flush=True)  # fmt: skip
     if a.out is not None:
         a.out.parent.mkdir(parents=True, exist_ok=True)
@@ -105,8 +111,9 @@ def main() -> None:
                 "cpu_ms": {"p50": float(np.median(cpu)), "p95": float(np.percentile(cpu, 95)),
                            "max": float(cpu.max()), "n": len(cpu)},
                 "reference_cpu_ms": {"per_update_mean": float(ref.mean()),
-                                     "replans": int((ref > 0).sum()),
-                                     "per_replan_p50": float(np.median(ref[ref > 0])) if ref.any() else 0.0},
+                                     "replans": len(replans),
+                                     "per_replan_p50": float(np.median(replans)) if len(replans) else 0.0,
+                                     "per_replan_p95": float(np.percentile(replans, 95)) if len(replans) else 0.0},
                 "total_cpu_ms": {"p50": float(np.median(total)), "p95": float(np.percentile(total, 95))}}  # fmt: skip
         a.out.write_text(json.dumps(keep, indent=1, default=float))
 

@@ -70,8 +70,10 @@ from .receding_horizon import _BLAS, make_model
 
 SOLVERS = ("highs", "osqp", "qpoases")
 REFERENCES = (None, "ilqr")  # MPCExpert(reference=...): no outer plan, or experts.mpc_reference.ILQRReference
-# theta_3 per m of rest-length deviation from the outer plan while tracking one (benchmarks/mpc.md)
-REFERENCE_TRACKING = 1.0
+# theta_3 per m of rest-length deviation from the outer plan while tracking one (benchmarks/mpc.md,
+# 6 motors, tuning headings: 1.0 let the LP's one-linearisation velocity reward pull it off the
+# plan, 9.9 cm/s; 10.0 follows it, 17.2 with a re-plan every update)
+REFERENCE_TRACKING = 10.0
 # Viscous ground friction (N s/m per point) of the point-mass model used by MPCExpert. The
 # model's default (~99 N s/m, critical damping of a node on the ground) lets the LP push off
 # sliding ground nodes; MuJoCo's capsules roll freely about their axes and give no such thrust
@@ -486,8 +488,12 @@ class LinearMPC:
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
     "six_bar": {"weights": MPCWeights(neutral=0.3), "max_rest_deviation": 0.04, "height_lookahead": 0.2},
     "six_bar_paired": {"weights": MPCWeights(neutral=0.3), "max_rest_deviation": 0.04, "height_lookahead": 0.2},
-    # 6 motors: a tip needs a longer plan (as for iLQR): 7.3 cm/s with 20 knots, 5.8 with 10
-    "six_bar_underactuated": {"weights": MPCWeights(neutral=0.1), "max_rest_deviation": 0.07, "horizon": 20},
+    # 6 motors: a tip needs a plan over several tips. The LP alone (box 7 cm, 20 knots) rocked in
+    # place, 3.0 cm/s on tuning headings; tracking an outer iLQR plan of 60 knots re-planned every
+    # 4 updates (experts/mpc_reference.py; the LP box off, the plan's rest lengths go to 15 cm):
+    # 20.4 cm/s, 16/16 within the rules (40 knots: 18.8)
+    "six_bar_underactuated": {"weights": MPCWeights(neutral=0.1), "max_rest_deviation": None, "horizon": 20,
+                              "reference": "ilqr"},
     # 10 cm/s rods on a 1 m robot (benchmarks/rod_actuated.md; tuning headings 0/90/180/270, 10 s):
     # horizon 10 -> 3.1 cm/s on the held-out set, 30 -> mean 9.8, 50 -> mean 18.9 (held out: 17.7, 8/8)
     "six_bar_rod_actuated": {"horizon": 50},

@@ -29,7 +29,7 @@ from .ilqr import ILQR, Result
 from .receding_horizon import _BLAS
 from .receding_horizon import VARIANT_DEFAULTS as ILQR_DEFAULTS
 
-# What reference_kwargs may hold (MPCExpert(reference="ilqr", reference_kwargs=...)), with defaults.
+# The ILQRReference keywords that MPCExpert(reference="ilqr", reference_kwargs=...) passes on.
 REFERENCE_KEYS = ("horizon", "replan_every", "iterations", "weights", "min_height_ratio")
 
 
@@ -54,6 +54,7 @@ class ILQRReference:
         model: the dynamics model to plan on (the MPC's: one state layout for both).
         horizon: knots of the outer plan (>= 1; one control step each).
         replan_every: updates between re-plans (>= 1; 1: every update, as the iLQR expert).
+            Defaults (60 knots, every 4 updates): 6 motors, tuning headings, benchmarks/mpc.md.
         iterations: iLQR iterations per re-plan (>= 1), warm-started from the shifted plan.
         weights: :class:`RollingWeights` or a dict of changes to the iLQR expert's variant
             default (``experts.receding_horizon.VARIANT_DEFAULTS``).
@@ -65,8 +66,8 @@ class ILQRReference:
         self,
         env: gym.Env,
         model: Any,
-        horizon: int = 40,
-        replan_every: int = 1,
+        horizon: int = 60,
+        replan_every: int = 4,
         iterations: int = 1,
         weights: RollingWeights | dict[str, float] | None = None,
         min_height_ratio: float | None = None,

@@ -437,7 +437,8 @@ def test_expert_variant_defaults_and_overrides():
         d = VARIANT_DEFAULTS[name]
         assert expert.mpc.weights.neutral == d["weights"].neutral
         assert expert.mpc.horizon == d.get("horizon", 10)
-        box = np.minimum(expert.rest_high, expert.neutral + d["max_rest_deviation"])
+        dev = d["max_rest_deviation"]  # None: the env's bounds only
+        box = expert.rest_high if dev is None else np.minimum(expert.rest_high, expert.neutral + dev)
         np.testing.assert_allclose(expert.mpc.rest_high, box)
         assert expert.mpc.height_lookahead == d.get("height_lookahead", 0.0) and expert.mpc.max_height is None
         custom = MPCExpert(env, horizon=3, weights=MPCWeights(neutral=0.7), max_rest_deviation=None,
