@@ -782,6 +782,8 @@ class MPCExpert:
         if self.fault_plan.sync():  # the model follows; the height and the motor rates here
             self.min_height = self.fault_plan.min_height
             self.rate = self._intact_rate * self.fault_plan.model_motor_scale()
+            if self.reference is not None:  # the outer plan's own model follows too
+                self.reference.set_faults(self.fault_plan.faults, self.fault_plan.rest_height)
         x = self.source.state(observation)
         ref = None
         if self.reference is not None:  # the outer plan sees the state as it is (no snap), as the iLQR expert

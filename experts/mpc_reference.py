@@ -90,9 +90,20 @@ class ILQRReference:
             raise ValueError(f"min_height_ratio must be > 0, got {min_height_ratio!r}")
         self.env, self.model = env, model
         self.horizon, self.replan_every = int(horizon), int(replan_every)
+        self.min_height_ratio = float(min_height_ratio)
         self.cost = RollingCost(model, u.rest.act.astype(float), min_height_ratio * u.rest_com_height, weights)
         self.solver = ILQR(model, self.cost, self.horizon, max_iter=int(iterations))
         self.reset()
+
+    def set_faults(self, faults: dict[str, Any], rest_height: float) -> None:
+        """Plan for a broken robot (``faults`` as ``env.unwrapped.faults``, e.g. from the MPC's
+        :class:`~experts.faults.FaultPlan`): the model's ``set_faults``, the CoM floor at the same
+        fraction of the damaged ``rest_height`` (m); the old plan is dropped."""
+        if hasattr(self.model, "set_faults"):
+            self.model.set_faults(stuck=list(faults.get("stuck", ())), slow=dict(faults.get("slow", {})),
+                                  snapped=list(faults.get("snapped", ())))  # fmt: skip
+        self.cost.min_height = self.min_height_ratio * float(rest_height)
+        self.result, self.age = None, 0
 
     def reset(self) -> None:
         """Forget the plan (start of an episode)."""

@@ -110,3 +110,22 @@ def test_other_variants_have_no_reference_by_default():
     for env_id in ("Tensegrity/SixBar-v0", "Tensegrity/SixBarPaired-v0"):
         expert = MPCExpert(gym.make(env_id), **FAST)
         assert expert.reference is None and expert.mpc.weights.linearization == 0.0
+
+
+def test_reference_follows_the_faults():
+    """Fault-aware MPC with a reference: the outer plan's model gets the snapped cable, its box
+    the stuck motor, its floor the damaged robot's rest height; the stuck motor's action is 0."""
+    from tensegrity_gym.wrappers import ActuatorFaults
+
+    env = ActuatorFaults(gym.make(ENV, heading=0.3, terminate_when_unhealthy=False), stuck=[2], snapped=[0])
+    obs, _ = env.reset(seed=1)
+    expert = MPCExpert(env, horizon=3, reference="ilqr", reference_kwargs={"horizon": 5, **FAST}, **FAST)
+    for _ in range(3):
+        action, _ = expert.predict(obs)
+        assert action[2] == 0.0
+        obs, *_ = env.step(action)
+    ref = expert.reference
+    x = ref.model.state_from_env(env)
+    assert ref.model.cable_tensions(x)[0] == 0.0
+    assert ref.solver.u_min[2] == ref.solver.u_max[2] == 0.0 and np.all(ref.result.U[:, 2] == 0.0)
+    assert ref.cost.min_height == pytest.approx(ref.min_height_ratio * expert.fault_plan.rest_height)
