@@ -101,7 +101,8 @@ def main() -> None:
           f"minh {min_h:.3f} pen {pen:.1f}mm "
           f"cpu p50 {np.median(cpu):.2f} p95 {np.percentile(cpu, 95):.2f} max {cpu.max():.1f} ms "
           f"outer plan {ref.mean():.2f} ms/update amortised ({len(replans)} re-plans, p50 / p95 "
-          f"{np.median(replans) if len(replans) else 0:.1f} / {np.percentile(replans, 95) if len(replans) else 0:.1f} ms) "
+          f"{np.median(replans) if len(replans) else 0:.1f} / "
+          f"{np.percentile(replans, 95) if len(replans) else 0:.1f} ms) "
           f"lp {r['lp']} wall {time.time() - t:.0f}s", flush=True)  # fmt: skip
     if a.out is not None:
         a.out.parent.mkdir(parents=True, exist_ok=True)

@@ -32,7 +32,8 @@ def test_lp_follows_a_feasible_rest_reference():
     np.testing.assert_allclose(sol.u, u_ref, atol=1e-9)
     np.testing.assert_allclose(sol.rest, rest_ref, atol=1e-12)
     # an unreachable reference (2 steps of rate): the LP gets as close as the input box allows
-    sol = mpc.solve(x0, np.zeros(2), np.array([1.0, 0.0]), rest_ref=np.tile(neutral + 0.02 * np.arange(1, 6)[:, None] * [1, -1], 1))
+    far = neutral + 0.02 * np.arange(1, 6)[:, None] * np.array([1.0, -1.0])
+    sol = mpc.solve(x0, np.zeros(2), np.array([1.0, 0.0]), rest_ref=far)
     np.testing.assert_allclose(sol.u, [[1.0, -1.0]] * 5, atol=1e-9)
     # with a velocity reward above the tracking weight the LP leaves the reference (the cart: +u is faster)
     fast = LinearMPC(model, 5, neutral, (neutral - 1, neutral + 1), -1.0, MPCWeights(velocity=100.0, neutral=0.0,
@@ -129,3 +130,18 @@ def test_reference_follows_the_faults():
     assert ref.model.cable_tensions(x)[0] == 0.0
     assert ref.solver.u_min[2] == ref.solver.u_max[2] == 0.0 and np.all(ref.result.U[:, 2] == 0.0)
     assert ref.cost.min_height == pytest.approx(ref.min_height_ratio * expert.fault_plan.rest_height)
+
+
+@pytest.mark.slow  # ~15 s: 10 s of control with the 60-knot outer plan
+def test_default_six_motor_mpc_rolls_along_the_command():
+    """The 6-motor default (reference on): 10 s at a tuning heading rolls, stays up."""
+    from tensegrity_gym.episode import run_episode
+
+    env = gym.make(ENV, heading=0.0)
+    expert = MPCExpert(env)
+    assert expert.reference is not None
+    rec = run_episode(env, expert, seed=100)
+    s = rec.summary(env)
+    assert not rec.terminated and s["duration_s"] == pytest.approx(10.0)
+    assert s["speed_along_command_m_s"] > 0.12
+    assert s["min_com_height_ratio"] > 0.8 and s["peak_penetration_m"] < 0.005
