@@ -69,8 +69,8 @@ def test_cli_rejects_bad_options(capsys):
 @pytest.mark.slow
 def test_shipped_policy_on_the_held_out_acceptance_episodes():
     """Issue 16 on 8 x 10 s held-out episodes: straight up 5 deg and on rough 3 cm the policy keeps
-    >= 80 % of the teacher's speed and is within the rules in >= 7 of 8 episodes (measured 94 % and
-    91 %, 8/8 each).
+    >= 80 % of the teacher's speed and is within the rules in >= 7 of 8 episodes (measured 97 % and
+    87 %, 8/8 each).
 
     The policy is rolled here; the teacher's speeds are the ones the benchmark measured on the same
     episodes (benchmarks/results/terrain_policy/runs.csv; the simulation is step-deterministic)."""
