@@ -107,8 +107,11 @@ def dagger(
     labels = sum(len(a) for a in act)
     rows: list[dict[str, Any]] = []
     previous = Path(init) if init else out / "round_0"
-    if init is None and not (previous / "policy.pt").is_file():
-        report = train_bc(obs, act, env_id, previous, config, env_kwargs=env_kwargs, progress=progress)
+    if init is None:
+        if not (previous / "policy.pt").is_file():
+            report = train_bc(obs, act, env_id, previous, config, env_kwargs=env_kwargs, progress=progress)
+        else:  # resumed: round 0 keeps its log row
+            report = json.loads((previous / "config.json").read_text())["report"]
         rows.append({"round": 0, "expert_labels": labels, "episodes": len(act), "beta": 1.0,
                      "rollout_speed_m_s": float("nan"), "best_val_loss": report["best_val_loss"]})  # fmt: skip
     for k in range(1, rounds + 1):

@@ -61,7 +61,7 @@ def test_terrains_override_the_pool_of_new_rounds_and_old_rounds_keep_theirs(dat
         assert all((ep["info/terrain/seed"] == 4).all() for ep in episodes)
         assert all((ep["info/terrain/height"] == 0.03).all() for ep in episodes)
     rows = (out / "dagger_log.csv").read_text().splitlines()
-    assert [int(r.split(",")[0]) for r in rows[1:]] == [1, 2, 3]
+    assert [int(r.split(",")[0]) for r in rows[1:]] == [0, 1, 2, 3]  # the resumed run keeps round 0's row
     assert int(rows[-1].split(",")[1]) == 3 * 10 + 3 * 2 * 10  # dataset labels + three rounds of learner states
 
 
