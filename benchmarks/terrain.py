@@ -78,6 +78,9 @@ NEW_FIELDS = {"max_speed_cm_s": "", "speed_weight": "", "height_weight": "", "se
 CONTROL_SPEED_FACTOR = 1.5
 CONTROL_HEADING_DEG = 15.0
 SPEED_WINDOW_S = 1.0
+# The commanded speed (cm/s) every downhill row is also judged against (the last column of the
+# speed-cap table), whatever its own cap: the cost's cap may sit below it to absorb model mismatch.
+CONTROL_REFERENCE_CM_S = 30.0
 
 
 class AboveGroundHeight:
@@ -298,21 +301,22 @@ def downhill_table(rows: list[dict[str, Any]]) -> str:
         "| variant (motors) | angle (deg) | direction | horizon | seconds | cap (cm/s) | speed weight | height weight "
         "| seeds | speed along "
         "command (cm/s) | per episode | peak 1 s speed (cm/s): max (median) | heading error (deg), max abs | peak penetration (mm) "
-        "| min CoM ratio | within rules | in control |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        f"| min CoM ratio | within rules | in control (own cap) | in control at {CONTROL_REFERENCE_CM_S:g} cm/s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for (variant, angle, direction, horizon, seconds, cap, weight, height), rs in sorted(groups.items(), key=lambda kv: (
             kv[0][0], kv[0][1], kv[0][2], kv[0][5] != "", float(kv[0][5] or 0))):  # fmt: skip
         v = [r["speed_along_command_cm_s"] for r in rs]
         seeds = sorted(r["seed"] for r in rs)
         control = f"{sum(r['in_control'] is True for r in rs)}/{len(rs)}" if cap else "n/a (no cap)"
+        reference = sum(in_control({**r, "max_speed_cm_s": CONTROL_REFERENCE_CM_S}) for r in rs)
         lines.append(
             f"| {variant} ({MOTORS[variant]}) | {angle:g} | {direction} | {horizon} | {seconds:g} | {cap or 'none'} | "
             f"{weight or '-'} | {height or '-'} | {seeds[0]}-{seeds[-1]} | {np.mean(v):.1f} | {' '.join(f'{x:.0f}' for x in v)} | "
             f"{max(r['peak_speed_1s_cm_s'] for r in rs):.0f} ({np.median([r['peak_speed_1s_cm_s'] for r in rs]):.0f}) | "
             f"{max(abs(r['heading_error_deg']) for r in rs):.1f} | "
             f"{max(r['peak_penetration_mm'] for r in rs):.1f} | {min(r['min_com_height_ratio'] for r in rs):.2f} | "
-            f"{sum(r['passed'] for r in rs)}/{len(rs)} | {control} |"
+            f"{sum(r['passed'] for r in rs)}/{len(rs)} | {control} | {reference}/{len(rs)} |"
         )
     return "\n".join(lines)
 

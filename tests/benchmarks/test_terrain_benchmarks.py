@@ -119,7 +119,7 @@ def test_terrain_benchmark_speed_caps_run_beside_the_uncapped_expert(tmp_path):
     assert len(list(csv.DictReader((tmp_path / "runs.csv").open()))) == 3
     md = (tmp_path / "table.md").read_text()
     assert "| SixBar (24) | 15 | down | 3 | 0.05 | none | - | - | 7-7 |" in md
-    assert "| SixBar (24) | 15 | down | 3 | 0.05 | 30 | 100 | 8000 | 7-7 |" in md
+    assert "| SixBar (24) | 15 | down | 3 | 0.05 | 30 | 100 | 8000 | 7-7 |" in md and "| 1/1 | 1/1 | 1/1 |" in md
 
 
 @pytest.mark.parametrize("argv, match", [(["--max-speed", "0"], "--max-speed"), (["--max-speed", "fast"], "--max-speed"),
