@@ -141,3 +141,26 @@ def test_in_control_needs_every_condition():
     for change in ({"passed": False}, {"peak_speed_1s_cm_s": 46.0}, {"heading_error_deg": 16.0},
                    {"speed_along_command_cm_s": -1.0}):
         assert b.in_control({**ok, **change}) is False
+
+
+def test_boundary_distance_of_a_triangle():
+    b = load_benchmark("terrain_hold")
+    tri = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]])
+    p = np.array([0.5, 0.5])
+    assert b.boundary_distance(tri, p, np.array([0.0, -1.0])) == pytest.approx(0.5)
+    assert b.boundary_distance(tri, p, np.array([1.0, 1.0]) / np.sqrt(2)) == pytest.approx(np.sqrt(2) / 2)
+
+
+def test_terrain_hold_tips_on_a_steep_slope_not_on_a_gentle_one(tmp_path):
+    """Motors still: every placement rests on 5 deg; on 30 deg (past the rigid edge limit) none does."""
+    b = load_benchmark("terrain_hold")
+    assert b.main(["--angles", "5", "30", "--yaws", "1", "--seconds", "2", "--out", str(tmp_path)]) == 0
+    import json
+
+    res = json.loads((tmp_path / "summary.json").read_text())["results"]["SixBar"]
+    assert 20.0 < res["tip_edge_deg"] < res["tip_vertex_deg"] < 45.0
+    gentle, steep = res["angles"]
+    assert gentle["stopped"] == gentle["runs"] == 8 and gentle["stayed"] == 8
+    assert steep["stopped"] == 0 and steep["max_travel_m"] > 0.5
+    with pytest.raises(SystemExit):
+        b.main(["--angles", "50", "--out", str(tmp_path)])
