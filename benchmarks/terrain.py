@@ -71,7 +71,8 @@ FIELDS = ["group", "variant", "model", "terrain", "angle_deg", "direction", "hea
           "terminated", "duration_s", "heading_error_deg", "solve_ms_median", "wall_s",
           "max_speed_cm_s", "speed_weight", "height_weight", "seconds", "peak_speed_1s_cm_s", "in_control"]  # fmt: skip
 # Columns added with the downhill speed cap; rows of an older runs.csv read them as these.
-NEW_FIELDS = {"max_speed_cm_s": "", "speed_weight": "", "height_weight": "", "seconds": "10", "peak_speed_1s_cm_s": "nan", "in_control": ""}
+NEW_FIELDS = {"max_speed_cm_s": "", "speed_weight": "", "height_weight": "", "seconds": "10",
+              "peak_speed_1s_cm_s": "nan", "in_control": ""}
 # "In control" downhill with a speed cap v_max (all must hold): within the rules; the CoM's horizontal
 # speed over every 1 s window <= CONTROL_SPEED_FACTOR x v_max; |heading error| <= CONTROL_HEADING_DEG;
 # and the robot goes the commanded way (speed along the command > 0).
@@ -117,7 +118,7 @@ def make_expert(env: gym.Env, model: str, horizon: int | None = HORIZON, max_spe
     kwargs: dict[str, Any] = {} if horizon is None else {"horizon": int(horizon)}
     if max_speed is not None:
         kwargs["weights"] = {"max_speed": float(max_speed)}
-        for name, value in (("speed", speed_weight), ("height", height_weight)):
+        for name, value in (("overspeed", speed_weight), ("height", height_weight)):
             if value is not None:
                 kwargs["weights"][name] = float(value)
     if model == "flat":
@@ -172,7 +173,7 @@ def run_one(variant: str, model: str, terrain: dict[str, Any], heading_deg: floa
         "duration_s": s["duration_s"], "heading_error_deg": s["heading_error_deg"],
         "solve_ms_median": 1e3 * float(np.median(policy.solve_times)), "wall_s": wall,
         "max_speed_cm_s": "" if max_speed is None else 100 * float(max_speed),
-        "speed_weight": "" if max_speed is None else policy.cost.w.speed,
+        "speed_weight": "" if max_speed is None else policy.cost.w.overspeed,
         "height_weight": "" if max_speed is None else policy.cost.w.height, "seconds": seconds,
         "peak_speed_1s_cm_s": 100 * peak,
     }  # fmt: skip
@@ -371,7 +372,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="speed caps (m/s, > 0) of the expert's cost (RollingWeights.max_speed) for the incline sweep, "
                         "each run once per cap; 'none': no cap (the default expert)")  # fmt: skip
     p.add_argument("--speed-weight", type=float, default=None,
-                   help="weight of the speed-cap term per (m/s)^2 above the cap, >= 0 (default: RollingWeights.speed)")
+                   help="weight of the speed-cap term per (m/s)^2 above the cap, >= 0 (default: RollingWeights.overspeed)")
     p.add_argument("--height-weight", type=float, default=None,
                    help="CoM-height weight (per m^2 below the floor) of the capped runs only, >= 0 (default: "
                         "RollingWeights.height); the uncapped runs keep the expert's defaults")  # fmt: skip
@@ -419,7 +420,7 @@ def main(argv: list[str] | None = None) -> int:
     if not current:  # an older header: rewrite it with the new columns before appending
         _write(path, rows)
     done = {_key(r) for r in rows}
-    weight = RollingWeights.speed if args.speed_weight is None else args.speed_weight
+    weight = RollingWeights.overspeed if args.speed_weight is None else args.speed_weight
     height = RollingWeights.height if args.height_weight is None else args.height_weight
     jobs = [{**j, "horizon": args.horizon, "seconds": args.seconds, "max_speed_cm_s": "" if c is None else 100 * c,
              "speed_weight": weight, "height_weight": height, "max_speed": c} for j in plan(args)

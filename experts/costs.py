@@ -7,7 +7,7 @@ Per knot k (discounted by ``discount**k``):
         + w_height * max(0, h_min - z_com)^2         (never collapse below h_min: roll, don't crawl;
                                                       z_com above the ground below it on terrain)
         + w_input  * sum u^2                         (small motor inputs)
-        + w_speed  * max(0, |v_com,xy| - v_max)^2    (speed cap, only with ``max_speed``: brake
+        + w_over   * max(0, |v_com,xy| - v_max)^2    (speed cap, only with ``max_speed``: brake
                                                       downhill instead of rolling away)
 
 Every term is built from the model's features (``com_velocity``, ``com_position``,
@@ -28,7 +28,7 @@ penalised quadratically, so downhill, where gravity alone rolls the robot at 1.3
 (benchmarks/terrain.md), the planner brakes by changing shape instead of taking the free speed.
 Below the cap the term is exactly zero (value, gradient and Hessian), and ``None`` (the default)
 leaves the cost unchanged: uphill and on flat ground a robot slower than the cap plans as before.
-With the linear velocity reward the planned speed settles at ``max_speed + velocity / (2 speed)``
+With the linear velocity reward the planned speed settles at ``max_speed + velocity / (2 overspeed)``
 (5 mm/s above the cap with the default weights).
 """
 
@@ -51,13 +51,13 @@ class RollingWeights:
     discount: float = 1.0  # psi in eq. 4.4a
     tip_steer: float = 0.0  # in [0, 1]: blend of the command toward the best support-edge normal
     max_speed: float | None = None  # m/s: cap on the CoM's horizontal speed (None: no cap)
-    speed: float = 100.0  # per (m/s)^2 of horizontal CoM speed above max_speed
+    overspeed: float = 100.0  # per (m/s)^2 of horizontal CoM speed above max_speed
 
     def __post_init__(self) -> None:
         if self.max_speed is not None and not (np.isfinite(self.max_speed) and self.max_speed > 0):
             raise ValueError(f"max_speed must be a speed > 0 m/s or None, got {self.max_speed}")
-        if not (np.isfinite(self.speed) and self.speed >= 0):
-            raise ValueError(f"speed (the weight of the max_speed cap) must be >= 0, got {self.speed}")
+        if not (np.isfinite(self.overspeed) and self.overspeed >= 0):
+            raise ValueError(f"overspeed (the weight of the max_speed cap) must be >= 0, got {self.overspeed}")
 
 
 class RollingCost:
@@ -116,9 +116,9 @@ class RollingCost:
 
     def _speed_cap(self, v_xy: np.ndarray, Jv_xy: np.ndarray, l: float, g: np.ndarray, H: np.ndarray
                    ) -> tuple[float, np.ndarray, np.ndarray]:
-        """Add ``speed * max(0, |v_xy| - max_speed)^2`` (Gauss-Newton Hessian) to ``l, g, H``;
+        """Add ``overspeed * max(0, |v_xy| - max_speed)^2`` (Gauss-Newton Hessian) to ``l, g, H``;
         ``v_xy`` (2,) m/s is the CoM's horizontal velocity and ``Jv_xy`` (2, ndx) its Jacobian."""
-        cap, weight = self.w.max_speed, self.w.speed  # checked by RollingWeights
+        cap, weight = self.w.max_speed, self.w.overspeed  # checked by RollingWeights
         speed = float(np.hypot(v_xy[0], v_xy[1]))
         over = speed - cap
         if over <= 0:

@@ -41,7 +41,7 @@ def _cost(env, model, **weights) -> RollingCost:
 def test_speed_cap_gradient_matches_finite_differences(incline):
     env, model, x0 = incline
     x = _moving(model, x0, (-0.9, 0.4, -0.2))
-    capped = _cost(env, model, max_speed=0.5, speed=80.0)
+    capped = _cost(env, model, max_speed=0.5, overspeed=80.0)
     l, g, H = capped.terminal(x)
     l0, g0, H0 = _cost(env, model).terminal(x)
     v, Jv = model.com_velocity(x)
@@ -76,7 +76,7 @@ def test_speed_cap_is_exactly_zero_below_the_cap_and_off_by_default(incline):
 
 @pytest.mark.parametrize("kwargs, name", [({"max_speed": 0.0}, "max_speed"), ({"max_speed": -0.2}, "max_speed"),
                                           ({"max_speed": float("nan")}, "max_speed"),
-                                          ({"max_speed": float("inf")}, "max_speed"), ({"speed": -1.0}, "speed")])  # fmt: skip
+                                          ({"max_speed": float("inf")}, "max_speed"), ({"overspeed": -1.0}, "overspeed")])  # fmt: skip
 def test_bad_speed_cap_arguments_raise_naming_them(kwargs, name):
     with pytest.raises(ValueError, match=name):
         RollingWeights(**kwargs)
