@@ -39,8 +39,8 @@ def test_bad_names():
         make_model("rigid", env)
     with pytest.raises(ValueError, match="horizon and iterations"):
         ILQRExpert(env, horizon=0)
-    with pytest.raises(ValueError, match=r"unknown cost weight\(s\) \['speed'\]; allowed: \['velocity'"):
-        ILQRExpert(env, weights={"speed": 1.0})
+    with pytest.raises(ValueError, match=r"unknown cost weight\(s\) \['sped'\]; allowed: \['velocity'"):
+        ILQRExpert(env, weights={"sped": 1.0})
 
 
 def test_weights_dict_changes_only_the_named_weights_of_the_variant_default():
