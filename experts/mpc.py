@@ -490,8 +490,9 @@ VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
     "six_bar_paired": {"weights": MPCWeights(neutral=0.3), "max_rest_deviation": 0.04, "height_lookahead": 0.2},
     # 6 motors: a tip needs a plan over several tips. The LP alone (box 7 cm, 20 knots) rocked in
     # place, 3.0 cm/s on tuning headings; tracking an outer iLQR plan of 60 knots re-planned every
-    # 4 updates (experts/mpc_reference.py; the LP box off, the plan's rest lengths go to 15 cm):
-    # 20.4 cm/s, 16/16 within the rules (40 knots: 18.8)
+    # 8 updates (experts/mpc_reference.py; the LP box off, the plan's rest lengths go to 15 cm):
+    # 21.0 cm/s, 16/16 within the rules (every 4: 20.4 at twice the planning cost; every 12: 18.4;
+    # 40 knots every 4: 18.8)
     "six_bar_underactuated": {"weights": MPCWeights(neutral=0.1), "max_rest_deviation": None, "horizon": 20,
                               "reference": "ilqr"},
     # 10 cm/s rods on a 1 m robot (benchmarks/rod_actuated.md; tuning headings 0/90/180/270, 10 s):

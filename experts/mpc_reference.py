@@ -54,7 +54,7 @@ class ILQRReference:
         model: the dynamics model to plan on (the MPC's: one state layout for both).
         horizon: knots of the outer plan (>= 1; one control step each).
         replan_every: updates between re-plans (>= 1; 1: every update, as the iLQR expert).
-            Defaults (60 knots, every 4 updates): 6 motors, tuning headings, benchmarks/mpc.md.
+            Defaults (60 knots, every 8 updates): 6 motors, tuning headings, benchmarks/mpc.md round 3.
         iterations: iLQR iterations per re-plan (>= 1), warm-started from the shifted plan.
         weights: :class:`RollingWeights` or a dict of changes to the iLQR expert's variant
             default (``experts.receding_horizon.VARIANT_DEFAULTS``).
@@ -67,7 +67,7 @@ class ILQRReference:
         env: gym.Env,
         model: Any,
         horizon: int = 60,
-        replan_every: int = 4,
+        replan_every: int = 8,
         iterations: int = 1,
         weights: RollingWeights | dict[str, float] | None = None,
         min_height_ratio: float | None = None,
