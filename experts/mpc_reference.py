@@ -26,7 +26,7 @@ import numpy as np
 
 from .costs import RollingCost, RollingWeights
 from .ilqr import ILQR, Result
-from .receding_horizon import _BLAS
+from .receding_horizon import _BLAS, _with_weights
 from .receding_horizon import VARIANT_DEFAULTS as ILQR_DEFAULTS
 
 # The ILQRReference keywords that MPCExpert(reference="ilqr", reference_kwargs=...) passes on.
@@ -79,11 +79,7 @@ class ILQRReference:
         defaults = ILQR_DEFAULTS.get(u.topology.name, {})
         base = defaults.get("weights", RollingWeights())
         if weights is None or isinstance(weights, dict):
-            allowed = [f.name for f in dataclasses.fields(RollingWeights)]
-            unknown = sorted(set(weights or {}) - set(allowed))
-            if unknown:
-                raise ValueError(f"unknown reference weight(s) {unknown}; allowed: {allowed}")
-            weights = dataclasses.replace(base, **{k: float(v) for k, v in (weights or {}).items()})
+            weights = _with_weights(base, weights or {}, what="reference")
         if min_height_ratio is None:
             min_height_ratio = defaults.get("min_height_ratio", 0.9)
         if not (np.isfinite(min_height_ratio) and min_height_ratio > 0):

@@ -189,10 +189,11 @@ class ILQRExpert:
         self.result = None
 
 
-def _with_weights(base: RollingWeights, changes: dict[str, float]) -> RollingWeights:
-    """``base`` with the named weights changed (raises ValueError naming the allowed ones)."""
+def _with_weights(base: RollingWeights, changes: dict[str, float], what: str = "cost") -> RollingWeights:
+    """``base`` with the named weights changed (raises ValueError naming the allowed ones; ``what``
+    names the weights' owner in that message)."""
     allowed = [f.name for f in dataclasses.fields(RollingWeights)]
     unknown = sorted(set(changes) - set(allowed))
     if unknown:
-        raise ValueError(f"unknown cost weight(s) {unknown}; allowed: {allowed}")
+        raise ValueError(f"unknown {what} weight(s) {unknown}; allowed: {allowed}")
     return dataclasses.replace(base, **{k: float(v) for k, v in changes.items()})
