@@ -176,42 +176,113 @@ def _lost(failures: int, where: str, exc: BaseException, finished: int) -> Worke
                        f"{finished} finished jobs were handed back")  # fmt: skip
 
 
-def _on_processes(payload: bytes, jobs: list[Any], workers: int) -> Iterator[tuple[int, Any]]:
-    """Jobs on a spawned process pool; a dead worker breaks the pool: a fresh one re-runs the unfinished jobs."""
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-    from concurrent.futures.process import BrokenProcessPool
+def _serve(conn: Any, payload: bytes) -> None:
+    """A pool process: :func:`_start_worker`, then ``(True, fn(job))`` or ``(False, (exception, traceback))``
+    back for every job received, until ``None`` or the driver's end closes."""
+    import traceback
 
-    todo, failures, finished = list(range(len(jobs))), 0, 0
-    while todo:
-        pool = ProcessPoolExecutor(min(workers, len(todo)), mp.get_context("spawn"), _start_worker, (payload,))
-        futures = {pool.submit(_run_job, jobs[i]): i for i in todo}
-        broken: BaseException | None = None
+    def reply(ok: bool, value: Any) -> None:
         try:
-            pending = set(futures)
-            while pending and broken is None:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for future in sorted(done, key=futures.__getitem__):
-                    index = futures[future]
-                    try:
-                        result = future.result()
-                    except BrokenProcessPool as exc:
-                        broken = broken or exc
-                        continue
-                    todo.remove(index)
+            conn.send((ok, value))
+        except Exception as exc:  # noqa: BLE001  (an unpicklable result or exception: say so instead)
+            conn.send((False, (RuntimeError(f"cannot send the result back: {exc!r}"), traceback.format_exc())))
+
+    try:
+        _start_worker(payload)
+    except BaseException as exc:  # noqa: BLE001  (the initializer raised: the driver raises it, it is not a death)
+        reply(False, (exc, traceback.format_exc()))
+        return
+    reply(True, None)
+    while True:
+        try:
+            job = conn.recv()
+        except EOFError:
+            return
+        if job is None:
+            return
+        try:
+            result = _run_job(job)
+        except BaseException as exc:  # noqa: BLE001  (handed to the driver)
+            reply(False, (exc, traceback.format_exc()))
+        else:
+            reply(True, result)
+
+
+class _RemoteTraceback(Exception):
+    """The worker's traceback, chained to the exception it raised."""
+
+
+def _on_processes(payload: bytes, jobs: list[Any], workers: int) -> Iterator[tuple[int, Any]]:
+    """Jobs on spawned local processes, each handed the next job as it finishes one; a dead process's job
+    goes to a fresh one.
+
+    Each process has its own pipe, not concurrent.futures' shared queues: a worker SIGKILLed while holding
+    a shared queue's lock can deadlock a ProcessPoolExecutor (its other workers and its shutdown wait
+    forever), which hung a CI run. A dead process's pipe reads EOF, so the driver knows which job it lost.
+    The processes are daemonic (they end with the driver, and a job cannot start processes of its own).
+    """
+    from multiprocessing.connection import wait
+
+    ctx = mp.get_context("spawn")
+    queue = list(reversed(range(len(jobs))))  # pop() hands out the first job first
+    busy: dict[Any, tuple[Any, int]] = {}  # pipe -> (process, job index), or index -1 while starting
+    started: list[tuple[Any, Any]] = []
+    failures = finished = 0
+    clean = False
+
+    def start() -> None:
+        conn, child = ctx.Pipe()
+        process = ctx.Process(target=_serve, args=(child, payload), daemon=True)
+        process.start()
+        child.close()  # the child holds its own copy: its death closes the pipe
+        started.append((process, conn))
+        busy[conn] = (process, -1)
+
+    def submit(process: Any, conn: Any) -> None:
+        if queue:
+            index = queue.pop()
+            busy[conn] = (process, index)
+            with contextlib.suppress(OSError):  # a process that just died: its pipe reads EOF below
+                conn.send(jobs[index])
+
+    for _ in range(workers):
+        start()
+    try:
+        while busy:
+            for conn in sorted(wait(list(busy)), key=lambda c: busy[c][1]):
+                process, index = busy.pop(conn)
+                try:
+                    ok, value = conn.recv()
+                except (EOFError, OSError) as exc:
+                    process.join(5)
+                    failures += 1
+                    where = f"while running job {index}" if index >= 0 else "while starting"
+                    if failures > MAX_WORKER_FAILURES:
+                        error = exc if str(exc) else EOFError(f"process {process.pid} exited ({process.exitcode})")
+                        raise _lost(failures, where, error, finished) from exc
+                    if index >= 0:
+                        queue.append(index)
+                    start()
+                    continue
+                if not ok:
+                    error, remote = value
+                    raise error from _RemoteTraceback(remote)
+                submit(process, conn)  # busy again while the driver handles the result
+                if index >= 0:
                     finished += 1
-                    yield index, result
-            for future in sorted(pending, key=futures.__getitem__):  # finished just before the pool broke
-                if future.done() and not future.cancelled() and future.exception() is None:
-                    todo.remove(futures[future])
-                    finished += 1
-                    yield futures[future], future.result()
-        finally:  # an error, a stop or a broken pool: cancel what has not started
-            pool.shutdown(wait=broken is not None, cancel_futures=True)
-        if broken is not None:
-            failures += 1
-            if failures > MAX_WORKER_FAILURES:
-                # a broken pool fails every unfinished future alike: which job its dead process ran is unknown
-                raise _lost(failures, f"broke the process pool with {len(todo)} jobs unfinished", broken, finished)
+                    yield index, value
+        clean = True
+    finally:  # done: let the processes exit; an error or a stop (the jobs in flight stay unfinished): kill them
+        for process, conn in started:
+            if clean and process.is_alive():
+                with contextlib.suppress(OSError):
+                    conn.send(None)
+            conn.close()
+        for process, _ in started:
+            process.join(5 if clean else 0)
+            if process.is_alive():
+                process.kill()
+                process.join()
 
 
 def _on_ray(payload: bytes, jobs: list[Any], workers: int, address: str | None) -> Iterator[tuple[int, Any]]:

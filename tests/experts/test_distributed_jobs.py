@@ -48,14 +48,14 @@ def test_a_killed_worker_loses_only_its_unfinished_jobs(tmp_path):
     assert sorted(seen) == list(range(8))  # no job reported twice
     ran = runs_of(tmp_path)
     assert set(ran) == set(range(8)) and ran.count(4) == 2
-    assert len(ran) <= len(jobs) + 2  # only the jobs in flight on the broken pool ran again
+    assert len(ran) == len(jobs) + 1  # only the killed worker's job ran again
 
 
 def test_more_deaths_than_allowed_raise_workers_lost_after_the_finished_jobs(tmp_path, monkeypatch):
     monkeypatch.setattr(distributed, "MAX_WORKER_FAILURES", 0)
     jobs = [(x, str(tmp_path / "killed") if x == 5 else None, str(tmp_path)) for x in range(6)]
     seen = []
-    with pytest.raises(WorkersLost, match=r"1 workers died \(the last broke the process pool with [1-6] jobs unfinished"):
+    with pytest.raises(WorkersLost, match=r"1 workers died \(the last while running job 5"):
         run_jobs(square_or_die, jobs, workers=2, on_result=lambda i, r: seen.append(i))
     assert 5 not in seen and len(seen) >= 1  # the jobs before the death were handed back
 
@@ -68,8 +68,18 @@ def fail_on_three(x: int) -> int:
 
 def test_an_exception_in_a_job_is_raised_not_retried():
     for workers in (1, 2):
-        with pytest.raises(ArithmeticError, match="three is not allowed"):
+        with pytest.raises(ArithmeticError, match="three is not allowed") as info:
             run_jobs(fail_on_three, range(5), workers=workers)
+    assert "fail_on_three" in str(info.value.__cause__)  # the worker's traceback
+
+
+def refuse_to_start() -> None:
+    raise LookupError("no such policy")
+
+
+def test_an_exception_in_the_initializer_is_raised_not_retried():
+    with pytest.raises(LookupError, match="no such policy"):
+        run_jobs(fail_on_three, range(5), workers=2, initializer=refuse_to_start)
 
 
 @pytest.mark.parametrize(
