@@ -77,6 +77,8 @@ class RollingCost:
         self.min_height = float(min_height)
         self.w = weights or RollingWeights()
         self.command = np.array([1.0, 0.0])
+        self._hessian_cache: tuple | None = None  # (key, Jr, Jz, H) of the last _hessian
+        self._input_cache: tuple | None = None  # (wu, nu, ndx, luu, lux) of the last stage
 
     def direction(self, x: np.ndarray) -> np.ndarray:
         """Unit x-y direction (2,) the velocity term rewards at state ``x``: the command, or with
@@ -90,29 +92,55 @@ class RollingCost:
         norm = float(np.linalg.norm(d))
         return d / norm if norm > 1e-9 else self.command
 
-    def _state_terms(self, x: np.ndarray, scale: float) -> tuple[float, np.ndarray, np.ndarray]:
+    def _state_terms(self, x: np.ndarray, scale: float, derivatives: bool = True
+                     ) -> tuple[float, np.ndarray | None, np.ndarray | None]:  # fmt: skip
+        """``scale`` times the state terms' value, gradient and Hessian (``None, None`` without
+        ``derivatives``: a rollout's cost needs the value only; it is the same either way)."""
         w = self.w
         v, Jv = self.model.com_velocity(x)
         c, Jc = self.model.com_position(x)
         r, Jr = self.model.rest_lengths(x)
         d_xy = self.direction(x)
-        g = -w.velocity * (d_xy @ Jv[:2])
         l = -w.velocity * float(d_xy @ v[:2])
         d = r - self.neutral
         l += w.shape * float(d @ d)
-        g = g + 2 * w.shape * (d @ Jr)
-        H = 2 * w.shape * (Jr.T @ Jr)
         z, Jz = c[2], Jc[2]
         if getattr(getattr(self.model, "terrain", None), "kind", "flat") != "flat":
             z, Jz = self.model.com_height(x)  # above the ground below the CoM, as the env's health check
         below = self.min_height - z
         if below > 0:
             l += w.height * below**2
-            g = g - 2 * w.height * below * Jz
-            H = H + 2 * w.height * np.outer(Jz, Jz)
+        g = H = None
+        if derivatives:
+            g = -w.velocity * (d_xy @ Jv[:2])
+            g = g + 2 * w.shape * (d @ Jr)
+            if below > 0:
+                g = g - 2 * w.height * below * Jz
+            H = self._hessian(w, Jr, Jz if below > 0 else None)
         if w.max_speed is not None:
             l, g, H = self._speed_cap(v[:2], Jv[:2], l, g, H)
-        return scale * l, scale * g, scale * H
+        if scale == 1.0:  # (no discount: the products by 1.0 change nothing)
+            return l, g, H
+        return scale * l, None if g is None else scale * g, None if H is None else scale * H
+
+    def _hessian(self, w: RollingWeights, Jr: np.ndarray, Jz: np.ndarray | None) -> np.ndarray:
+        """Gauss-Newton Hessian of the shape term and, given the height's Jacobian ``Jz`` (the CoM is
+        below the floor), the height term: ``2 w_shape Jr'Jr (+ 2 w_height Jz Jz')``. The feature
+        Jacobians of the point-mass model are constant (on flat ground and inclines), so the last
+        result is kept (read-only) and returned again while the weights and Jacobians are the same."""
+        key = (w.shape, w.height, Jz is not None)
+        cached = self._hessian_cache
+        if (
+            cached is not None and cached[0] == key and np.array_equal(cached[1], Jr)
+            and (Jz is None or np.array_equal(cached[2], Jz))
+        ):  # fmt: skip
+            return cached[3]
+        H = 2 * w.shape * (Jr.T @ Jr)
+        if Jz is not None:
+            H = H + 2 * w.height * np.outer(Jz, Jz)
+        H.flags.writeable = False  # shared by every knot that hits the cache
+        self._hessian_cache = (key, Jr.copy(), None if Jz is None else Jz.copy(), H)
+        return H
 
     def _speed_cap(self, v_xy: np.ndarray, Jv_xy: np.ndarray, l: float, g: np.ndarray, H: np.ndarray
                    ) -> tuple[float, np.ndarray, np.ndarray]:
@@ -123,6 +151,8 @@ class RollingCost:
         over = speed - cap
         if over <= 0:
             return l, g, H
+        if g is None:  # the value only
+            return l + weight * over**2, None, None
         Js = (v_xy / speed) @ Jv_xy  # d|v_xy|/dx
         return l + weight * over**2, g + 2 * weight * over * Js, H + 2 * weight * np.outer(Js, Js)
 
@@ -131,17 +161,32 @@ class RollingCost:
         l, lx, lxx = self._state_terms(x, scale)
         wu = scale * self.w.input
         nu = len(u)
+        cached = self._input_cache
+        if cached is None or cached[:3] != (wu, nu, len(lx)):  # constant blocks, shared read-only
+            luu, lux = 2 * wu * np.eye(nu), np.zeros((nu, len(lx)))
+            luu.flags.writeable = lux.flags.writeable = False
+            cached = self._input_cache = (wu, nu, len(lx), luu, lux)
         return StageCost(
             l=l + wu * float(u @ u),
             lx=lx,
             lu=2 * wu * u,
             lxx=lxx,
-            luu=2 * wu * np.eye(nu),
-            lux=np.zeros((nu, len(lx))),
+            luu=cached[3],
+            lux=cached[4],
         )
 
     def terminal(self, x: np.ndarray, k: int | None = None) -> tuple[float, np.ndarray, np.ndarray]:
         return self._state_terms(x, self.w.discount ** (k or 0))
+
+    def stage_value(self, x: np.ndarray, u: np.ndarray, k: int) -> float:
+        """``stage(x, u, k).l`` without the derivatives (the solver's rollouts)."""
+        scale = self.w.discount**k
+        l = self._state_terms(x, scale, derivatives=False)[0]
+        return l + scale * self.w.input * float(u @ u)
+
+    def terminal_value(self, x: np.ndarray, k: int | None = None) -> float:
+        """``terminal(x, k)[0]`` without the derivatives."""
+        return self._state_terms(x, self.w.discount ** (k or 0), derivatives=False)[0]
 
 
 def support_edge_normal(nodes: np.ndarray, command: np.ndarray) -> np.ndarray:

@@ -60,6 +60,7 @@ The cost convention is ``l = 1/2 dx' Q dx + ...`` (the thesis writes ``x'Qx``; g
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Literal, NamedTuple, Protocol, runtime_checkable
 
@@ -101,7 +102,11 @@ class Cost(Protocol):
         """Stage cost ``l(x, u)`` and its tangent-space derivatives at knot ``k``."""
 
     def terminal(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-        """Terminal cost ``l_N(x)``, its gradient (ndx,) and Hessian (ndx, ndx)."""
+        """Terminal cost ``l_N(x)``, its gradient (ndx,) and Hessian (ndx, ndx).
+
+        A cost may also offer ``stage_value(x, u, k)`` and ``terminal_value(x)``: the same values
+        without the derivatives, which the rollouts then use (only the trajectories the backward
+        pass linearises need derivatives)."""
 
 
 class QuadraticCost:
@@ -239,33 +244,43 @@ def box_qp(
         (None if it was not computed for exactly that set); and False if a free block of ``H`` was not
         positive definite (the caller should regularise ``H``).
     """
+    # np.clip(a, lo, hi) is np.minimum(np.maximum(a, lo), hi); the ufuncs skip its Python wrapper.
     m = g.shape[0]
-    x = np.clip(np.zeros(m) if x0 is None else x0, lo, hi)
+    x = np.minimum(np.maximum(np.zeros(m) if x0 is None else x0, lo), hi)
     f = x @ g + 0.5 * x @ H @ x
     grad = g + H @ x
     free = _free_set(x, grad, lo, hi)
     Hinv, factored = None, None  # inverse of H on the free set `factored`
     for _ in range(max_iter):
-        if not free.any() or np.linalg.norm(grad[free]) < tol:
+        all_free = free.all()
+        if not all_free:
+            if not free.any():
+                break
+            fi, ci = np.flatnonzero(free), np.flatnonzero(~free)
+            gf = grad[fi]
+        else:
+            gf = grad
+        if math.sqrt(gf.dot(gf)) < tol:  # np.linalg.norm(grad[free]) < tol
             break
-        if factored is None or not np.array_equal(free, factored):
-            Hinv = _pd_inverse(H if free.all() else H[np.ix_(free, free)])
+        if factored is None or (free != factored).any():
+            Hinv = _pd_inverse(H if all_free else H[fi[:, None], fi])
             if Hinv is None:
                 return x, free, None, False
             factored = free
         # Newton step to the minimiser over the free set, clamped inputs held where they are.
-        if free.all():
+        if all_free:
             target = -Hinv @ g
+            search = target - x
         else:
-            target = -Hinv @ (g[free] + H[np.ix_(free, ~free)] @ x[~free])
-        search = np.zeros(m)
-        search[free] = target - x[free]
+            target = -Hinv @ (g[fi] + H[fi[:, None], ci] @ x[ci])
+            search = np.zeros(m)
+            search[fi] = target - x[fi]
         sdotg = search @ grad
         if sdotg >= 0.0:
             break
         step = 1.0
         while True:
-            xn = np.clip(x + step * search, lo, hi)
+            xn = np.minimum(np.maximum(x + step * search, lo), hi)
             fn = xn @ g + 0.5 * xn @ H @ xn
             if (fn - f) / (step * sdotg) >= armijo:
                 break
@@ -273,16 +288,16 @@ def box_qp(
             if step < min_step:
                 xn, fn = x, f
                 break
-        exact = step == 1.0 and np.array_equal(xn, x + search)
+        exact = step == 1.0 and (xn == x + search).all()
         improvement = f - fn
         x, f = xn, fn
         grad = g + H @ x
         free_new = _free_set(x, grad, lo, hi)
-        done = improvement <= tol * (1.0 + abs(f)) or (exact and np.array_equal(free_new, free))
+        done = improvement <= tol * (1.0 + abs(f)) or (exact and (free_new == free).all())
         free = free_new
         if done:
             break
-    if factored is None or not np.array_equal(free, factored):
+    if factored is None or (free != factored).any():
         Hinv = None
     return x, free, Hinv, True
 
@@ -299,8 +314,8 @@ class _Trajectory:
     Z: np.ndarray  # (T, nu + nw)
     lo: np.ndarray  # (T, nu + nw) input bounds at X[t]
     hi: np.ndarray  # (T, nu + nw)
-    stages: list[StageCost]
-    terminal: tuple[float, np.ndarray, np.ndarray]
+    stages: list[StageCost] | None  # None until ILQR._expand (line-search trials never need them)
+    terminal: tuple[float, np.ndarray, np.ndarray] | None
     cost: float  # total, input-change penalty included
     A: np.ndarray | None = None  # (T, ndx, ndx) Jacobians along it, once linearised
     B: np.ndarray | None = None  # (T, ndx, nu + nw)
@@ -531,33 +546,49 @@ class ILQR:
         X = np.empty((T + 1, self.nx))
         Z = np.empty((T, mz))
         lo, hi = np.empty((T, mz)), np.empty((T, mz))
-        stages: list[StageCost] = []
         X[0] = x0
         J = 0.0
+        if policy is not None:
+            nom, K, k, alpha = policy
         for t in range(T):
             x = X[t]
             lo[t], hi[t] = self._box(x)
             z = Z_bar[t]
             if policy is not None:
-                nom, K, k, alpha = policy
                 z = z + alpha * k[t] + K[t, :, :n] @ model.diff(x, nom.X[t])
                 if self.W is not None and t > 0:
                     z = z + K[t, :, n:] @ (Z[t - 1, :nu] - nom.Z[t - 1, :nu])
-            Z[t] = np.clip(z, lo[t], hi[t])
-            s = self._stage(x, Z[t], t)
-            J += s.l
+            np.minimum(np.maximum(z, lo[t]), hi[t], out=Z[t])  # np.clip(z, lo[t], hi[t])
+            J += self._stage_value(x, Z[t], t)
             if self.W is not None:
                 du = self._input_change(Z, t, u_prev)
                 J += 0.5 * du @ self.W @ du
-            stages.append(s)
             X[t + 1] = self._step_model(x, Z[t])
-            if not (np.isfinite(J) and np.all(np.isfinite(X[t + 1]))):
+            if not (np.isfinite(J) and np.isfinite(X[t + 1]).all()):
                 return None
-        term = self.cost.terminal(X[T])
-        J += term[0]
+        J += self._terminal_value(X[T])
         if not np.isfinite(J):
             return None
-        return _Trajectory(X, Z, lo, hi, stages, term, float(J))
+        return _Trajectory(X, Z, lo, hi, None, None, float(J))
+
+    def _stage_value(self, x: np.ndarray, z: np.ndarray, t: int) -> float:
+        """``_stage(x, z, t).l``, all a rollout needs: the cost's ``stage_value`` when it has one
+        (and the ``_stage`` hook is not overridden), else the value of ``_stage``."""
+        value = getattr(self.cost, "stage_value", None)
+        if value is None or type(self)._stage is not ILQR._stage:
+            return self._stage(x, z, t).l
+        return value(x, z, t)
+
+    def _terminal_value(self, x: np.ndarray) -> float:
+        """``cost.terminal(x)[0]``, through the cost's ``terminal_value`` when it has one."""
+        value = getattr(self.cost, "terminal_value", None)
+        return self.cost.terminal(x)[0] if value is None else value(x)
+
+    def _expand(self, traj: _Trajectory) -> None:
+        """The stage and terminal derivatives of a rollout (computed once, when it is linearised)."""
+        if traj.stages is None:
+            traj.stages = [self._stage(traj.X[t], traj.Z[t], t) for t in range(self.horizon)]
+            traj.terminal = self.cost.terminal(traj.X[self.horizon])
 
     def _input_change(self, Z: np.ndarray, t: int, u_prev: np.ndarray | None) -> np.ndarray:
         """``u_t - u_{t-1}`` of the controls in ``Z`` (zero at t = 0 without ``u_prev``)."""
@@ -602,9 +633,12 @@ class ILQR:
         """Backward pass (eqs. 4.7-4.16 with the box of sec. 4.7.4). Returns K (T, nu + nw, nz),
         k (T, nu + nw) and the predicted-change terms ``sum k'Qu`` and ``sum 1/2 k'Quu k`` (``u`` here
         is the knot's joint input); None if a knot policy found ``Quu + mu I`` not positive definite."""
+        self._expand(traj)
         T, n, m, nz = self.horizon, self.ndx, self.nu, self._n_aug
-        F = self._dynamics_stack(traj.A, traj.B)
-        mz = F.shape[2] - nz
+        # F = [f_z f_u]: without the input-change penalty just [A B] (no stacked copy needed)
+        F = self._dynamics_stack(traj.A, traj.B) if self.W is not None else None
+        mz = traj.B.shape[2]
+        r = self._leading_block(traj.A if F is None else F)
         Vx, Vxx = np.zeros(nz), np.zeros((nz, nz))
         Vx[:n], Vxx[:n, :n] = traj.terminal[1], traj.terminal[2]
         W = self.W
@@ -615,21 +649,43 @@ class ILQR:
         k = np.zeros((T, mz))
         dV1 = dV2 = 0.0
         dlo, dhi = traj.lo - traj.Z, traj.hi - traj.Z
+        # H = Ft' Vxx Ft is [[Qxx, Qxu], [Qux, Quu]] less the cost terms (4.8c-e, 4.14-4.16); only
+        # Qxx, Qux and Quu are used, and the rows r: of Ft are zero in its first r columns (below):
+        # the products skip those zero terms and the unused Qxu block.
+        M = np.empty((nz, nz + mz))  # Vxx Ft
+        H = np.empty((nz + mz, nz + mz))
+        q = np.empty(nz + mz)
         for t in range(T - 1, -1, -1):
-            Ft, st = F[t], traj.stages[t]
-            H = Ft.T @ (Vxx @ Ft)  # [[Qxx, Qxu], [Qux, Quu]] less the cost terms  (4.8c-e, 4.14-4.16)
-            q = Ft.T @ Vx  # [Qx; Qu] less the cost terms                           (4.8a-b)
+            st = traj.stages[t]
+            if F is None:  # Ft = [A_t B_t]
+                At, Bt = traj.A[t], traj.B[t]
+                np.matmul(Vxx[:, :r], At[:r, :r], out=M[:, :r])
+                np.matmul(Vxx, At[:, r:], out=M[:, r:n])
+                np.matmul(Vxx, Bt, out=M[:, n:])
+                np.matmul(At[:r, :r].T, M[:r, :n], out=H[:r, :n])
+                if r < n:
+                    np.matmul(At[:, r:].T, M[:, :n], out=H[r:n, :n])
+                np.matmul(Bt.T, M, out=H[n:])
+                np.matmul(At.T, Vx, out=q[:n])  # [Qx; Qu] less the cost terms     (4.8a-b)
+                np.matmul(Bt.T, Vx, out=q[n:])
+            else:
+                Ft = F[t]
+                np.matmul(Vxx[:, :r], Ft[:r, :r], out=M[:, :r])
+                np.matmul(Vxx, Ft[:, r:], out=M[:, r:])
+                np.matmul(Ft[:r, :r].T, M[:r, :nz], out=H[:r, :nz])
+                if r < nz:
+                    np.matmul(Ft[:, r:nz].T, M[:, :nz], out=H[r:nz, :nz])
+                np.matmul(Ft[:, nz:].T, M, out=H[nz:])
+                q = Ft.T @ Vx  # [Qx; Qu] less the cost terms                       (4.8a-b)
             H[:n, :n] += st.lxx
             H[nz:, nz:] += st.luu
             H[nz:, :n] += st.lux
-            H[:n, nz:] += st.lux.T
             q[:n] += st.lx
             q[nz:] += st.lu
             if W is not None and (t > 0 or u_prev is not None):
                 H[n:nz, n:nz] += W
                 H[iu, iu] += W
                 H[iu, n:nz] -= W
-                H[n:nz, iu] -= W
                 q[n:nz] -= Wd[t]
                 q[iu] += Wd[t]
             Qx, Qu = q[:nz], q[nz:]
@@ -641,12 +697,28 @@ class ILQR:
             kt, Kt = step
             Quu_k = Quu @ kt
             Vx = Qx + Kt.T @ (Quu_k + Qu) + Qux.T @ kt  # (4.12)
-            Vxx = Qxx + Kt.T @ (Quu @ Kt + Qux) + Qux.T @ Kt  # (4.13)
+            rows = np.flatnonzero(Kt.any(axis=1))  # clamped inputs have zero feedback rows: skip them
+            if 0 < len(rows) < mz:
+                Kf, Quxf = Kt[rows], Qux[rows]
+                Vxx = Qxx + Kf.T @ (Quu[rows[:, None], rows] @ Kf + Quxf) + Quxf.T @ Kf  # (4.13)
+            else:
+                Vxx = Qxx + Kt.T @ (Quu @ Kt + Qux) + Qux.T @ Kt  # (4.13)
             Vxx = 0.5 * (Vxx + Vxx.T)
             dV1 += kt @ Qu  # (4.11)
             dV2 += 0.5 * kt @ Quu_k
             K[t], k[t] = Kt, kt
         return K, k, float(dV1), float(dV2)
+
+    def _leading_block(self, F: np.ndarray) -> int:
+        """The size r of the leading state block the trailing states do not depend on: rows r: of
+        every ``F[t]`` are zero in its first r columns (the point-mass and MuJoCo models' actuator
+        states move with the inputs alone; the input-change penalty's u_{t-1} with u_t), so
+        ``Ft' Vxx Ft`` needs those rows only in the other columns; ``nz`` (no such block) otherwise."""
+        driven = int(getattr(self.model, "n_act", getattr(self.model, "na", 0)) or 0)
+        r = self.ndx - driven
+        if 0 < r < self.ndx and not F[:, r:, :r].any():
+            return r
+        return F.shape[1]
 
     def _knot_policy(
         self,

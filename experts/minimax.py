@@ -215,6 +215,15 @@ class MinimaxIDG(ILQR):
         lzx[:m] = s.lux
         return StageCost(s.l - 0.5 * g * float(w @ w), s.lx, np.concatenate([s.lu, -g * w]), s.lxx, lzz, lzx)
 
+    def _stage_value(self, x: np.ndarray, z: np.ndarray, t: int) -> float:
+        """``_stage(x, z, t).l`` without the derivatives (the rollouts), through ``cost.stage_value``."""
+        value = getattr(self.cost, "stage_value", None)
+        if value is None:
+            return self._stage(x, z, t).l
+        m, w = self.nu, z[self.nu :]
+        g = self.gamma if math.isfinite(self.gamma) else 0.0
+        return value(x, z[:m], t) - 0.5 * g * float(w @ w)
+
     def _step_model(self, x: np.ndarray, z: np.ndarray) -> np.ndarray:
         return self.model.step(x, z[: self.nu], z[self.nu :])
 

@@ -302,7 +302,10 @@ class PointMassModel:
     def step(self, x: np.ndarray, u: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
         """Next state (nx,) after ``dt`` from state (nx,), input (nu,) and disturbance (nu,) (None:
         zero; the motors run at ``clip(clip(u) + w, -1, 1)``, see :mod:`.base`); or (T, nx) from (T, ...)."""
-        x_next, _ = self._advance(x, u if w is None else _disturbed(u, w), jacobians=False)
+        u = u if w is None else _disturbed(u, w)
+        if self.integrator == "euler" and np.ndim(x) == 1:
+            return self._euler_step_one(x, u)
+        x_next, _ = self._advance(x, u, jacobians=False)
         return x_next
 
     def jacobians_uw(
@@ -469,6 +472,35 @@ class PointMassModel:
         if x.ndim == 1:
             return x_next[0], None if d_next is None else d_next[0]
         return x_next, d_next
+
+    def _euler_step_one(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """:meth:`_advance` of one state (nx,) without tangents, semi-implicit Euler: the same
+        floating-point operations in the same order (bit-identical), less the per-substep array
+        handling; the receding-horizon experts' rollouts call it 10-20 times per knot and plan."""
+        x = np.asarray(x, dtype=float)
+        us = np.atleast_2d(np.asarray(u, dtype=float))
+        if x.shape != (self.nx,) or us.shape != (1, self.nu):
+            raise ValueError(f"expected x ({self.nx},) and u ({self.nu},), got {x.shape} and {np.shape(u)}")
+        h, lo, hi = self.dt / self.substeps, self.rest_low, self.rest_high
+        if ("accel", 1) not in self._buffers:
+            self._call("accel", (x[None],))  # builds the evaluation buffers
+        _, run, (x_in, a_out) = self._buffers[("accel", 1)]
+        s = x_in[0]  # the compiled function's input: the substep state, updated in place
+        s[:] = x
+        p, v, r = s[self._p], s[self._v], x[self._r]
+        # np.clip(us, -1, 1) and the np.any of _advance, as ufunc calls and methods (same values)
+        rest_step = (h * np.minimum(np.maximum(us, -1.0), 1.0) @ self.rate_map.T)[0]  # (A,) m per substep
+        end, tol = r + self.substeps * rest_step, 1e-12
+        may_clip = bool((np.minimum(r, end) < lo + tol).any() or (np.maximum(r, end) > hi - tol).any())
+        a = a_out[0]
+        for _ in range(self.substeps):
+            target = r + rest_step
+            r = np.minimum(np.maximum(target, lo), hi) if may_clip else target
+            s[self._r] = r
+            run()  # a = accel(p, v, r1)
+            v += h * a  # v = v + h a(p, v, r1)
+            p += h * v  # p = p + h v
+        return s.copy()
 
     def _accel_and_tangent(self, p, v, r, tangent, scale: float = 1.0):
         """``scale`` times the accelerations (T, 3P) at the stage (p, v, r) and, given the
