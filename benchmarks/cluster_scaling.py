@@ -6,7 +6,8 @@ code of ``tensegrity-gym generate``) into a fresh temporary folder and times it 
 (imports, env and expert built once per worker) included. Worker counts run interleaved, ``--rounds`` times,
 so that each ratio has its one-worker reference from the same minutes. One Ray session serves every run
 (a private local one with max(K) CPUs, or the cluster at ``--address``), so Ray's own start-up is not timed.
-``--backend process`` measures local processes instead (no Ray).
+``--backend process`` measures local processes instead (no Ray; K = 1 then runs in this process, with no
+worker to start, so its ratios are not comparable with Ray's).
 
     python benchmarks/cluster_scaling.py [--workers 1,2] [--episodes 8] [--seconds 5] [--rounds 2]
                                          [--backend ray|process] [--address auto] [--out FILE.json]
