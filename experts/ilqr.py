@@ -77,6 +77,7 @@ __all__ = [
     "box_qp",
     "shift",
     "shift_jacobians",
+    "HandedOverJacobians",
 ]
 
 
@@ -193,14 +194,39 @@ def shift(result: Result) -> np.ndarray:
     return np.concatenate([result.U[1:], result.U[-1:]], axis=0)
 
 
-def shift_jacobians(result: Result) -> tuple[np.ndarray, ...]:
+class HandedOverJacobians(tuple):
+    """Jacobians ``(A, B)`` that :meth:`ILQR.solve` may take over: it writes its freshly linearised
+    knots into these arrays and keeps them as its result's ``A``/``B`` instead of copying them (a
+    receding-horizon update then moves no ~1 MB of Jacobians through fresh memory).
+    ``shift_jacobians(result, in_place=True)`` makes them; a plain tuple is copied as before."""
+
+
+def shift_jacobians(result: Result, in_place: bool = False) -> tuple[np.ndarray, ...]:
     """The result's Jacobians (A (T, ndx, ndx), B (T, ndx, nu)) shifted by one knot, last repeated,
     for ``ILQR.solve(..., jacobians=...)``; a minimax result (:mod:`experts.minimax`) adds its
-    ``Bw`` (T, ndx, nw)."""
+    ``Bw`` (T, ndx, nw).
+
+    ``in_place``: shift the result's own arrays (the result's ``A``/``B`` are changed) and hand them
+    to the next solve (:class:`HandedOverJacobians`), which reuses them; for a caller that is done
+    with ``result``, as the receding-horizon expert."""
     if result.A is None or result.B is None:
         raise ValueError("the result carries no Jacobians (no backward pass was run)")
     jacobians = (result.A, result.B) + tuple(j for j in (getattr(result, "Bw", None),) if j is not None)
+    if in_place:
+        for j in jacobians:
+            j[:-1] = j[1:]  # the same values as the concatenation below; the last knot stays
+        return HandedOverJacobians(jacobians)
     return tuple(np.concatenate([j[1:], j[-1:]], axis=0) for j in jacobians)
+
+
+def _may_keep(reuse: tuple[np.ndarray, ...]) -> bool:
+    """Whether reused Jacobians are handed over (:class:`HandedOverJacobians`) as ``(A, B)`` float
+    arrays the solver can write its fresh knots into."""
+    return (
+        isinstance(reuse, HandedOverJacobians) and len(reuse) == 2
+        and all(isinstance(j, np.ndarray) and j.dtype == np.float64 and j.flags.c_contiguous and j.flags.writeable
+                for j in reuse)
+    )  # fmt: skip
 
 
 def _free_set(x: np.ndarray, grad: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -418,7 +444,7 @@ class ILQR:
         return Result(
             X=traj.X,
             U=traj.Z,
-            K=sol.K[:, :, :n].copy(),
+            K=sol.K if self.W is None else sol.K[:, :, :n].copy(),
             k=sol.k,
             cost=traj.cost,
             iterations=sol.iterations,
@@ -602,8 +628,11 @@ class ILQR:
         (``(A, B)``, or ``(A, B, Bw)`` with a disturbance) except for the last ``fresh_knots`` knots."""
         T, mz = self.horizon, self.nu + self.nw
         if reuse is not None:
-            A = np.array(reuse[0], dtype=float)
-            B = np.concatenate([np.asarray(b, dtype=float) for b in reuse[1:]], axis=-1)
+            if _may_keep(reuse):  # handed over: the fresh knots are written into them
+                A, B = reuse
+            else:
+                A = np.array(reuse[0], dtype=float)
+                B = np.concatenate([np.asarray(b, dtype=float) for b in reuse[1:]], axis=-1)
             if A.shape != (T, self.ndx, self.ndx) or B.shape != (T, self.ndx, mz):
                 shapes = "(T, ndx, ndx) and (T, ndx, nu)" + (" and (T, ndx, nw)" if self.nw else "")
                 raise ValueError(f"reused jacobians must have shapes {shapes}")
@@ -645,7 +674,7 @@ class ILQR:
         iu = slice(nz, nz + m)  # the controls within [z; u (; w)]
         if W is not None:  # 1/2 (u_t - v_t)' W (u_t - v_t), v_t = u_{t-1}: gradient W (u_t - v_t) in u, minus in v
             Wd = [W @ self._input_change(traj.Z, t, u_prev) for t in range(T)]
-        K = np.zeros((T, mz, nz))
+        K = np.empty((T, mz, nz))  # every knot is set below
         k = np.zeros((T, mz))
         dV1 = dV2 = 0.0
         dlo, dhi = traj.lo - traj.Z, traj.hi - traj.Z

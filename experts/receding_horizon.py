@@ -164,7 +164,8 @@ class ILQRExpert:
         x = self.source.state(observation)
         self.cost.command = u.command
         start = time.perf_counter()
-        jac = shift_jacobians(self.result) if self.reuse_jacobians and self.result is not None else None
+        reuse = self.reuse_jacobians and self.result is not None  # (the old result's arrays, shifted, are reused)
+        jac = shift_jacobians(self.result, in_place=True) if reuse else None
         with _BLAS.limit(limits=1, user_api="blas"):
             self.result = self.solver.solve(x, self.plan, u_prev=self.u_prev, jacobians=jac)
         self.solve_times.append(time.perf_counter() - start)
