@@ -60,6 +60,7 @@ The cost convention is ``l = 1/2 dx' Q dx + ...`` (the thesis writes ``x'Qx``; g
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any, Literal, NamedTuple, Protocol, runtime_checkable
@@ -234,6 +235,14 @@ def _free_set(x: np.ndarray, grad: np.ndarray, lo: np.ndarray, hi: np.ndarray) -
     return ~(((x <= lo) & (grad > 0)) | ((x >= hi) & (grad < 0)))
 
 
+@functools.lru_cache(maxsize=8)
+def _eye(m: int) -> np.ndarray:
+    """The (m, m) identity, shared read-only."""
+    eye = np.eye(m)
+    eye.flags.writeable = False
+    return eye
+
+
 def _pd_inverse(H: np.ndarray) -> np.ndarray | None:
     """Inverse of a symmetric matrix through its Cholesky factor; None if it is not positive definite."""
     try:
@@ -273,7 +282,7 @@ def box_qp(
     # np.clip(a, lo, hi) is np.minimum(np.maximum(a, lo), hi); the ufuncs skip its Python wrapper.
     m = g.shape[0]
     x = np.minimum(np.maximum(np.zeros(m) if x0 is None else x0, lo), hi)
-    f = x @ g + 0.5 * x @ H @ x
+    f = None  # x @ g + 0.5 * x @ H @ x, once needed
     grad = g + H @ x
     free = _free_set(x, grad, lo, hi)
     Hinv, factored = None, None  # inverse of H on the free set `factored`
@@ -304,6 +313,8 @@ def box_qp(
         sdotg = search @ grad
         if sdotg >= 0.0:
             break
+        if f is None:
+            f = x @ g + 0.5 * x @ H @ x
         step = 1.0
         while True:
             xn = np.minimum(np.maximum(x + step * search, lo), hi)
@@ -649,11 +660,14 @@ class ILQR:
         with the input-change penalty z = [x; u_{t-1}] (nz = ndx + nu), whose input part is carried by
         ``u_{t-1} -> u_t`` (eq. 4.25's augmented Jacobians)."""
         T, n, m, nz = self.horizon, self.ndx, self.nu, self._n_aug
-        F = np.zeros((T, nz, nz + B.shape[2]))
+        shape = (T, nz, nz + B.shape[2])
+        F = getattr(self, "_stack", None)  # kept between calls: only A and B change
+        if F is None or F.shape != shape:
+            F = self._stack = np.zeros(shape)
+            if self.W is not None:
+                F[:, n:, nz : nz + m] = np.eye(m)
         F[:, :n, :n] = A
         F[:, :n, nz:] = B
-        if self.W is not None:
-            F[:, n:, nz : nz + m] = np.eye(m)
         return F
 
     def _backward(
@@ -664,10 +678,8 @@ class ILQR:
         is the knot's joint input); None if a knot policy found ``Quu + mu I`` not positive definite."""
         self._expand(traj)
         T, n, m, nz = self.horizon, self.ndx, self.nu, self._n_aug
-        # F = [f_z f_u]: without the input-change penalty just [A B] (no stacked copy needed)
-        F = self._dynamics_stack(traj.A, traj.B) if self.W is not None else None
-        mz = traj.B.shape[2]
-        r = self._leading_block(traj.A if F is None else F)
+        F = self._dynamics_stack(traj.A, traj.B)
+        mz = F.shape[2] - nz
         Vx, Vxx = np.zeros(nz), np.zeros((nz, nz))
         Vx[:n], Vxx[:n, :n] = traj.terminal[1], traj.terminal[2]
         W = self.W
@@ -678,34 +690,15 @@ class ILQR:
         k = np.zeros((T, mz))
         dV1 = dV2 = 0.0
         dlo, dhi = traj.lo - traj.Z, traj.hi - traj.Z
-        # H = Ft' Vxx Ft is [[Qxx, Qxu], [Qux, Quu]] less the cost terms (4.8c-e, 4.14-4.16); only
-        # Qxx, Qux and Quu are used, and the rows r: of Ft are zero in its first r columns (below):
-        # the products skip those zero terms and the unused Qxu block.
-        M = np.empty((nz, nz + mz))  # Vxx Ft
-        H = np.empty((nz + mz, nz + mz))
-        q = np.empty(nz + mz)
+        M, H = np.empty((nz, nz + mz)), np.empty((nz + mz, nz + mz))  # Vxx Ft and Ft' Vxx Ft
+        S, P = np.empty((nz, nz)), np.empty((nz, nz))  # terms of Vxx (4.13)
         for t in range(T - 1, -1, -1):
-            st = traj.stages[t]
-            if F is None:  # Ft = [A_t B_t]
-                At, Bt = traj.A[t], traj.B[t]
-                np.matmul(Vxx[:, :r], At[:r, :r], out=M[:, :r])
-                np.matmul(Vxx, At[:, r:], out=M[:, r:n])
-                np.matmul(Vxx, Bt, out=M[:, n:])
-                np.matmul(At[:r, :r].T, M[:r, :n], out=H[:r, :n])
-                if r < n:
-                    np.matmul(At[:, r:].T, M[:, :n], out=H[r:n, :n])
-                np.matmul(Bt.T, M, out=H[n:])
-                np.matmul(At.T, Vx, out=q[:n])  # [Qx; Qu] less the cost terms     (4.8a-b)
-                np.matmul(Bt.T, Vx, out=q[n:])
-            else:
-                Ft = F[t]
-                np.matmul(Vxx[:, :r], Ft[:r, :r], out=M[:, :r])
-                np.matmul(Vxx, Ft[:, r:], out=M[:, r:])
-                np.matmul(Ft[:r, :r].T, M[:r, :nz], out=H[:r, :nz])
-                if r < nz:
-                    np.matmul(Ft[:, r:nz].T, M[:, :nz], out=H[r:nz, :nz])
-                np.matmul(Ft[:, nz:].T, M, out=H[nz:])
-                q = Ft.T @ Vx  # [Qx; Qu] less the cost terms                       (4.8a-b)
+            Ft, st = F[t], traj.stages[t]
+            # H = Ft' (Vxx Ft): [[Qxx, Qxu], [Qux, Quu]] less the cost terms (4.8c-e, 4.14-4.16),
+            # the same two products, into buffers kept over the knots; Qxu is never read.
+            np.matmul(Vxx, Ft, out=M)
+            np.matmul(Ft.T, M, out=H)
+            q = Ft.T @ Vx  # [Qx; Qu] less the cost terms                           (4.8a-b)
             H[:n, :n] += st.lxx
             H[nz:, nz:] += st.luu
             H[nz:, :n] += st.lux
@@ -726,28 +719,18 @@ class ILQR:
             kt, Kt = step
             Quu_k = Quu @ kt
             Vx = Qx + Kt.T @ (Quu_k + Qu) + Qux.T @ kt  # (4.12)
-            rows = np.flatnonzero(Kt.any(axis=1))  # clamped inputs have zero feedback rows: skip them
-            if 0 < len(rows) < mz:
-                Kf, Quxf = Kt[rows], Qux[rows]
-                Vxx = Qxx + Kf.T @ (Quu[rows[:, None], rows] @ Kf + Quxf) + Quxf.T @ Kf  # (4.13)
-            else:
-                Vxx = Qxx + Kt.T @ (Quu @ Kt + Qux) + Qux.T @ Kt  # (4.13)
-            Vxx = 0.5 * (Vxx + Vxx.T)
+            # Vxx = 0.5 (V + V'), V = Qxx + Kt' (Quu Kt + Qux) + Qux' Kt (4.13): the same products and
+            # sums into buffers kept over the knots (fresh 70 kB arrays are slow to come by); the old
+            # Vxx is not needed after this knot's first product, so its buffer takes the new one.
+            np.matmul(Kt.T, Quu @ Kt + Qux, out=S)
+            np.add(Qxx, S, out=S)
+            np.add(S, np.matmul(Qux.T, Kt, out=P), out=S)
+            np.add(S, S.T, out=Vxx)
+            np.multiply(Vxx, 0.5, out=Vxx)
             dV1 += kt @ Qu  # (4.11)
             dV2 += 0.5 * kt @ Quu_k
             K[t], k[t] = Kt, kt
         return K, k, float(dV1), float(dV2)
-
-    def _leading_block(self, F: np.ndarray) -> int:
-        """The size r of the leading state block the trailing states do not depend on: rows r: of
-        every ``F[t]`` are zero in its first r columns (the point-mass and MuJoCo models' actuator
-        states move with the inputs alone; the input-change penalty's u_{t-1} with u_t), so
-        ``Ft' Vxx Ft`` needs those rows only in the other columns; ``nz`` (no such block) otherwise."""
-        driven = int(getattr(self.model, "n_act", getattr(self.model, "na", 0)) or 0)
-        r = self.ndx - driven
-        if 0 < r < self.ndx and not F[:, r:, :r].any():
-            return r
-        return F.shape[1]
 
     def _knot_policy(
         self,
@@ -762,7 +745,7 @@ class ILQR:
     ) -> tuple[np.ndarray, np.ndarray] | None:
         """Feed-forward k and feedback K of knot ``t`` from its unregularised input blocks: iLQR
         minimises with ``Quu + mu I`` (:meth:`_step_policy`); None if that is not PD."""
-        return self._step_policy(Quu + mu * np.eye(Qu.shape[0]), Qu, Qux, dlo, dhi, k_warm)
+        return self._step_policy(Quu + mu * _eye(Qu.shape[0]), Qu, Qux, dlo, dhi, k_warm)
 
     def _step_policy(
         self,
@@ -788,12 +771,13 @@ class ILQR:
         if not ok:
             return None
         K = np.zeros((m, Qux.shape[1]))
-        if free.any():
+        fi = np.flatnonzero(free)
+        if fi.size:
             if Hinv is None:
-                Hinv = _pd_inverse(Quu[np.ix_(free, free)])
+                Hinv = _pd_inverse(Quu[fi[:, None], fi])  # Quu[np.ix_(free, free)]
                 if Hinv is None:
                     return None
-            K[free] = -Hinv @ Qux[free]
+            K[fi] = -Hinv @ Qux[fi]
         return k, K
 
     def _line_search(
