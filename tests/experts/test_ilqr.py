@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from experts.ilqr import ILQR, QuadraticCost, Result, box_qp, shift, shift_jacobians
+from experts.ilqr import ILQR, HandedOverJacobians, QuadraticCost, Result, box_qp, shift, shift_jacobians
 from experts.lqr import LQRTracker, lqr_gains
 
 
@@ -274,6 +274,26 @@ def test_warm_start_shift_and_jacobian_reuse():
     warm = solver.solve(res.X[1], U_init=U1, jacobians=(A1, B1), fresh_knots=1)
     assert len(calls) == n_cold - (T - 1)  # only the newest knot linearised in the first pass
     np.testing.assert_allclose(warm.U, cold.U, atol=1e-9)
+
+
+def test_jacobians_shifted_in_place_are_taken_over_with_the_same_solve():
+    model, rng = random_system(3)
+    T, n, m = 8, model.nx, model.nu
+    cost = QuadraticCost(model, np.eye(n), 0.1 * np.eye(m), 5.0 * np.eye(n), x_ref=np.zeros(n))
+    solver = ILQR(model, cost, T, u_min=-0.3, u_max=0.3, max_iter=1)  # one iteration per update, as the expert
+    res = solver.solve(rng.standard_normal(n))
+    A1, B1 = shift_jacobians(res)
+    copied = solver.solve(res.X[1], U_init=shift(res), jacobians=(A1, B1))
+    np.testing.assert_array_equal(A1, shift_jacobians(res)[0])  # a plain tuple is copied, never written
+    A_res = res.A
+    handed = shift_jacobians(res, in_place=True)
+    assert isinstance(handed, HandedOverJacobians) and handed[0] is A_res and handed[1] is res.B
+    np.testing.assert_array_equal(handed[0], A1)
+    np.testing.assert_array_equal(handed[1], B1)
+    warm = solver.solve(res.X[1], U_init=shift(res), jacobians=handed)
+    assert warm.A is A_res  # taken over: the fresh knot is written into the handed arrays
+    for a, b in ((warm.U, copied.U), (warm.K, copied.K), (warm.k, copied.k), (warm.A, copied.A), (warm.B, copied.B)):
+        np.testing.assert_array_equal(a, b)
 
 
 class LimitedIntegrator:
