@@ -476,7 +476,7 @@ class PointMassModel:
     def _euler_step_one(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """:meth:`_advance` of one state (nx,) without tangents, semi-implicit Euler: the same
         floating-point operations in the same order (bit-identical), less the per-substep array
-        handling; the receding-horizon experts' rollouts call it 10-20 times per knot and plan."""
+        handling; the receding-horizon experts' rollouts call it at every knot, ~20 times per plan."""
         x = np.asarray(x, dtype=float)
         us = np.atleast_2d(np.asarray(u, dtype=float))
         if x.shape != (self.nx,) or us.shape != (1, self.nu):
