@@ -29,6 +29,13 @@ controller's no-fault row).
     python benchmarks/faults.py --variants Tensegrity/SixBarPaired-v0 --controllers ilqr_aware --stuck 0 4 --snapped 1
     python benchmarks/faults.py --controllers policy:pretrained/SixBar-v0/ppo --resume
     python benchmarks/faults.py --table-only           # rewrite table.md from runs.csv
+    python benchmarks/faults.py --workers 8 --backend ray --address auto --resume
+
+``--workers N`` runs the episodes on N local processes (or Ray actors, ``--backend ray``,
+:mod:`experts.distributed`); each worker builds its env and controller and keeps them for the next
+episode of the same row. This process alone writes ``runs.csv`` (atomically, as each episode
+finishes, the rows in grid order), so a killed worker's episode is run again and a killed run keeps
+every finished episode for ``--resume``. The numbers are those of one worker (solve and wall times aside).
 """
 
 from __future__ import annotations
@@ -38,6 +45,7 @@ import csv
 import itertools
 import json
 import math
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -47,6 +55,7 @@ import numpy as np
 
 import experts
 import tensegrity_gym  # noqa: F401  (registers the envs)
+from experts.distributed import add_arguments, check_backend, run_jobs
 from experts.faults import damaged_rest_height
 from tensegrity_gym.episode import run_episode
 from tensegrity_gym.wrappers import ActuatorFaults
@@ -90,43 +99,98 @@ def make_controller(name: str, variant: str, n_stuck: int, n_snapped: int) -> tu
     raise ValueError(f"unknown controller {name!r}: one of {list(ILQR)} or policy:PATH")
 
 
-def run_row(variant: str, controller: str, n_stuck: int, n_snapped: int, headings: list[float], seconds: float,
-            seed: int, done: set[tuple], writer: Any) -> None:  # fmt: skip
-    made = make_controller(controller, variant, n_stuck, n_snapped)
+_BUILT: dict[str, Any] = {}  # this process's last row ("key") and its (env, policy) ("made")
+
+
+def _built(variant: str, controller: str, n_stuck: int, n_snapped: int) -> tuple[Any, Any] | None:
+    """:func:`make_controller` for a row, kept for the next episode of the same row (as one row's
+    episodes share one env and controller); the previous row's env is closed."""
+    key = (variant, controller, n_stuck, n_snapped)
+    if "key" not in _BUILT or _BUILT["key"] != key:
+        close_built()
+        _BUILT["made"] = make_controller(controller, variant, n_stuck, n_snapped)
+        _BUILT["key"] = key
+    return _BUILT["made"]
+
+
+def close_built() -> None:
+    """Close the env :func:`_built` keeps, if any."""
+    made = _BUILT.pop("made", None)
+    _BUILT.pop("key", None)
+    if made is not None:
+        made[0].close()
+
+
+def run_one(job: dict[str, Any]) -> dict[str, Any] | None:
+    """One episode, ``job`` = {variant, controller, n_stuck, n_snapped, heading_deg, seed, seconds}: its
+    ``runs.csv`` row, or None if the controller does not apply to the variant (the job of
+    :func:`experts.distributed.run_jobs`)."""
+    variant, controller, n_stuck, n_snapped = job["variant"], job["controller"], job["n_stuck"], job["n_snapped"]
+    heading, seed = float(job["heading_deg"]), int(job["seed"])
+    made = _built(variant, controller, n_stuck, n_snapped)
     if made is None:
-        return
+        return None
     env, policy = made
     u = env.unwrapped
     timed = TimedPolicy(policy)
-    steps = max(1, int(round(seconds / u.dt)))
-    for i, heading in enumerate(headings):
-        key = (variant, controller, n_stuck, n_snapped, float(heading), seed + i)
-        if key in done:
+    steps = max(1, int(round(job["seconds"] / u.dt)))
+    t0 = time.perf_counter()
+    rec = run_episode(env, timed, seed=seed, options={"heading": math.radians(heading)}, max_steps=steps)
+    s = rec.summary(env)
+    faults = env.episode_faults
+    rest = damaged_rest_height(env, faults["snapped"])
+    z_min = s["min_com_height_ratio"] * u.rest_com_height
+    ok = (z_min >= MIN_COM_HEIGHT_RATIO * rest and s["peak_penetration_m"] <= MAX_PENETRATION_M
+          and not rec.diverged)  # fmt: skip
+    return {
+        "variant": variant, "controller": controller, "n_stuck": n_stuck, "n_snapped": n_snapped,
+        "heading_deg": heading, "seed": seed, "stuck": json.dumps(faults["stuck"]),
+        "snapped": json.dumps(faults["snapped"]), "speed_cm_s": 100 * s["speed_along_command_m_s"],
+        "min_com_damaged_ratio": z_min / rest, "min_com_intact_ratio": s["min_com_height_ratio"],
+        "damaged_rest_height_m": rest, "peak_penetration_mm": 1000 * s["peak_penetration_m"],
+        "diverged": int(rec.diverged), "passed": int(ok),
+        "solve_ms_median": 1000 * float(np.median(timed.times)), "wall_s": time.perf_counter() - t0,
+    }  # fmt: skip
+
+
+def report(row: dict[str, Any]) -> None:
+    """The line printed for a finished episode."""
+    print(f"{row['variant'].split('/')[1]:24s} {row['controller']:22s} stuck {row['n_stuck']} snapped "
+          f"{row['n_snapped']} {row['heading_deg']:6.1f} deg: {row['speed_cm_s']:5.1f} cm/s, CoM "
+          f"{row['min_com_damaged_ratio']:.2f} x damaged ({row['min_com_intact_ratio']:.2f} x intact), "
+          f"{row['peak_penetration_mm']:.1f} mm, {'pass' if row['passed'] else 'FAIL'} ({row['wall_s']:.0f} s)",
+          flush=True)  # fmt: skip
+
+
+def plan_jobs(plan: list[tuple[str, str, int, int]], headings: list[float], seconds: float, seed: int,
+              done: set[tuple]) -> list[dict[str, Any]]:  # fmt: skip
+    """The :func:`run_one` jobs of ``plan`` rows x ``headings`` (episode i: seed + i), in grid order,
+    less those in ``done`` and the rows with more stuck motors than the variant has."""
+    n_motors: dict[str, int] = {}
+    jobs = []
+    for variant, controller, k, m in plan:
+        if variant not in n_motors:
+            env = gym.make(variant)
+            n_motors[variant] = env.unwrapped.topology.n_motors
+            env.close()
+        if k > n_motors[variant]:
             continue
-        t0 = time.perf_counter()
-        start = len(timed.times)
-        rec = run_episode(env, timed, seed=seed + i, options={"heading": math.radians(heading)}, max_steps=steps)
-        s = rec.summary(env)
-        faults = env.episode_faults
-        rest = damaged_rest_height(env, faults["snapped"])
-        z_min = s["min_com_height_ratio"] * u.rest_com_height
-        ok = (z_min >= MIN_COM_HEIGHT_RATIO * rest and s["peak_penetration_m"] <= MAX_PENETRATION_M
-              and not rec.diverged)  # fmt: skip
-        row = {
-            "variant": variant, "controller": controller, "n_stuck": n_stuck, "n_snapped": n_snapped,
-            "heading_deg": float(heading), "seed": seed + i, "stuck": json.dumps(faults["stuck"]),
-            "snapped": json.dumps(faults["snapped"]), "speed_cm_s": 100 * s["speed_along_command_m_s"],
-            "min_com_damaged_ratio": z_min / rest, "min_com_intact_ratio": s["min_com_height_ratio"],
-            "damaged_rest_height_m": rest, "peak_penetration_mm": 1000 * s["peak_penetration_m"],
-            "diverged": int(rec.diverged), "passed": int(ok),
-            "solve_ms_median": 1000 * float(np.median(timed.times[start:])), "wall_s": time.perf_counter() - t0,
-        }  # fmt: skip
-        writer(row)
-        print(f"{variant.split('/')[1]:24s} {controller:22s} stuck {n_stuck} snapped {n_snapped} "
-              f"{heading:6.1f} deg: {row['speed_cm_s']:5.1f} cm/s, CoM {row['min_com_damaged_ratio']:.2f} x damaged "
-              f"({row['min_com_intact_ratio']:.2f} x intact), {row['peak_penetration_mm']:.1f} mm, "
-              f"{'pass' if ok else 'FAIL'} ({row['wall_s']:.0f} s)", flush=True)  # fmt: skip
-    env.close()
+        for i, heading in enumerate(headings):
+            if (variant, controller, k, m, float(heading), seed + i) in done:
+                continue
+            jobs.append({"variant": variant, "controller": controller, "n_stuck": k, "n_snapped": m,
+                         "heading_deg": float(heading), "seed": seed + i, "seconds": seconds})  # fmt: skip
+    return jobs
+
+
+def write_runs(path: Path, runs: list[dict[str, Any]]) -> None:
+    """``runs.csv`` with ``runs`` (atomically: a temporary file renamed over it)."""
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(runs)
+    os.replace(tmp, path)
 
 
 def read_runs(path: Path) -> list[dict[str, Any]]:
@@ -183,33 +247,39 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/faults"))
     p.add_argument("--resume", action="store_true", help="skip episodes already in runs.csv")
     p.add_argument("--table-only", action="store_true", help="only rewrite table.md from runs.csv")
+    add_arguments(p)
     args = p.parse_args(argv)
+    try:
+        check_backend(args.workers, args.backend, args.address)
+    except ValueError as e:
+        p.error(str(e))
     args.out.mkdir(parents=True, exist_ok=True)
     runs_path = args.out / "runs.csv"
     if not args.table_only:
         if runs_path.exists() and not args.resume:
             runs_path.unlink()
-        done = {_key(r) for r in read_runs(runs_path)}
-        new = not runs_path.exists()
-        with runs_path.open("a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=FIELDS)
-            if new:
-                w.writeheader()
+        kept = read_runs(runs_path)
+        done = {_key(r) for r in kept}
+        if args.acceptance:
+            plan = [("Tensegrity/SixBar-v0", c, k, m) for (k, m) in ACCEPTANCE_ROWS
+                    for c in ("ilqr_aware", "ilqr_blind")]  # fmt: skip
+        else:
+            plan = [(v, c, k, m) for v in args.variants for c in args.controllers
+                    for (k, m) in rows(args.stuck, args.snapped, args.cross)]  # fmt: skip
+        jobs = plan_jobs(plan, args.headings, args.seconds, args.seed, done)
+        finished: dict[int, dict[str, Any]] = {}
 
-            def writer(row: dict[str, Any]) -> None:
-                w.writerow(row)
-                f.flush()
+        def save(index: int, row: dict[str, Any] | None) -> None:
+            if row is not None:
+                finished[index] = row
+                report(row)
+                write_runs(runs_path, kept + [finished[j] for j in sorted(finished)])
 
-            if args.acceptance:
-                plan = [("Tensegrity/SixBar-v0", c, k, m) for (k, m) in ACCEPTANCE_ROWS for c in ("ilqr_aware", "ilqr_blind")]
-            else:
-                plan = [(v, c, k, m) for v in args.variants for c in args.controllers
-                        for (k, m) in rows(args.stuck, args.snapped, args.cross)]  # fmt: skip
-            for variant, controller, k, m in plan:
-                n_motors = gym.make(variant).unwrapped.topology.n_motors
-                if k > n_motors:
-                    continue
-                run_row(variant, controller, k, m, args.headings, args.seconds, args.seed, done, writer)
+        write_runs(runs_path, kept)
+        try:
+            run_jobs(run_one, jobs, args.workers, args.backend, args.address, on_result=save, desc="episodes")
+        finally:
+            close_built()
     print(write_table(read_runs(runs_path), args.out / "table.md"))
     return 0
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import csv
 
+import pytest
+
 from benchmark_scripts import load_benchmark
 
 
@@ -30,3 +32,28 @@ def test_short_run_writes_rows_resumes_and_tabulates(tmp_path):
     assert len(list(csv.DictReader((tmp_path / "runs.csv").open()))) == 3
     table = (tmp_path / "table.md").read_text()
     assert "| SixBar-v0 | ilqr_aware | 2 | 0 | 1 |" in table and "100 %" in table
+
+
+def test_two_workers_write_the_serial_runs(tmp_path):
+    b = _module()
+    argv = ["--variants", "Tensegrity/SixBar-v0", "--controllers", "ilqr_blind", "--stuck", "0",
+            "--snapped", "1", "--headings", "22.5", "67.5", "--seconds", "0.05"]  # fmt: skip
+    assert b.main([*argv, "--out", str(tmp_path / "serial")]) == 0
+    assert b.main([*argv, "--out", str(tmp_path / "pool"), "--workers", "2"]) == 0
+    timings = {"wall_s", "solve_ms_median"}
+    serial, pool = ([{k: v for k, v in r.items() if k not in timings} for r in csv.DictReader(
+        (tmp_path / d / "runs.csv").open())] for d in ("serial", "pool"))  # fmt: skip
+    assert len(serial) == 4 and pool == serial  # the same rows, in grid order
+    order = [("0", "22.5"), ("0", "67.5"), ("1", "22.5"), ("1", "67.5")]
+    assert [(r["n_snapped"], r["heading_deg"]) for r in pool] == order
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [(["--workers", "0"], "workers (--workers) must be an integer >= 1"),
+     (["--address", "auto"], "address (--address) is for backend 'ray'")],
+)  # fmt: skip
+def test_bad_parallel_arguments_are_argparse_errors(argv, message, capsys):
+    with pytest.raises(SystemExit) as e:
+        _module().main([*argv, "--out", "/nonexistent/never-written"])
+    assert e.value.code == 2 and message in capsys.readouterr().err
