@@ -28,24 +28,33 @@ its numbers are those of before (checked bit for bit on 5 deg up and flat, 3 s, 
     python benchmarks/terrain.py --variants SixBar --angles 5 --directions up --seeds 2 --models flat terrain
     python benchmarks/terrain.py --variants SixBar --angles 5 10 15 20 --directions down --seeds 4 --no-held-out \
         --max-speed none 0.3 --height-weight 8000 --out benchmarks/results/terrain_downhill
+    python benchmarks/terrain.py --workers 8 --backend ray --address auto
+
+``--workers N`` runs the episodes on N local processes (or Ray actors, ``--backend ray``, on the
+cluster at ``--address``; ``experts.distributed``); the default 1 runs them here, one after the
+other. This process alone appends each finished episode to ``runs.csv`` at once (a killed run
+keeps every finished episode for the next, which resumes); at the end the file holds this run's
+rows in the serial order (the numbers are those of one worker, solve and wall times aside).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import json
 import math
+import os
 import time
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from tqdm import tqdm
 
 import experts
 from experts.costs import RollingWeights
+from experts.distributed import add_arguments, check_backend, run_jobs
 import tensegrity_gym  # noqa: F401  (registers the envs)
 from tensegrity_gym.episode import run_episode
 from training.evaluate import DEFAULT_HEADINGS_DEG, MAX_PENETRATION_M, MIN_COM_HEIGHT_RATIO
@@ -178,6 +187,15 @@ def run_one(variant: str, model: str, terrain: dict[str, Any], heading_deg: floa
         "peak_speed_1s_cm_s": 100 * peak,
     }  # fmt: skip
     row["in_control"] = in_control(row)
+    return row
+
+
+def run_job(job: dict[str, Any], seconds: float, horizon: int | None, speed_weight: float | None,
+            height_weight: float | None) -> dict:
+    """The CSV row of one job of :func:`main` (a :func:`plan` entry with its ``max_speed``, m/s or None)."""
+    row = run_one(job["variant"], job["model"], job["terrain"], job["heading_deg"], job["seed"], seconds, horizon,
+                  job["max_speed"], speed_weight, height_weight)  # fmt: skip
+    row.update(group=job["group"], angle_deg=job["angle_deg"], direction=job["direction"])
     return row
 
 
@@ -388,6 +406,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="robots for the held-out-heading runs")  # fmt: skip
     p.add_argument("--horizon", type=int, default=HORIZON, help="iLQR horizon (knots of one control step) in every run, >= 1")
     p.add_argument("--out", type=Path, default=OUT, help="output folder (runs.csv is resumed: finished runs are kept)")
+    add_arguments(p)
     return p
 
 
@@ -404,6 +423,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--seconds must be > 0, got {args.seconds}")
     if args.first_seed < 0:
         parser.error(f"--first-seed must be >= 0, got {args.first_seed}")
+    try:
+        check_backend(args.workers, args.backend, args.address)
+    except ValueError as e:
+        parser.error(str(e))
     try:
         caps = [None if c.lower() == "none" else float(c) for c in args.max_speed]
     except ValueError:
@@ -427,18 +450,25 @@ def main(argv: list[str] | None = None) -> int:
             for c in (caps if j["group"] == "incline" else [None])]  # fmt: skip
     jobs = [j for j in jobs if _key(j) not in done]
     new = not path.exists()
+    order: list[int] = []  # job indices in the order their rows were appended
     with open(path, "a", newline="") as f:
         w = csv.DictWriter(f, fieldnames=FIELDS)
         if new:
             w.writeheader()
             f.flush()  # a second process resuming the same file sees the header
-        for job in tqdm(jobs, desc="episodes", unit="episode"):
-            row = run_one(job["variant"], job["model"], job["terrain"], job["heading_deg"], job["seed"], args.seconds,
-                          args.horizon, job["max_speed"], args.speed_weight, args.height_weight)
-            row.update(group=job["group"], angle_deg=job["angle_deg"], direction=job["direction"])
+
+        def append(index: int, row: dict) -> None:
             w.writerow({k: row[k] for k in FIELDS})
             f.flush()
-            rows.append(row)
+            order.append(index)
+
+        fn = functools.partial(run_job, seconds=args.seconds, horizon=args.horizon, speed_weight=args.speed_weight,
+                               height_weight=args.height_weight)  # fmt: skip
+        done_rows = run_jobs(fn, jobs, args.workers, args.backend, args.address, on_result=append, progress=True,
+                             desc="episodes")  # fmt: skip
+    rows += done_rows
+    if order != sorted(order):  # finished out of order (workers > 1): this run's rows in job order, as serially
+        _reorder(path, done_rows)
     md = table(rows)
     (args.out / "table.md").write_text(md + "\n")
     files = [path, args.out / "table.md", plot(rows, args.out / "speed_vs_angle.png")]
@@ -447,6 +477,26 @@ def main(argv: list[str] | None = None) -> int:
     print(md)
     print("wrote", ", ".join(map(str, files)))
     return 0
+
+
+def _reorder(path: Path, rows: list[dict[str, Any]]) -> None:
+    """Rewrite ``path`` (atomically) with this run's ``rows``, in job order, in the places their rows
+    hold there (they were appended as they finished); every other line is kept as it is (a second
+    process's rows, say). Left alone if the file does not hold each of them exactly once."""
+    with open(path, newline="") as f:
+        lines = list(csv.DictReader(f))
+    mine = {_key(r) for r in rows}
+    places = [i for i, r in enumerate(lines) if r["group"] != "group" and _key(r) in mine]
+    if len(places) != len(rows) or len(mine) != len(rows):
+        return
+    for i, row in zip(places, rows):
+        lines[i] = {k: row[k] for k in FIELDS}
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=FIELDS)
+        w.writeheader()
+        w.writerows(lines)
+    os.replace(tmp, path)
 
 
 def _write(path: Path, rows: list[dict[str, Any]]) -> None:

@@ -30,19 +30,25 @@ rows already measured); ``table.md`` is rewritten from all of them.
     python benchmarks/terrain_policy.py                                   # every group, 2 processes
     python benchmarks/terrain_policy.py --controllers policy --rerun      # a new policy, the teacher's rows kept
     python benchmarks/terrain_policy.py --groups rough3 --controllers policy --seed 100 --out /tmp/val
+    python benchmarks/terrain_policy.py --workers 8 --backend ray --address auto
+
+``--workers N`` (default 2) runs the (group, controller) pairs on N local processes (or Ray actors,
+``--backend ray``, on the cluster at ``--address``; ``experts.distributed``: every node needs the
+``--policy`` folder at the same path); ``--workers 1`` runs them here. This process alone rewrites ``runs.csv`` (atomically) as each pair finishes, its rows in
+the order the serial run writes them, so a killed run keeps every finished pair for the next one.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
-import multiprocessing as mp
+import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
+from experts.distributed import add_arguments, check_backend, run_jobs
 from training.evaluate import DEFAULT_HEADINGS_DEG, evaluate
 
 ENV_ID = "Tensegrity/SixBar-v0"
@@ -100,6 +106,16 @@ def _load(path: Path) -> list[dict[str, Any]]:
         return []
     with path.open() as fh:
         return list(csv.DictReader(fh))
+
+
+def _write(path: Path, rows: list[dict[str, Any]]) -> None:
+    """``path`` rewritten atomically with ``rows`` (a killed run leaves the old file or the new one)."""
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, path)
 
 
 def plan(rows: list[dict[str, Any]], groups: list[str], controllers: list[str], rerun: bool = False
@@ -171,19 +187,23 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the validation set instead of the held-out one: headings 0 + 45 k deg, seeds 1000+, rough "
                         "heightfield seed 5 (default: held-out)")
     p.add_argument("--seconds", type=float, default=10.0, help="episode length in seconds (default 10)")
-    p.add_argument("--workers", type=int, default=2, help="parallel processes, one (group, controller) each (default 2)")
     p.add_argument("--rerun", action="store_true",
                    help="run the chosen --groups x --controllers again, replacing their rows in runs.csv (default: "
                         "skip those already there)")  # fmt: skip
     p.add_argument("--out", type=Path, default=OUT, help=f"folder for runs.csv and table.md (default {OUT})")
+    add_arguments(p, "(group, controller) pairs")
+    workers = p._option_string_actions["--workers"]
+    workers.default, workers.help = 2, workers.help.replace("(default 1)", "(default 2)")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     p = build_parser()
     args = p.parse_args(argv)
-    if args.workers < 1:
-        p.error(f"--workers must be >= 1, got {args.workers}")
+    try:
+        check_backend(args.workers, args.backend, args.address)
+    except ValueError as e:
+        p.error(str(e))
     if not args.seconds > 0:
         p.error(f"--seconds must be > 0, got {args.seconds}")
     if args.seed is None:
@@ -194,13 +214,15 @@ def main(argv: list[str] | None = None) -> int:
     path = args.out / "runs.csv"
     rows, todo = plan(_load(path), args.groups, args.controllers, args.rerun)
     jobs = [(g, c, args.policy, args.seed, args.seconds, args.validation) for g, c in todo]
-    with mp.get_context("spawn").Pool(min(args.workers, max(1, len(jobs)))) as pool:
-        for new in tqdm(pool.imap_unordered(run_group, jobs), total=len(jobs), desc="groups", unit="group"):
-            rows += new
-            with path.open("w", newline="") as fh:
-                w = csv.DictWriter(fh, fieldnames=FIELDS)
-                w.writeheader()
-                w.writerows(rows)
+    finished: dict[int, list[dict[str, Any]]] = {}
+
+    def save(index: int, new: list[dict[str, Any]]) -> None:  # the kept rows, then the finished pairs in job order
+        finished[index] = new
+        _write(path, rows + [r for k in sorted(finished) for r in finished[k]])
+
+    results = run_jobs(run_group, jobs, args.workers, args.backend, args.address, on_result=save, progress=True,
+                       desc="groups")  # fmt: skip
+    rows += [r for new in results for r in new]
     text = table(rows)
     (args.out / "table.md").write_text(text)
     print(text)

@@ -65,6 +65,53 @@ def test_terrain_benchmark_short_run_resumes(tmp_path):
     assert "| incline | SixBar (24) | flat | incline | 5 | up | 3 | 1 |" in (tmp_path / "table.md").read_text()
 
 
+def test_terrain_benchmark_two_workers_write_the_serial_runs(tmp_path):
+    b = load_benchmark("terrain")
+    argv = ["--variants", "SixBar", "--angles", "5", "--directions", "up", "down", "--seeds", "2", "--seconds", "0.05",
+            "--no-held-out", "--horizon", "3", "--models", "flat"]
+    for workers, out in (("1", "serial"), ("2", "pool")):
+        assert b.main([*argv, "--workers", workers, "--out", str(tmp_path / out)]) == 0
+    a, p = (list(csv.DictReader((tmp_path / d / "runs.csv").open())) for d in ("serial", "pool"))
+    timings = {"wall_s", "solve_ms_median"}
+    assert len(a) == 4 and [{k: v for k, v in r.items() if k not in timings} for r in a] == \
+        [{k: v for k, v in r.items() if k not in timings} for r in p]
+    assert [(r["direction"], r["seed"]) for r in p] == [("up", "0"), ("up", "1"), ("down", "0"), ("down", "1")]
+    assert b.main([*argv, "--workers", "2", "--out", str(tmp_path / "pool")]) == 0  # resumed: nothing new
+    assert len(list(csv.DictReader((tmp_path / "pool" / "runs.csv").open()))) == 4
+
+
+def test_terrain_rows_finished_out_of_order_are_put_in_job_order(tmp_path):
+    b = load_benchmark("terrain")
+    base = {**dict.fromkeys(b.FIELDS, "0"), "group": "incline", "variant": "SixBar", "model": "flat",
+            "terrain": "incline", "direction": "up", "horizon": "3", "max_speed_cm_s": "", "speed_weight": "",
+            "height_weight": "", "seconds": "0.05"}
+    old, other = {**base, "seed": "9"}, {**base, "seed": "8", "direction": "down"}
+    mine = [{**base, "seed": s, "wall_s": 0.1 * s} for s in (0, 1, 2)]
+    path = tmp_path / "runs.csv"
+    with path.open("w", newline="") as f:  # a kept row; this run's rows as they finished, another process's between
+        w = csv.DictWriter(f, fieldnames=b.FIELDS)
+        w.writeheader()
+        w.writerows([old, mine[2], other, mine[0], mine[1]])
+    b._reorder(path, mine)
+    rows = list(csv.DictReader(path.open()))
+    assert [(r["direction"], r["seed"], r["wall_s"]) for r in rows] == [
+        ("up", "9", "0"), ("up", "0", "0.0"), ("down", "8", "0"), ("up", "1", "0.1"), ("up", "2", "0.2")]
+    b._reorder(path, mine + [{**base, "seed": 5}])  # a row not in the file: left as it is
+    assert list(csv.DictReader(path.open())) == rows
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [(["--workers", "0"], "workers (--workers) must be an integer >= 1"),
+     (["--address", "auto"], "address (--address) is for backend 'ray'")],
+)  # fmt: skip
+def test_terrain_benchmark_bad_parallel_arguments_are_argparse_errors(argv, message, capsys):
+    b = load_benchmark("terrain")
+    with pytest.raises(SystemExit) as e:
+        b.main([*argv, "--out", "/nonexistent/never-written"])
+    assert e.value.code == 2 and message in capsys.readouterr().err
+
+
 def test_above_ground_height_is_the_models_com_height():
     pytest.importorskip("casadi")
     import gymnasium as gym

@@ -59,11 +59,34 @@ def test_groups_follow_the_held_out_convention():
 
 def test_cli_rejects_bad_options(capsys):
     with pytest.raises(SystemExit):
-        tp.main(["--workers", "0"])
-    assert "--workers must be >= 1" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
         tp.main(["--validation"])
     assert "--validation needs its own --out" in capsys.readouterr().err
+    assert tp.build_parser().parse_args([]).workers == 2
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [(["--workers", "0"], "workers (--workers) must be an integer >= 1"),
+     (["--address", "auto"], "address (--address) is for backend 'ray'")],
+)  # fmt: skip
+def test_bad_parallel_arguments_are_argparse_errors(argv, message, capsys):
+    with pytest.raises(SystemExit) as e:
+        tp.main([*argv, "--out", "/nonexistent/never-written"])
+    assert e.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_two_workers_write_the_serial_runs(tmp_path):
+    """Two processes write the rows of the serial run, in its order; a rerun resumes (nothing new)."""
+    argv = ["--controllers", "policy", "--groups", "flat", "uphill5", "--seconds", "0.05"]
+    for workers, out in (("1", "serial"), ("2", "pool")):
+        assert tp.main([*argv, "--workers", workers, "--out", str(tmp_path / out)]) == 0
+    a, b = ((tmp_path / d / "runs.csv").read_text().splitlines() for d in ("serial", "pool"))
+    assert len(a) == 17 and a == b  # no timing columns
+    assert [line.split(",")[0] for line in a[1:]] == ["flat"] * 8 + ["uphill5"] * 8  # the --groups order
+    assert (tmp_path / "serial" / "table.md").read_text() == (tmp_path / "pool" / "table.md").read_text()
+    before = (tmp_path / "pool" / "runs.csv").stat().st_mtime_ns
+    assert tp.main([*argv, "--workers", "2", "--out", str(tmp_path / "pool")]) == 0
+    assert (tmp_path / "pool" / "runs.csv").stat().st_mtime_ns == before
 
 
 @pytest.mark.slow
