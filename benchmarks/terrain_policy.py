@@ -34,8 +34,9 @@ rows already measured); ``table.md`` is rewritten from all of them.
 
 ``--workers N`` (default 2) runs the (group, controller) pairs on N local processes (or Ray actors,
 ``--backend ray``, on the cluster at ``--address``; ``experts.distributed``: every node needs the
-``--policy`` folder at the same path); ``--workers 1`` runs them here. This process alone rewrites ``runs.csv`` (atomically) as each pair finishes, its rows in
-the order the serial run writes them, so a killed run keeps every finished pair for the next one.
+``--policy`` folder at the same path); ``--workers 1`` runs them here. This process alone rewrites
+``runs.csv`` (atomically) as each pair finishes, its rows in the order the serial run writes them,
+so a killed run keeps every finished pair for the next one.
 """
 
 from __future__ import annotations
