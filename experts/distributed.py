@@ -216,9 +216,11 @@ def _on_processes(payload: bytes, jobs: list[Any], workers: int) -> Iterator[tup
     """Jobs on spawned local processes, each handed the next job as it finishes one; a dead process's job
     goes to a fresh one.
 
-    Each process has its own pipe, not concurrent.futures' shared queues: a worker SIGKILLed while holding
-    a shared queue's lock can deadlock a ProcessPoolExecutor (its other workers and its shutdown wait
-    forever), which hung a CI run. A dead process's pipe reads EOF, so the driver knows which job it lost.
+    Each process has its own pipe and gets its next job only when it is idle. A ProcessPoolExecutor whose
+    worker is SIGKILLed can hang instead: its queues are shared by all workers and fed by a thread, and
+    CPython's own comment in ``terminate_broken`` warns that they "may be in a dirty state and block forever".
+    That hung a CI run (the killed-worker test of ``generate``). A dead process's pipe reads EOF, so the
+    driver also knows which job it lost.
     The processes are daemonic (they end with the driver, and a job cannot start processes of its own).
     """
     from multiprocessing.connection import wait

@@ -3,11 +3,16 @@ killed worker's unfinished job is run again (finished ones are not), errors name
 
 from __future__ import annotations
 
+import contextlib
 import os
+import random
 import signal
+import threading
+import time
 import uuid
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from experts import distributed
@@ -116,3 +121,44 @@ def test_without_ray_the_ray_backend_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
     with pytest.raises(ValueError, match=r"tensegrity-gym\[cluster\]"):
         run_jobs(abs, [1], workers=2, backend="ray")
+
+
+def big_result(x: int) -> np.ndarray:
+    time.sleep(0.002)
+    return np.full(200_000, x)  # 1.6 MB: a kill often lands while it is being sent
+
+
+def _children() -> list[int]:
+    pids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            if ppid == os.getpid() and b"spawn_main" in (stat.parent / "cmdline").read_bytes():
+                pids.append(int(stat.parent.name))
+        except (OSError, IndexError, ValueError):
+            continue
+    return pids
+
+
+def test_workers_killed_at_random_moments_never_hang_the_run(monkeypatch):
+    """Kills land anywhere (starting, running, sending a result): each dead worker's job is rerun and the
+    run ends with every result."""
+    monkeypatch.setattr(distributed, "MAX_WORKER_FAILURES", 1000)
+    rng, kills, stop = random.Random(0), [], threading.Event()
+
+    def killer() -> None:
+        while not stop.is_set() and len(kills) < 6:
+            time.sleep(rng.uniform(0.05, 0.3))
+            if pids := _children():
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(rng.choice(pids), signal.SIGKILL)
+                    kills.append(1)
+
+    thread = threading.Thread(target=killer, daemon=True)
+    thread.start()
+    try:
+        results = run_jobs(big_result, range(150), workers=2)
+    finally:
+        stop.set()
+    assert [int(r[0]) for r in results] == list(range(150)) and all(r.shape == (200_000,) for r in results)
+    assert kills, "no worker was killed"
