@@ -34,6 +34,14 @@ at each gamma (``inf``: no adversary) under each ``--disturbances`` and writes `
     python benchmarks/robust.py --headings 0 --seconds 2 --disturbances random   # a quick check
     python benchmarks/robust.py --gamma-sweep 0.03 0.1 0.3 1 inf --headings 0 22.5 202.5 --disturbances random
     python benchmarks/robust.py --timing --presets table_4_3 table_5_1     # solve time, same states
+    python benchmarks/robust.py --workers 8 --backend ray --address auto --resume
+
+``--workers N`` runs the episodes (grid or gamma sweep) on N local processes (or Ray actors,
+``--backend ray``, :mod:`experts.distributed`), each built by its worker from a small spec. This
+process alone writes ``runs.csv`` / ``gamma_sweep.csv`` (atomically, as each episode finishes, the
+rows in the serial order) and the traces, so a killed worker's episode is run again and a killed run
+keeps every finished episode for ``--resume``. The numbers are those of one worker (solve and wall
+times aside).
 """
 
 from __future__ import annotations
@@ -41,6 +49,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -49,6 +58,7 @@ import gymnasium as gym
 import numpy as np
 
 import experts
+from experts.distributed import add_arguments, check_backend, run_jobs
 import tensegrity_gym  # noqa: F401  (registers the envs)
 from experts.minimax import QwwNotNegativeDefinite
 from tensegrity_gym.episode import run_episode
@@ -99,6 +109,17 @@ def build(controller: str, disturbance: str, preset: str, heading_deg: float, ar
 def run_one(preset: str, heading_deg: float, controller: str, disturbance: str, args: argparse.Namespace,
             seed: int, gamma: float | None = None, traces: Path | None = None) -> dict[str, Any]:  # fmt: skip
     """One episode; returns its row (and writes its CoM and rest-length traces to ``traces``, if given)."""
+    row, trace = episode(preset, heading_deg, controller, disturbance, args, seed, gamma, traces is not None)
+    if trace is not None:
+        write_trace(traces, row, trace)
+    return row
+
+
+def episode(preset: str, heading_deg: float, controller: str, disturbance: str, args: argparse.Namespace,
+            seed: int, gamma: float | None = None, trace: bool = False,
+            ) -> tuple[dict[str, Any], dict | None]:  # fmt: skip
+    """One episode: its row and, with ``trace`` (if it ran), its CoM and rest-length traces for
+    :func:`write_trace` (else None)."""
     env, base, expert = build(controller, disturbance, preset, heading_deg, args, gamma)
     steps = int(round(args.seconds / base.unwrapped.dt))
     start = time.perf_counter()
@@ -110,19 +131,38 @@ def run_one(preset: str, heading_deg: float, controller: str, disturbance: str, 
     wall = time.perf_counter() - start
     row = episode_row(record, base) if record is not None else FAILED_ROW
     t = np.asarray(expert.solve_times or [math.nan]) * 1e3
-    if traces is not None and record is not None:
-        traces.mkdir(parents=True, exist_ok=True)
+    arrays = None
+    if trace and record is not None:
         u = base.unwrapped
-        np.savez_compressed(traces / f"{preset}_{heading_deg:g}_{controller}_{disturbance}.npz",
-                            com=np.array(record.com, dtype=np.float32), dt=u.dt,
-                            rest=np.array(record.rest, dtype=np.float32)[:, u.topology.actuated_cables],
-                            command=np.array(record.command[0]))  # fmt: skip
+        arrays = {"com": np.array(record.com, dtype=np.float32), "dt": u.dt,
+                  "rest": np.array(record.rest, dtype=np.float32)[:, u.topology.actuated_cables],
+                  "command": np.array(record.command[0])}  # fmt: skip
+    env.close()
     return {
         "preset": preset, "heading_deg": heading_deg, "controller": controller, "disturbance": disturbance,
         "gamma": (args.gamma if gamma is None else gamma) if controller.startswith("minimax") else math.inf,
         "seed": seed, **row,
         "solve_ms_median": float(np.median(t)), "solve_ms_p95": float(np.percentile(t, 95)), "wall_s": wall,
-    }  # fmt: skip
+    }, arrays  # fmt: skip
+
+
+def write_trace(folder: Path, row: dict[str, Any], arrays: dict) -> Path:
+    """``folder/{preset}_{heading}_{controller}_{disturbance}.npz`` with an episode's traces (:func:`episode`)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"{row['preset']}_{row['heading_deg']:g}_{row['controller']}_{row['disturbance']}.npz"
+    np.savez_compressed(path, **arrays)
+    return path
+
+
+JOB_ARGS = ("gamma", "bound", "magnitude", "seconds")  # the settings of build_parser an episode reads
+
+
+def run_job(job: dict[str, Any]) -> tuple[dict[str, Any], dict | None]:
+    """:func:`episode` of a spec {preset, heading_deg, controller, disturbance, seed, gamma, trace, args:
+    {JOB_ARGS}}: the job of :func:`experts.distributed.run_jobs`."""
+    args = argparse.Namespace(**job["args"])
+    return episode(job["preset"], job["heading_deg"], job["controller"], job["disturbance"], args, job["seed"],
+                   job["gamma"], job["trace"])  # fmt: skip
 
 
 FAILED_ROW = {"speed_cm_s": math.nan, "lateral_cm": math.nan, "heading_error_deg": math.nan, "min_com_ratio": math.nan,
@@ -252,6 +292,19 @@ def append_row(path: Path, row: dict[str, Any]) -> None:
         w.writerow(row)
 
 
+def write_rows(path: Path, rows: list[dict[str, Any]]) -> None:
+    """``path`` with ``rows`` (atomically: a temporary file renamed over it); nothing for no rows."""
+    if not rows:
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, path)
+
+
 def row_key(r: dict[str, Any]) -> tuple:
     return (r["preset"], float(r["heading_deg"]), r["controller"], r["disturbance"], float(r["gamma"]))
 
@@ -371,11 +424,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gamma-sweep", nargs="+", type=_gamma_arg, metavar="GAMMA",
                    help="run minimax_ukf at each gamma instead of the grid (gamma_sweep.csv/.md/.png)")
     p.add_argument("--timing", action="store_true", help="only the solve-time comparison (same states)")
+    add_arguments(p)
     return p
 
 
 def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        check_backend(args.workers, args.backend, args.address)
+    except ValueError as e:
+        parser.error(str(e))
     if args.timing:
         for preset in args.presets:
             r = solve_time_ratio(preset, args)
@@ -387,9 +446,11 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     csv_path = args.out / f"{stem}.csv"
     if not args.resume and csv_path.is_file():
         csv_path.unlink()
-    rows = read_rows(csv_path)
-    done = {row_key(r) for r in rows}
+    kept = read_rows(csv_path)
+    done = {row_key(r) for r in kept}
     runs = [(c, g) for c in args.controllers for g in [None]] if not sweep else [("minimax_ukf", g) for g in args.gamma_sweep]
+    settings = {k: getattr(args, k) for k in JOB_ARGS}
+    jobs = []
     for preset in args.presets:
         for disturbance in args.disturbances:  # a disturbance's whole column first (--resume continues)
             for i, heading in enumerate(args.headings):
@@ -397,14 +458,24 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
                     g = (args.gamma if gamma is None else gamma) if controller.startswith("minimax") else math.inf
                     if (preset, float(heading), controller, disturbance, float(g)) in done:
                         continue
-                    traces = args.out / "traces" if heading == FIG_6_7_HEADING and not sweep else None
-                    r = run_one(preset, heading, controller, disturbance, args, args.seed + i, gamma, traces)
-                    rows.append(r)
-                    append_row(csv_path, r)
-                    print(f"{preset} {heading:g} deg {controller} (gamma {_gamma(r)}) {disturbance}: "
-                          f"{r['speed_cm_s']:.1f} cm/s, heading err {r['heading_error_deg']:.1f} deg, "
-                          f"rules {'yes' if r['within_rules'] else 'NO'}, solve {r['solve_ms_median']:.1f} ms, "
-                          f"{r['wall_s']:.0f} s", flush=True)  # fmt: skip
+                    jobs.append({"preset": preset, "heading_deg": heading, "controller": controller,
+                                 "disturbance": disturbance, "seed": args.seed + i, "gamma": gamma,
+                                 "trace": heading == FIG_6_7_HEADING and not sweep, "args": settings})  # fmt: skip
+    finished: dict[int, dict[str, Any]] = {}
+
+    def save(index: int, result: tuple[dict[str, Any], dict | None]) -> None:
+        r, trace = result
+        if trace is not None:
+            write_trace(args.out / "traces", r, trace)
+        finished[index] = r
+        write_rows(csv_path, kept + [finished[j] for j in sorted(finished)])
+        print(f"{r['preset']} {r['heading_deg']:g} deg {r['controller']} (gamma {_gamma(r)}) {r['disturbance']}: "
+              f"{r['speed_cm_s']:.1f} cm/s, heading err {r['heading_error_deg']:.1f} deg, "
+              f"rules {'yes' if r['within_rules'] else 'NO'}, solve {r['solve_ms_median']:.1f} ms, "
+              f"{r['wall_s']:.0f} s", flush=True)  # fmt: skip
+
+    run_jobs(run_job, jobs, args.workers, args.backend, args.address, on_result=save, desc="episodes")
+    rows = kept + [finished[j] for j in sorted(finished)]
     md = summary_table(rows) + "\nPer episode:\n\n" + table(rows)
     (args.out / f"{'gamma_sweep' if sweep else 'table'}.md").write_text(md)
     if not args.no_plots:

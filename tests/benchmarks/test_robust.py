@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from benchmark_scripts import load_benchmark
@@ -77,3 +78,31 @@ def test_gamma_sweep_writes_its_files(robust, tmp_path):
     assert "| inf |" in (tmp_path / "gamma_sweep.md").read_text()
     with pytest.raises(SystemExit):
         robust.build_parser().parse_args(["--gamma-sweep", "0"])
+
+
+def test_two_workers_write_the_serial_runs(robust, tmp_path):
+    argv = ["--controllers", "ilqr", "--disturbances", "none", "random", "--headings", "0", "22.5",
+            "--seconds", "0.03", "--no-plots"]  # fmt: skip
+    serial = robust.main([*argv, "--out", str(tmp_path / "serial")])
+    pool = robust.main([*argv, "--out", str(tmp_path / "pool"), "--workers", "2"])
+    timings = {"wall_s", "solve_ms_median", "solve_ms_p95"}
+    a, b = ([{k: v for k, v in r.items() if k not in timings} for r in robust.read_rows(tmp_path / d / "runs.csv")]
+            for d in ("serial", "pool"))  # fmt: skip
+    assert len(a) == 4 and a == b  # the same rows, in the serial order
+    assert [robust.row_key(r) for r in pool] == [robust.row_key(r) for r in serial]
+    assert [(r["disturbance"], r["heading_deg"]) for r in b] == [("none", 0.0), ("none", 22.5), ("random", 0.0),
+                                                                  ("random", 22.5)]  # fmt: skip
+    for name in ("table_5_1_0_ilqr_none.npz", "table_5_1_0_ilqr_random.npz"):  # heading 0's traces (driver-written)
+        s, p = (np.load(tmp_path / d / "traces" / name) for d in ("serial", "pool"))
+        assert set(s) == set(p) and all(np.array_equal(s[k], p[k]) for k in s)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [(["--workers", "0"], "workers (--workers) must be an integer >= 1"),
+     (["--address", "auto"], "address (--address) is for backend 'ray'")],
+)  # fmt: skip
+def test_bad_parallel_arguments_are_argparse_errors(robust, argv, message, capsys):
+    with pytest.raises(SystemExit) as e:
+        robust.main([*argv, "--out", "/nonexistent/never-written"])
+    assert e.value.code == 2 and message in capsys.readouterr().err
