@@ -22,6 +22,13 @@ name -> current state estimate, env frame).
 
     python benchmarks/estimation.py --seeds 5                     # (a), (b), (c), (d)
     python benchmarks/estimation.py --parts closed-loop           # (c) only
+    python benchmarks/estimation.py --workers 8 --backend ray --address auto
+
+``--workers N`` runs the episodes of (a), (b) and (c) on N local processes (or Ray actors,
+``--backend ray``, :mod:`experts.distributed`; (c) through ``training.evaluate``'s own
+``workers``). Each worker builds its env, filters (and, for (b), expert) once and keeps them for its
+next episode, as the serial run does; the episodes' errors come back here in episode order, so the
+results do not depend on ``--workers`` (the update times (d) aside: they are measured on busy cores).
 """
 
 from __future__ import annotations
@@ -35,9 +42,9 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from tqdm import tqdm
 
 import tensegrity_gym  # noqa: F401  (registers the envs)
+from experts.distributed import add_arguments, check_backend, run_jobs
 from tensegrity_gym.estimation import make_estimator
 from tensegrity_gym.wrappers import SensorNoise
 from training.evaluation_plots import pyplot
@@ -191,23 +198,90 @@ def box_plots(parts: dict[str, dict[str, np.ndarray]], out: Path) -> None:
             plt.close(fig)
 
 
-def at_rest(seeds: int, steps: int, out: Path | None, plots: bool, ukf_kwargs: dict[str, Any],
-            estimator_kwargs: dict[str, Any], perturb: dict[str, float] = PERTURB) -> dict[str, Any]:  # fmt: skip
-    """Benchmark (a) and (d): returns the summaries per filter."""
-    env = make_env()
+NAMES = ("ekf", "ukf")
+_BUILT: dict[str, Any] = {}  # this process's last setting ("key") and its (env, estimators, expert) ("made")
+
+
+def _built(part: str, setting: dict[str, Any]) -> tuple[gym.Env, dict[str, Any], Any]:
+    """(env, filters, expert or None) of ``part`` ("at-rest" or "rolling") with ``setting``, kept for
+    the next episode of the same setting (as the serial run keeps them); the previous env is closed."""
+    key = json.dumps([part, setting], sort_keys=True)
+    if _BUILT.get("key") != key:
+        close_built()
+        ukf_kwargs, estimator_kwargs = setting["ukf_kwargs"], setting["estimator_kwargs"]
+        expert = None
+        if part == "at-rest":
+            env = make_env()
+        else:
+            import experts
+
+            env = SensorNoise(gym.make("Tensegrity/SixBar-v0", preset=setting["preset"], obs_mode="sensors",
+                                       sensor_velocities=True, task="heading", heading=None,
+                                       max_episode_steps=10**9))  # fmt: skip
+        estimators = {n: make_estimator(n, env, **estimator_kwargs, **(ukf_kwargs if n == "ukf" else {}))
+                      for n in NAMES}  # fmt: skip
+        if part == "at-rest":
+            model, base = estimators["ukf"].model, env.unwrapped
+            assert abs(model.dt - base.dt) < 1e-12 and abs(base.dt - 0.005) < 1e-12, (model.dt, base.dt)
+        else:
+            expert = experts.make("ilqr", env)
+        _BUILT["made"] = (env, estimators, expert)
+        _BUILT["key"] = key
+    return _BUILT["made"]
+
+
+def close_built() -> None:
+    """Close the env :func:`_built` keeps, if any."""
+    made = _BUILT.pop("made", None)
+    _BUILT.pop("key", None)
+    if made is not None:
+        made[0].close()
+
+
+def run_job(job: dict[str, Any]) -> dict[str, Any]:
+    """One episode of (a) or (b), ``job`` = {part, setting, seed, steps or seconds, heading_deg, perturb}:
+    :func:`run_estimation`'s result plus ``meta`` (n_nodes, n_points, dt); the job of
+    :func:`experts.distributed.run_jobs`."""
+    env, estimators, expert = _built(job["part"], job["setting"])
     base = env.unwrapped
-    names = ("ekf", "ukf")
-    estimators = {n: make_estimator(n, env, **estimator_kwargs, **(ukf_kwargs if n == "ukf" else {})) for n in names}
-    model = estimators["ukf"].model
-    assert abs(model.dt - base.dt) < 1e-12 and abs(base.dt - 0.005) < 1e-12, (model.dt, base.dt)
-    seeds_bar = tqdm(range(seeds), desc="at rest", unit="run")
-    runs = [run_estimation(env, estimators, steps, seed, perturb=perturb) for seed in seeds_bar]
+    if job["part"] == "at-rest":
+        r = run_estimation(env, estimators, job["steps"], job["seed"], perturb=job["perturb"])
+    else:
+        steps = max(1, int(round(job["seconds"] / base.dt)))
+
+        def policy(env: gym.Env, obs: Any, estimates: dict[str, np.ndarray]) -> np.ndarray:
+            return expert.predict(obs)[0]
+
+        expert.reset()
+        r = run_estimation(env, estimators, steps, job["seed"], policy, perturb=None,
+                           options={"heading": float(np.radians(job["heading_deg"]))})  # fmt: skip
+    r["meta"] = {"n_nodes": base.topology.n_nodes, "n_points": estimators["ukf"].model.n_points, "dt": base.dt}
+    return r
+
+
+def _run(jobs: list[dict[str, Any]], workers: int, backend: str, address: str | None, desc: str) -> list[dict]:
+    try:
+        return run_jobs(run_job, jobs, workers, backend, address, progress=True, desc=desc)
+    finally:
+        close_built()  # the env this process built (workers=1)
+
+
+def at_rest(seeds: int, steps: int, out: Path | None, plots: bool, ukf_kwargs: dict[str, Any],
+            estimator_kwargs: dict[str, Any], perturb: dict[str, float] = PERTURB, workers: int = 1,
+            backend: str = "process", address: str | None = None) -> dict[str, Any]:  # fmt: skip
+    """Benchmark (a) and (d): returns the summaries per filter (``workers``: see the module docstring)."""
+    names = NAMES
+    setting = {"ukf_kwargs": ukf_kwargs, "estimator_kwargs": estimator_kwargs}
+    jobs = [{"part": "at-rest", "setting": setting, "seed": seed, "steps": steps, "perturb": perturb}
+            for seed in range(seeds)]  # fmt: skip
+    runs = _run(jobs, workers, backend, address, "at rest")
+    meta = runs[0]["meta"]
     truth = np.concatenate([r["truth"] for r in runs])
-    n = base.topology.n_nodes
-    parts = {k: error_parts(np.concatenate([r["errors"][k] for r in runs]), truth, n, model.n_points) for k in names}
+    n, n_points = meta["n_nodes"], meta["n_points"]
+    parts = {k: error_parts(np.concatenate([r["errors"][k] for r in runs]), truth, n, n_points) for k in names}
     times = {k: np.concatenate([r["times"][k] for r in runs]) for k in names}
     summaries = {k: summarize(parts[k], times[k]) for k in names}
-    result = {"summaries": summaries, "seeds": seeds, "steps": steps, "dt": base.dt, "perturbation": perturb,
+    result = {"summaries": summaries, "seeds": seeds, "steps": steps, "dt": meta["dt"], "perturbation": perturb,
               "ukf_kwargs": ukf_kwargs, "estimator_kwargs": estimator_kwargs,
               "thesis_mean_abs": {k: thesis_mean_abs(k) for k in names}}  # fmt: skip
     if out is not None:
@@ -216,7 +290,6 @@ def at_rest(seeds: int, steps: int, out: Path | None, plots: bool, ukf_kwargs: d
         (out / "table.md").write_text(format_table(summaries) + "\n")
         if plots:
             box_plots(parts, out)
-    env.close()
     return result
 
 
@@ -256,45 +329,34 @@ def _headings() -> tuple[float, ...]:
 
 
 def rolling(preset: str, seconds: float, headings: tuple[float, ...], out: Path | None,
-            estimator_kwargs: dict[str, Any], ukf_kwargs: dict[str, Any]) -> dict[str, Any]:  # fmt: skip
+            estimator_kwargs: dict[str, Any], ukf_kwargs: dict[str, Any], workers: int = 1, backend: str = "process",
+            address: str | None = None) -> dict[str, Any]:  # fmt: skip
     """Benchmark (b): both filters on the same noisy observations while the iLQR expert rolls on the
-    true state, one episode per heading (seed = index), filters reset from the first observation."""
-    import experts
-
-    env = SensorNoise(gym.make("Tensegrity/SixBar-v0", preset=preset, obs_mode="sensors", sensor_velocities=True,
-                               task="heading", heading=None, max_episode_steps=10**9))  # fmt: skip
-    base = env.unwrapped
-    names = ("ekf", "ukf")
-    estimators = {n: make_estimator(n, env, **estimator_kwargs, **(ukf_kwargs if n == "ukf" else {})) for n in names}
-    expert = experts.make("ilqr", env)
-    steps = max(1, int(round(seconds / base.dt)))
-
-    def policy(env: gym.Env, obs: Any, estimates: dict[str, np.ndarray]) -> np.ndarray:
-        return expert.predict(obs)[0]
-
-    runs = []
-    for i, heading in enumerate(tqdm(headings, desc="rolling", unit="episode")):
-        expert.reset()
-        runs.append(run_estimation(env, estimators, steps, i, policy, perturb=None,
-                                   options={"heading": float(np.radians(heading))}))  # fmt: skip
-    model = estimators["ukf"].model
+    true state, one episode per heading (seed = index), filters reset from the first observation
+    (``workers``: see the module docstring)."""
+    names = NAMES
+    setting = {"preset": preset, "ukf_kwargs": ukf_kwargs, "estimator_kwargs": estimator_kwargs}
+    jobs = [{"part": "rolling", "setting": setting, "seed": i, "seconds": seconds, "heading_deg": heading}
+            for i, heading in enumerate(headings)]  # fmt: skip
+    runs = _run(jobs, workers, backend, address, "rolling")
+    meta = runs[0]["meta"]
     truth = np.concatenate([r["truth"] for r in runs])
-    n = base.topology.n_nodes
-    parts = {k: error_parts(np.concatenate([r["errors"][k] for r in runs]), truth, n, model.n_points) for k in names}
+    n, n_points = meta["n_nodes"], meta["n_points"]
+    parts = {k: error_parts(np.concatenate([r["errors"][k] for r in runs]), truth, n, n_points) for k in names}
     times = {k: np.concatenate([r["times"][k] for r in runs]) for k in names}
     summaries = {k: summarize(parts[k], times[k]) for k in names}
     # CoM height error: what the iLQR cost's height term and the rules see (equal node masses)
-    m = 3 * model.n_points
+    m = 3 * n_points
     for k in names:
         err = np.concatenate([r["errors"][k][:, 2:m:3][:, :n].mean(axis=1) for r in runs])
         summaries[k]["com_height_error_quantiles_m"] = np.quantile(err, QUANTILES).tolist()
-    result = {"summaries": summaries, "preset": preset, "dt": base.dt, "seconds": seconds, "headings_deg": list(headings),
+    result = {"summaries": summaries, "preset": preset, "dt": meta["dt"], "seconds": seconds,
+              "headings_deg": list(headings),
               "estimator_kwargs": estimator_kwargs, "ukf_kwargs": ukf_kwargs}  # fmt: skip
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "rolling.json").write_text(json.dumps(result, indent=1))
         (out / "rolling.md").write_text(rolling_report(result) + "\n")
-    env.close()
     return result
 
 
@@ -317,9 +379,12 @@ SENSOR_ENV = {"obs_mode": "sensors", "sensor_velocities": True}
 
 def closed_loop(preset: str, seconds: float, headings: tuple[float, ...], pipeline: Path, rows: tuple[str, ...],
                 out: Path | None, seed: int = 0, expert_kwargs: dict[str, Any] | None = None,
-                observer_kwargs: dict[str, Any] | None = None, name: str = "closed_loop") -> dict[str, Any]:  # fmt: skip
+                observer_kwargs: dict[str, Any] | None = None, name: str = "closed_loop", workers: int = 1,
+                backend: str = "process", address: str | None = None) -> dict[str, Any]:  # fmt: skip
     """Benchmark (c): ``training.evaluate`` on the held-out headings for each row of ``rows``;
-    ``expert_kwargs`` for every iLQR row, ``observer_kwargs`` for the filters of the EKF/UKF rows."""
+    ``expert_kwargs`` for every iLQR row, ``observer_kwargs`` for the filters of the EKF/UKF rows;
+    ``workers``, ``backend``, ``address``: ``training.evaluate``'s (the pipeline is then loaded by each
+    worker from its folder)."""
     from training import load_policy
     from training.evaluate import evaluate
 
@@ -335,11 +400,12 @@ def closed_loop(preset: str, seconds: float, headings: tuple[float, ...], pipeli
                                      "observer_kwargs": dict(observer_kwargs or {})})  # fmt: skip
         elif row == "pipeline":
             p = load_policy(pipeline)
-            kw = dict(policy=p, env_kwargs={**p.env_kwargs, **env_kwargs}, sensor_noise=True)
+            kw = dict(policy=Path(pipeline) if workers > 1 else p, env_kwargs={**p.env_kwargs, **env_kwargs},
+                      sensor_noise=True)  # fmt: skip
         else:
             raise ValueError(f"row must be one of {CLOSED_LOOP_ROWS}, got {row!r}")
         r = evaluate(env_id="Tensegrity/SixBar-v0", headings_deg=headings, seconds=seconds, square=False, seed=seed,
-                     name=row, progress=True, **kw)  # fmt: skip
+                     name=row, progress=True, workers=workers, backend=backend, address=address, **kw)  # fmt: skip
         results[row] = {"summary": r["summary"], "runs": r["runs"]}
     result = {"rows": results, "preset": preset, "seconds": seconds, "headings_deg": list(headings), "seed": seed,
               "pipeline": str(pipeline), "expert_kwargs": dict(expert_kwargs or {}),
@@ -412,7 +478,13 @@ def main(argv: list[str] | None = None) -> None:
                     help="(a) initial-estimate error stds (m, m/s, m), also the initial covariance")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "estimation")
     ap.add_argument("--no-plots", action="store_true")
+    add_arguments(ap)
     args = ap.parse_args(argv)
+    try:
+        check_backend(args.workers, args.backend, args.address)
+    except ValueError as e:
+        ap.error(str(e))
+    par = {"workers": args.workers, "backend": args.backend, "address": args.address}
     ukf_kwargs: dict[str, Any] = {"scheme": args.ukf_scheme, "resample": not args.no_resample}
     if args.ukf_scheme == "merwe":
         ukf_kwargs["alpha"] = args.alpha
@@ -420,16 +492,16 @@ def main(argv: list[str] | None = None) -> None:
     headings = tuple(args.headings) if args.headings else _headings()
     if "at-rest" in args.parts:
         perturb = dict(zip(("position", "velocity", "rest_length"), args.perturb))
-        result = at_rest(args.seeds, args.steps, args.out, not args.no_plots, ukf_kwargs, est_kwargs, perturb)
+        result = at_rest(args.seeds, args.steps, args.out, not args.no_plots, ukf_kwargs, est_kwargs, perturb, **par)
         print(report(result))
         if args.out is not None:
             print(f"\nwrote {args.out}/summary.json, table.md" + ("" if args.no_plots else " and box plots"))
     if "rolling" in args.parts:
-        result = rolling(args.preset, args.seconds, headings, args.out, est_kwargs, ukf_kwargs)
+        result = rolling(args.preset, args.seconds, headings, args.out, est_kwargs, ukf_kwargs, **par)
         print(rolling_report(result))
     if "closed-loop" in args.parts:
         result = closed_loop(args.preset, args.seconds, headings, args.pipeline, tuple(args.rows), args.out,
-                             expert_kwargs=args.expert_kwargs, observer_kwargs=est_kwargs, name=args.out_name)
+                             expert_kwargs=args.expert_kwargs, observer_kwargs=est_kwargs, name=args.out_name, **par)
         print(closed_loop_report(result))
 
 
