@@ -44,7 +44,7 @@ import gymnasium as gym
 import numpy as np
 
 import tensegrity_gym  # noqa: F401  (registers the envs)
-from experts.distributed import add_arguments, check_backend, run_jobs
+from experts.distributed import add_arguments, check_arguments, kept, release_kept, run_jobs
 from tensegrity_gym.estimation import make_estimator
 from tensegrity_gym.wrappers import SensorNoise
 from training.evaluation_plots import pyplot
@@ -199,43 +199,38 @@ def box_plots(parts: dict[str, dict[str, np.ndarray]], out: Path) -> None:
 
 
 NAMES = ("ekf", "ukf")
-_BUILT: dict[str, Any] = {}  # this process's last setting ("key") and its (env, estimators, expert) ("made")
 
 
 def _built(part: str, setting: dict[str, Any]) -> tuple[gym.Env, dict[str, Any], Any]:
     """(env, filters, expert or None) of ``part`` ("at-rest" or "rolling") with ``setting``, kept for
     the next episode of the same setting (as the serial run keeps them); the previous env is closed."""
-    key = json.dumps([part, setting], sort_keys=True)
-    if _BUILT.get("key") != key:
-        close_built()
-        ukf_kwargs, estimator_kwargs = setting["ukf_kwargs"], setting["estimator_kwargs"]
-        expert = None
-        if part == "at-rest":
-            env = make_env()
-        else:
-            import experts
-
-            env = SensorNoise(gym.make("Tensegrity/SixBar-v0", preset=setting["preset"], obs_mode="sensors",
-                                       sensor_velocities=True, task="heading", heading=None,
-                                       max_episode_steps=10**9))  # fmt: skip
-        estimators = {n: make_estimator(n, env, **estimator_kwargs, **(ukf_kwargs if n == "ukf" else {}))
-                      for n in NAMES}  # fmt: skip
-        if part == "at-rest":
-            model, base = estimators["ukf"].model, env.unwrapped
-            assert abs(model.dt - base.dt) < 1e-12 and abs(base.dt - 0.005) < 1e-12, (model.dt, base.dt)
-        else:
-            expert = experts.make("ilqr", env)
-        _BUILT["made"] = (env, estimators, expert)
-        _BUILT["key"] = key
-    return _BUILT["made"]
+    return kept(json.dumps([part, setting], sort_keys=True), lambda: _build(part, setting), _close_env)
 
 
-def close_built() -> None:
-    """Close the env :func:`_built` keeps, if any."""
-    made = _BUILT.pop("made", None)
-    _BUILT.pop("key", None)
-    if made is not None:
-        made[0].close()
+def _build(part: str, setting: dict[str, Any]) -> tuple[gym.Env, dict[str, Any], Any]:
+    """(env, filters, expert or None) of ``part`` with ``setting``, built."""
+    ukf_kwargs, estimator_kwargs = setting["ukf_kwargs"], setting["estimator_kwargs"]
+    expert = None
+    if part == "at-rest":
+        env = make_env()
+    else:
+        import experts
+
+        env = SensorNoise(gym.make("Tensegrity/SixBar-v0", preset=setting["preset"], obs_mode="sensors",
+                                   sensor_velocities=True, task="heading", heading=None,
+                                   max_episode_steps=10**9))  # fmt: skip
+    estimators = {n: make_estimator(n, env, **estimator_kwargs, **(ukf_kwargs if n == "ukf" else {}))
+                  for n in NAMES}  # fmt: skip
+    if part == "at-rest":
+        model, base = estimators["ukf"].model, env.unwrapped
+        assert abs(model.dt - base.dt) < 1e-12 and abs(base.dt - 0.005) < 1e-12, (model.dt, base.dt)
+    else:
+        expert = experts.make("ilqr", env)
+    return env, estimators, expert
+
+
+def _close_env(made: tuple[Any, ...]) -> None:
+    made[0].close()
 
 
 def run_job(job: dict[str, Any]) -> dict[str, Any]:
@@ -263,7 +258,7 @@ def _run(jobs: list[dict[str, Any]], workers: int, backend: str, address: str | 
     try:
         return run_jobs(run_job, jobs, workers, backend, address, progress=True, desc=desc)
     finally:
-        close_built()  # the env this process built (workers=1)
+        release_kept()  # the env this process built (workers=1)
 
 
 def at_rest(seeds: int, steps: int, out: Path | None, plots: bool, ukf_kwargs: dict[str, Any],
@@ -480,10 +475,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--no-plots", action="store_true")
     add_arguments(ap)
     args = ap.parse_args(argv)
-    try:
-        check_backend(args.workers, args.backend, args.address)
-    except ValueError as e:
-        ap.error(str(e))
+    check_arguments(ap, args)
     par = {"workers": args.workers, "backend": args.backend, "address": args.address}
     ukf_kwargs: dict[str, Any] = {"scheme": args.ukf_scheme, "resample": not args.no_resample}
     if args.ukf_scheme == "merwe":

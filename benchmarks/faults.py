@@ -55,7 +55,7 @@ import numpy as np
 
 import experts
 import tensegrity_gym  # noqa: F401  (registers the envs)
-from experts.distributed import add_arguments, check_backend, run_jobs
+from experts.distributed import add_arguments, check_arguments, kept, release_kept, run_jobs
 from experts.faults import damaged_rest_height
 from tensegrity_gym.episode import run_episode
 from tensegrity_gym.wrappers import ActuatorFaults
@@ -99,26 +99,15 @@ def make_controller(name: str, variant: str, n_stuck: int, n_snapped: int) -> tu
     raise ValueError(f"unknown controller {name!r}: one of {list(ILQR)} or policy:PATH")
 
 
-_BUILT: dict[str, Any] = {}  # this process's last row ("key") and its (env, policy) ("made")
-
-
 def _built(variant: str, controller: str, n_stuck: int, n_snapped: int) -> tuple[Any, Any] | None:
     """:func:`make_controller` for a row, kept for the next episode of the same row (as one row's
     episodes share one env and controller); the previous row's env is closed."""
-    key = (variant, controller, n_stuck, n_snapped)
-    if "key" not in _BUILT or _BUILT["key"] != key:
-        close_built()
-        _BUILT["made"] = make_controller(controller, variant, n_stuck, n_snapped)
-        _BUILT["key"] = key
-    return _BUILT["made"]
+    return kept((variant, controller, n_stuck, n_snapped), lambda: make_controller(controller, variant, n_stuck,
+                n_snapped), _close_env)  # fmt: skip
 
 
-def close_built() -> None:
-    """Close the env :func:`_built` keeps, if any."""
-    made = _BUILT.pop("made", None)
-    _BUILT.pop("key", None)
-    if made is not None:
-        made[0].close()
+def _close_env(made: tuple[Any, ...]) -> None:
+    made[0].close()
 
 
 def run_one(job: dict[str, Any]) -> dict[str, Any] | None:
@@ -249,10 +238,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--table-only", action="store_true", help="only rewrite table.md from runs.csv")
     add_arguments(p)
     args = p.parse_args(argv)
-    try:
-        check_backend(args.workers, args.backend, args.address)
-    except ValueError as e:
-        p.error(str(e))
+    check_arguments(p, args)
     args.out.mkdir(parents=True, exist_ok=True)
     runs_path = args.out / "runs.csv"
     if not args.table_only:
@@ -279,7 +265,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             run_jobs(run_one, jobs, args.workers, args.backend, args.address, on_result=save, desc="episodes")
         finally:
-            close_built()
+            release_kept()
     print(write_table(read_runs(runs_path), args.out / "table.md"))
     return 0
 

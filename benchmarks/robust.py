@@ -58,7 +58,7 @@ import gymnasium as gym
 import numpy as np
 
 import experts
-from experts.distributed import add_arguments, check_backend, run_jobs
+from experts.distributed import add_arguments, check_arguments, run_jobs
 import tensegrity_gym  # noqa: F401  (registers the envs)
 from experts.minimax import QwwNotNegativeDefinite
 from tensegrity_gym.episode import run_episode
@@ -431,10 +431,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     parser = build_parser()
     args = parser.parse_args(argv)
-    try:
-        check_backend(args.workers, args.backend, args.address)
-    except ValueError as e:
-        parser.error(str(e))
+    check_arguments(parser, args)
     if args.timing:
         for preset in args.presets:
             r = solve_time_ratio(preset, args)

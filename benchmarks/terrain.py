@@ -54,7 +54,7 @@ import numpy as np
 
 import experts
 from experts.costs import RollingWeights
-from experts.distributed import add_arguments, check_backend, run_jobs
+from experts.distributed import add_arguments, check_arguments, run_jobs
 import tensegrity_gym  # noqa: F401  (registers the envs)
 from tensegrity_gym.episode import run_episode
 from training.evaluate import DEFAULT_HEADINGS_DEG, MAX_PENETRATION_M, MIN_COM_HEIGHT_RATIO
@@ -423,10 +423,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--seconds must be > 0, got {args.seconds}")
     if args.first_seed < 0:
         parser.error(f"--first-seed must be >= 0, got {args.first_seed}")
-    try:
-        check_backend(args.workers, args.backend, args.address)
-    except ValueError as e:
-        parser.error(str(e))
+    check_arguments(parser, args)
     try:
         caps = [None if c.lower() == "none" else float(c) for c in args.max_speed]
     except ValueError:

@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from experts.distributed import add_arguments, check_backend, run_jobs
+from experts.distributed import add_arguments, check_arguments, run_jobs
 from training.evaluate import DEFAULT_HEADINGS_DEG, evaluate
 
 ENV_ID = "Tensegrity/SixBar-v0"
@@ -201,10 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     p = build_parser()
     args = p.parse_args(argv)
-    try:
-        check_backend(args.workers, args.backend, args.address)
-    except ValueError as e:
-        p.error(str(e))
+    check_arguments(p, args)
     if not args.seconds > 0:
         p.error(f"--seconds must be > 0, got {args.seconds}")
     if args.seed is None:

@@ -95,6 +95,15 @@ def add_arguments(parser: argparse.ArgumentParser, what: str = "episodes") -> No
                              "instance with --workers CPUs)")  # fmt: skip
 
 
+def check_arguments(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """:func:`check_backend` on the parsed ``--workers/--backend/--address``; a bad one is an argparse error
+    (exit 2) naming it."""
+    try:
+        check_backend(args.workers, args.backend, args.address)
+    except ValueError as exc:
+        parser.error(str(exc))
+
+
 @contextlib.contextmanager
 def connected(address: str | None, workers: int) -> Iterator[Any]:
     """A Ray session for one run: the current one, a new local one, or a connection to ``address``."""
@@ -155,6 +164,28 @@ def _start_worker(payload: bytes) -> None:
 
 def _run_job(job: Any) -> Any:
     return _JOB["fn"](job)
+
+
+_KEPT: dict[str, Any] = {}  # this process's kept object: its "key", the object "made" and its "close"
+
+
+def kept(key: Any, build: Callable[[], Any], close: Callable[[Any], None] | None = None) -> Any:
+    """``build()``'s object for ``key``, kept in this process for the next job with an equal key (so that a
+    worker builds an env and its controller once for all the episodes of one setting); a new key first
+    closes the old object with ``close`` (unless it is None)."""
+    if "key" not in _KEPT or _KEPT["key"] != key:
+        release_kept()
+        _KEPT["made"], _KEPT["close"] = build(), close
+        _KEPT["key"] = key
+    return _KEPT["made"]
+
+
+def release_kept() -> None:
+    """Close and forget the object :func:`kept` holds, if any."""
+    made, close = _KEPT.pop("made", None), _KEPT.pop("close", None)
+    _KEPT.pop("key", None)
+    if made is not None and close is not None:
+        close(made)
 
 
 class JobWorker:

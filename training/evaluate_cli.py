@@ -170,14 +170,11 @@ def _print_report(result: dict[str, Any]) -> None:
 
 def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     """Validate ``args`` (errors exit 2 through ``parser.error``), evaluate, print, write files."""
-    from experts.distributed import check_backend
+    from experts.distributed import check_arguments
 
     from .evaluate import EXPERT_PREFIX, _jsonable, evaluate, remember_loaded
 
-    try:
-        check_backend(args.workers, args.backend, args.address)
-    except ValueError as exc:
-        parser.error(str(exc))
+    check_arguments(parser, args)
     policy, env_id, env_kwargs, expert_kwargs, name = _resolve(args, parser)
     out = Path(args.out) if args.out else Path("outputs") / "evaluate" / name
     if not args.policy.startswith(EXPERT_PREFIX):  # workers load the folder themselves (a loaded policy may not pickle)

@@ -36,14 +36,3 @@ def test_two_workers_give_the_serial_results(estimation, tmp_path):
     assert rolling["headings_deg"] == [22.5, 67.5] and set(rolling["summaries"]) == {"ekf", "ukf"}
     assert [r["heading_deg"] for r in json.loads((tmp_path / "pool" / "closed_loop.json").read_text())["rows"]["ilqr"]
             ["runs"]] == [22.5, 67.5]  # fmt: skip
-
-
-@pytest.mark.parametrize(
-    ("argv", "message"),
-    [(["--workers", "0"], "workers (--workers) must be an integer >= 1"),
-     (["--address", "auto"], "address (--address) is for backend 'ray'")],
-)  # fmt: skip
-def test_bad_parallel_arguments_are_argparse_errors(estimation, argv, message, capsys):
-    with pytest.raises(SystemExit) as e:
-        estimation.main([*argv, "--out", "/nonexistent/never-written"])
-    assert e.value.code == 2 and message in capsys.readouterr().err

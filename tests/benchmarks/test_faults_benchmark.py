@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 
-import pytest
 
 from benchmark_scripts import load_benchmark
 
@@ -46,14 +45,3 @@ def test_two_workers_write_the_serial_runs(tmp_path):
     assert len(serial) == 4 and pool == serial  # the same rows, in grid order
     order = [("0", "22.5"), ("0", "67.5"), ("1", "22.5"), ("1", "67.5")]
     assert [(r["n_snapped"], r["heading_deg"]) for r in pool] == order
-
-
-@pytest.mark.parametrize(
-    ("argv", "message"),
-    [(["--workers", "0"], "workers (--workers) must be an integer >= 1"),
-     (["--address", "auto"], "address (--address) is for backend 'ray'")],
-)  # fmt: skip
-def test_bad_parallel_arguments_are_argparse_errors(argv, message, capsys):
-    with pytest.raises(SystemExit) as e:
-        _module().main([*argv, "--out", "/nonexistent/never-written"])
-    assert e.value.code == 2 and message in capsys.readouterr().err

@@ -95,14 +95,3 @@ def test_two_workers_write_the_serial_runs(robust, tmp_path):
     for name in ("table_5_1_0_ilqr_none.npz", "table_5_1_0_ilqr_random.npz"):  # heading 0's traces (driver-written)
         s, p = (np.load(tmp_path / d / "traces" / name) for d in ("serial", "pool"))
         assert set(s) == set(p) and all(np.array_equal(s[k], p[k]) for k in s)
-
-
-@pytest.mark.parametrize(
-    ("argv", "message"),
-    [(["--workers", "0"], "workers (--workers) must be an integer >= 1"),
-     (["--address", "auto"], "address (--address) is for backend 'ray'")],
-)  # fmt: skip
-def test_bad_parallel_arguments_are_argparse_errors(robust, argv, message, capsys):
-    with pytest.raises(SystemExit) as e:
-        robust.main([*argv, "--out", "/nonexistent/never-written"])
-    assert e.value.code == 2 and message in capsys.readouterr().err

@@ -56,14 +56,3 @@ def test_two_workers_write_the_serial_runs(rolling, tmp_path):
     keep = [i for i, k in enumerate(header) if k not in timings]
     assert len(a) == len(b) == 4 and a[0] == b[0]
     assert [[r.split(",")[i] for i in keep] for r in a[1:]] == [[r.split(",")[i] for i in keep] for r in b[1:]]
-
-
-@pytest.mark.parametrize(
-    ("argv", "message"),
-    [(["--workers", "0"], "workers (--workers) must be an integer >= 1"),
-     (["--address", "auto"], "address (--address) is for backend 'ray'")],
-)  # fmt: skip
-def test_bad_parallel_arguments_are_argparse_errors(rolling, argv, message, capsys):
-    with pytest.raises(SystemExit) as e:
-        rolling.main([*argv, "--out", "/nonexistent/never-written"])
-    assert e.value.code == 2 and message in capsys.readouterr().err

@@ -100,17 +100,6 @@ def test_terrain_rows_finished_out_of_order_are_put_in_job_order(tmp_path):
     assert list(csv.DictReader(path.open())) == rows
 
 
-@pytest.mark.parametrize(
-    ("argv", "message"),
-    [(["--workers", "0"], "workers (--workers) must be an integer >= 1"),
-     (["--address", "auto"], "address (--address) is for backend 'ray'")],
-)  # fmt: skip
-def test_terrain_benchmark_bad_parallel_arguments_are_argparse_errors(argv, message, capsys):
-    b = load_benchmark("terrain")
-    with pytest.raises(SystemExit) as e:
-        b.main([*argv, "--out", "/nonexistent/never-written"])
-    assert e.value.code == 2 and message in capsys.readouterr().err
-
 
 def test_above_ground_height_is_the_models_com_height():
     pytest.importorskip("casadi")

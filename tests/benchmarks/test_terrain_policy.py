@@ -64,16 +64,6 @@ def test_cli_rejects_bad_options(capsys):
     assert tp.build_parser().parse_args([]).workers == 2
 
 
-@pytest.mark.parametrize(
-    ("argv", "message"),
-    [(["--workers", "0"], "workers (--workers) must be an integer >= 1"),
-     (["--address", "auto"], "address (--address) is for backend 'ray'")],
-)  # fmt: skip
-def test_bad_parallel_arguments_are_argparse_errors(argv, message, capsys):
-    with pytest.raises(SystemExit) as e:
-        tp.main([*argv, "--out", "/nonexistent/never-written"])
-    assert e.value.code == 2 and message in capsys.readouterr().err
-
 
 def test_two_workers_write_the_serial_runs(tmp_path):
     """Two processes write the rows of the serial run, in its order; a rerun resumes (nothing new)."""

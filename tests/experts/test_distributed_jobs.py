@@ -162,3 +162,19 @@ def test_workers_killed_at_random_moments_never_hang_the_run(monkeypatch):
         stop.set()
     assert [int(r[0]) for r in results] == list(range(150)) and all(r.shape == (200_000,) for r in results)
     assert kills, "no worker was killed"
+
+
+def test_kept_builds_once_per_key_and_closes_the_previous_object():
+    built, closed = [], []
+
+    def build(name):
+        built.append(name)
+        return [name]
+
+    a = distributed.kept("a", lambda: build("a"), closed.append)
+    assert distributed.kept("a", lambda: build("again"), closed.append) is a and built == ["a"] and closed == []
+    b = distributed.kept(("b", 1), lambda: build("b"), closed.append)
+    assert b == ["b"] and closed == [["a"]]
+    distributed.release_kept()
+    distributed.release_kept()  # nothing kept: nothing to close
+    assert closed == [["a"], ["b"]]
