@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 
-
 from benchmark_scripts import load_benchmark
 
 
