@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import os
 import sys
 from pathlib import Path
 
@@ -30,7 +29,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import rolling  # noqa: E402  (benchmarks/ is not a package: the episode runner of rolling.py)
 
-from experts.distributed import WorkersLost, add_arguments, check_backend, run_jobs  # noqa: E402
+from experts.distributed import WorkersLost, add_arguments, check_backend, run_jobs, write_csv  # noqa: E402
 from tensegrity_gym.mjcf import rest_length_bounds  # noqa: E402
 from tensegrity_gym.params import get_preset  # noqa: E402
 from training.evaluation_plots import pyplot  # noqa: E402
@@ -75,12 +74,7 @@ def read_rows(path: Path) -> list[dict]:
 
 def _write_rows(path: Path, fieldnames: list[str], rows: list[dict]) -> None:
     """``rows`` into ``path`` at once: a temporary file renamed over it, so a kill never leaves half a CSV."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=fieldnames, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(tmp, path)
+    write_csv(path, rows, fieldnames, extrasaction="ignore")
 
 
 def run_grid(runs: list[dict], csv_path: Path, seconds: float, workers: int = 1, backend: str = "process",

@@ -45,7 +45,6 @@ import csv
 import itertools
 import json
 import math
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -55,7 +54,7 @@ import numpy as np
 
 import experts
 import tensegrity_gym  # noqa: F401  (registers the envs)
-from experts.distributed import add_arguments, check_arguments, kept, release_kept, run_jobs
+from experts.distributed import add_arguments, check_arguments, kept, release_kept, run_jobs, write_csv
 from experts.faults import damaged_rest_height
 from tensegrity_gym.episode import run_episode
 from tensegrity_gym.wrappers import ActuatorFaults
@@ -174,12 +173,7 @@ def plan_jobs(plan: list[tuple[str, str, int, int]], headings: list[float], seco
 
 def write_runs(path: Path, runs: list[dict[str, Any]]) -> None:
     """``runs.csv`` with ``runs`` (atomically: a temporary file renamed over it)."""
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(runs)
-    os.replace(tmp, path)
+    write_csv(path, runs, FIELDS, extrasaction="ignore")
 
 
 def read_runs(path: Path) -> list[dict[str, Any]]:

@@ -49,7 +49,6 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -58,7 +57,7 @@ import gymnasium as gym
 import numpy as np
 
 import experts
-from experts.distributed import add_arguments, check_arguments, run_jobs
+from experts.distributed import add_arguments, check_arguments, run_jobs, write_csv
 import tensegrity_gym  # noqa: F401  (registers the envs)
 from experts.minimax import QwwNotNegativeDefinite
 from tensegrity_gym.episode import run_episode
@@ -297,12 +296,7 @@ def write_rows(path: Path, rows: list[dict[str, Any]]) -> None:
     if not rows:
         return
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(tmp, path)
+    write_csv(path, rows, list(rows[0]))
 
 
 def row_key(r: dict[str, Any]) -> tuple:

@@ -44,7 +44,6 @@ import csv
 import functools
 import json
 import math
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -54,7 +53,7 @@ import numpy as np
 
 import experts
 from experts.costs import RollingWeights
-from experts.distributed import add_arguments, check_arguments, run_jobs
+from experts.distributed import add_arguments, check_arguments, run_jobs, write_csv
 import tensegrity_gym  # noqa: F401  (registers the envs)
 from tensegrity_gym.episode import run_episode
 from training.evaluate import DEFAULT_HEADINGS_DEG, MAX_PENETRATION_M, MIN_COM_HEIGHT_RATIO
@@ -488,12 +487,7 @@ def _reorder(path: Path, rows: list[dict[str, Any]]) -> None:
         return
     for i, row in zip(places, rows):
         lines[i] = {k: row[k] for k in FIELDS}
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=FIELDS)
-        w.writeheader()
-        w.writerows(lines)
-    os.replace(tmp, path)
+    write_csv(path, lines, FIELDS)
 
 
 def _write(path: Path, rows: list[dict[str, Any]]) -> None:

@@ -43,13 +43,12 @@ from __future__ import annotations
 
 import argparse
 import csv
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from experts.distributed import add_arguments, check_arguments, run_jobs
+from experts.distributed import add_arguments, check_arguments, run_jobs, write_csv
 from training.evaluate import DEFAULT_HEADINGS_DEG, evaluate
 
 ENV_ID = "Tensegrity/SixBar-v0"
@@ -111,12 +110,7 @@ def _load(path: Path) -> list[dict[str, Any]]:
 
 def _write(path: Path, rows: list[dict[str, Any]]) -> None:
     """``path`` rewritten atomically with ``rows`` (a killed run leaves the old file or the new one)."""
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=FIELDS)
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(tmp, path)
+    write_csv(path, rows, FIELDS)
 
 
 def plan(rows: list[dict[str, Any]], groups: list[str], controllers: list[str], rerun: bool = False

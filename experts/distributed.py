@@ -31,11 +31,14 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import csv
 import importlib.metadata
 import multiprocessing as mp
+import os
 import re
 import sys
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from pathlib import Path
 from typing import Any
 
 MAX_WORKER_FAILURES = 3  # worker deaths a run survives (each re-runs the jobs it had not finished)
@@ -93,6 +96,19 @@ def add_arguments(parser: argparse.ArgumentParser, what: str = "episodes") -> No
                         help="with --backend ray: the cluster to join, 'auto' for the one started on this machine by "
                              "`ray start --head`, HOST:PORT or ray://HOST:10001 (default: a private local Ray "
                              "instance with --workers CPUs)")  # fmt: skip
+
+
+def write_csv(path: str | Path, rows: Iterable[dict[str, Any]], fieldnames: Sequence[str],
+              extrasaction: str = "raise") -> None:
+    """``rows`` as the CSV ``path`` at once: a temporary file beside it, renamed over it, so that a run killed
+    while the driver writes its finished results leaves the old file or the new one, never half of one."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(fieldnames), extrasaction=extrasaction)
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, path)
 
 
 def check_arguments(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
