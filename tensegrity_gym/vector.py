@@ -31,8 +31,9 @@ from __future__ import annotations
 
 import itertools
 import os
-from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
+import threading
+import weakref
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import numpy as np
@@ -109,7 +110,9 @@ class TensegrityVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.num_threads = min(int(num_threads), self.num_envs)
-        self._pool = ThreadPoolExecutor(self.num_threads - 1, "tensegrity-step") if self.num_threads > 1 else None
+        self._pool = StepThreads(self.num_threads - 1) if self.num_threads > 1 else None
+        if self._pool is not None:  # an env dropped without close() still stops its threads
+            weakref.finalize(self, self._pool.close)
 
         # Constants shared by all envs (same kwargs -> same model, rest state and reward weights).
         ph = e0.physics
@@ -326,7 +329,7 @@ class TensegrityVectorEnv(VectorEnv):
 
     def close_extras(self, **kwargs: Any) -> None:
         if self._pool is not None:
-            self._pool.shutdown(wait=True)
+            self._pool.close()
             self._pool = None
         for e in self.envs:
             e.close()
@@ -406,37 +409,34 @@ class TensegrityVectorEnv(VectorEnv):
         """Step the ``active`` envs (None: all; controls, ``TensegrityEnv._do_substeps``, ground penetration,
         bad-warning count), fill every env's row of ``gather``; returns whether a bad-warning count changed.
 
-        Envs are handed out one at a time from one iterator shared by this thread and the pool's (MuJoCo releases
-        the GIL while it steps; ``next`` on a range iterator is atomic under the GIL): a thread slowed by other
-        jobs on the machine takes fewer envs, and this thread starts at once instead of waiting for a wake-up."""
+        Only the substeps run in the threads (:class:`StepThreads`): their Python between MuJoCo calls is a
+        few µs, so the threads seldom wait for the GIL (on a 2-vCPU VM every wait costs a ~50 µs wake-up). The
+        controls before and the read-outs after run in this thread."""
         per_env, index, actuated = self._per_env, self._gather_index, self._ctrl_index
-
-        def work(jobs) -> None:
-            for i in jobs:
-                env, ctrl_view, buffer, bad_view, ground_penetration = per_env[i]
-                if active is None or active[i]:
-                    if ctrl_view is not None:
-                        ctrl_view[:] = ctrl[i]
-                    else:
-                        env.data.ctrl[actuated] = ctrl[i]
-                    env._do_substeps()
-                    penetration[i] = ground_penetration()
-                    count = sum(bad_view.tolist())
-                    if count != bad[i]:
-                        bad[i] = count
-                        warned.append(i)
-                buffer.take(index, out=gather[i], mode="clip")  # "clip": out is written directly, unbuffered
-
-        warned: list[int] = []
-        jobs = iter(range(self.num_envs))
-        if self._pool is not None and self.num_envs > 1:
-            futures = [self._pool.submit(work, jobs) for _ in range(min(self.num_threads, self.num_envs) - 1)]
-            work(jobs)
-            for f in futures:
-                f.result()
+        rows = range(self.num_envs) if active is None else [i for i, on in enumerate(active) if on]
+        for i in rows:
+            env, ctrl_view, _, _, _ = per_env[i]
+            if ctrl_view is not None:
+                ctrl_view[:] = ctrl[i]
+            else:
+                env.data.ctrl[actuated] = ctrl[i]
+        jobs = [per_env[i][0]._do_substeps for i in rows]
+        if self._pool is not None:
+            self._pool.run(jobs)
         else:
-            work(jobs)
-        return bool(warned)
+            for job in jobs:
+                job()
+        warned = False
+        for i in rows:
+            _, _, _, bad_view, ground_penetration = per_env[i]
+            penetration[i] = ground_penetration()
+            count = sum(bad_view.tolist())
+            if count != bad[i]:
+                bad[i] = count
+                warned = True
+        for i, (_, _, buffer, _, _) in enumerate(per_env):
+            buffer.take(index, out=gather[i], mode="clip")  # "clip": out is written directly, unbuffered
+        return warned
 
     def _observe(self, g: np.ndarray, com: np.ndarray, command: np.ndarray) -> Any:
         """This step's observations as column ranges of the gather buffer ``g`` (finished in place, with the
@@ -496,6 +496,72 @@ class TensegrityVectorEnv(VectorEnv):
     @staticmethod
     def _copy_obs(obs: Any) -> Any:
         return {k: v.copy() for k, v in obs.items()} if isinstance(obs, dict) else obs.copy()
+
+
+class StepThreads:
+    """``n`` persistent threads that run the jobs of a batch together with the calling thread.
+
+    ``run(jobs)`` hands out the jobs one at a time from one iterator shared by every thread (``next`` on a list
+    iterator is atomic under the GIL): a thread slowed by other work on the machine takes fewer, and the
+    calling thread starts at once instead of waiting for a wake-up. Written here rather than taken from
+    ``concurrent.futures``: a ``ThreadPoolExecutor`` round trip (Future, queue, Condition) costs ~90 µs on the
+    project's 2-vCPU VM against ~55 µs for this pair of raw locks per thread, and a batch of 8 envs takes
+    ~600 µs. The threads are daemons; ``close`` stops them.
+    """
+
+    def __init__(self, n: int) -> None:
+        self._jobs: Iterable[Callable[[], None]] = iter(())
+        self._errors: list[BaseException] = []
+        self._closed = False
+        self._locks = []  # (go, done) per thread, both held while the thread is idle
+        for k in range(n):
+            go, done = threading.Lock(), threading.Lock()
+            go.acquire()
+            done.acquire()
+            threading.Thread(target=self._serve, args=(go, done), name=f"tensegrity-step-{k}", daemon=True).start()
+            self._locks.append((go, done))
+
+    def _serve(self, go: threading.Lock, done: threading.Lock) -> None:
+        while True:
+            go.acquire()
+            if self._closed:
+                done.release()
+                return
+            try:
+                for job in self._jobs:
+                    job()
+            except BaseException as e:  # raised again by run() in the calling thread
+                self._errors.append(e)
+            done.release()
+
+    def run(self, jobs: Sequence[Callable[[], None]]) -> None:
+        """Call every job once, in this thread and the pool's; returns when all have returned. The first
+        exception of a pool thread is raised here (the other jobs still run)."""
+        if self._closed:
+            raise RuntimeError("StepThreads.run after close()")
+        self._jobs = iter(jobs)
+        for go, _ in self._locks:
+            go.release()
+        try:
+            for job in self._jobs:
+                job()
+        finally:
+            for _, done in self._locks:
+                done.acquire()
+            self._jobs = iter(())
+        if self._errors:
+            error, self._errors = self._errors[0], []
+            raise error
+
+    def close(self) -> None:
+        """Stop the threads (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        for go, _ in self._locks:
+            go.release()
+        for _, done in self._locks:
+            done.acquire()
 
 
 def _masked_info(info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:

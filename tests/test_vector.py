@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import gc
+import threading
+import time
 import warnings
 
 import gymnasium as gym
@@ -10,7 +13,7 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import tensegrity_gym  # noqa: F401
-from tensegrity_gym.vector import TensegrityVectorEnv
+from tensegrity_gym.vector import StepThreads, TensegrityVectorEnv
 
 SIXBAR = "Tensegrity/SixBar-v0"
 # Short episodes and a strict health range: truncations and terminations (and autoresets) within 150 steps.
@@ -127,6 +130,53 @@ def test_threads_give_the_same_results():
         env.close()
     for a, b in zip(*out, strict=True):
         assert np.array_equal(a, b)
+
+
+def test_step_threads_run_every_job_once_and_raise_a_pool_error():
+    pool = StepThreads(2)
+    before = threading.active_count()
+    ran: list[tuple[int, str]] = []
+
+    def job(k: int):
+        def run() -> None:
+            time.sleep(0.002)  # releases the GIL, as mj_step does: the jobs spread over the threads
+            ran.append((k, threading.current_thread().name))
+        return run
+
+    for _ in range(3):
+        ran.clear()
+        pool.run([job(k) for k in range(12)])
+        assert sorted(k for k, _ in ran) == list(range(12))
+    assert len({name for _, name in ran}) > 1  # not all in the calling thread
+
+    def fail() -> None:
+        if threading.current_thread() is not threading.main_thread():
+            raise KeyError("in a pool thread")
+        time.sleep(0.05)  # the calling thread holds on to this job until a pool thread has taken the other
+
+    with pytest.raises(KeyError, match="in a pool thread"):
+        pool.run([fail, fail])
+    pool.run([job(0)])  # still usable, the error not raised twice
+    pool.close()
+    pool.close()
+    deadline = time.monotonic() + 5
+    while threading.active_count() > before - 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert threading.active_count() == before - 2
+    with pytest.raises(RuntimeError, match="after close"):
+        pool.run([job(0)])
+
+
+def test_a_dropped_vector_env_stops_its_threads():
+    before = threading.active_count()
+    env = TensegrityVectorEnv(num_envs=3, num_threads=3)
+    assert threading.active_count() == before + 2
+    del env
+    gc.collect()
+    deadline = time.monotonic() + 5
+    while threading.active_count() > before and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert threading.active_count() == before
 
 
 def test_vector_env_checks():
