@@ -10,12 +10,15 @@ N = 1 ... 64 beside the single env, in interleaved rounds (each round measures t
 ratio has its reference from the same minutes; with ``--baseline-rev`` also that revision's vector env at
 ``--ppo-envs`` envs), and SB3 PPO wall time on the native env vs ``SubprocVecEnv`` at the same N, interleaved
 too. The load average is printed beside each table: on a shared machine the wall-time ratios depend on it.
+After the native-env rounds (before PPO), the same ratios from ``--blocks`` alternating blocks of ``--block-steps`` env steps (single env, native env):
+the median of the per-block ratios and its quartiles, which the machine's drift moves far less than whole runs.
 ``--fixed-cost`` measures the native env's own cost per batch step (physics replaced by a no-op, CPU time) of
 this checkout and ``--baseline-rev``, interleaved.
 
     python benchmarks/throughput.py [--steps 5000] [--workers 2] [--num-envs 1,2,4,8,16,32,64]
                                     [--ppo-steps 8192] [--ppo-envs 8] [--native-rounds 3] [--skip-table]
                                     [--clock cpu|wall] [--baseline-rev REV [--rounds 3] [--only-baseline]]
+                                    [--blocks 40] [--block-steps 200]
     python benchmarks/throughput.py --baseline-rev REV --fixed-cost [--num-envs 1,8,64] [--rounds 3]
     python benchmarks/throughput.py --backend warp --num-envs 1024,4096,16384 [--device cuda:0] [--c-max-envs 64]
 
@@ -362,7 +365,12 @@ def main(argv: list[str] | None = None) -> None:
                         help="also measure the single env of this git revision, interleaved (before/after)")
     parser.add_argument("--rounds", type=int, default=3, help="lockstep rounds of --baseline-rev (default 3)")
     parser.add_argument("--native-rounds", type=int, default=3,
-                        help="interleaved rounds of the native-env and PPO tables (default 3)")
+                        help="interleaved rounds of the native-env and PPO tables (default 3; 0 skips the "
+                             "native-env rounds table, PPO then runs one round)")
+    parser.add_argument("--blocks", type=int, default=40,
+                        help="alternating single-env / native-env blocks of the block table, 0 to skip (default 40)")
+    parser.add_argument("--block-steps", type=int, default=200,
+                        help="env steps per block of the block table (default 200)")
     parser.add_argument("--fixed-cost", action="store_true",
                         help="with --baseline-rev: only the native env's CPU cost per batch step without physics")
     parser.add_argument("--only-baseline", action="store_true",
@@ -384,7 +392,10 @@ def main(argv: list[str] | None = None) -> None:
         if not args.skip_table:
             if single_env_tables(args, old_package) == "stop":
                 return
-        native_table(args, old_package)
+        if args.native_rounds > 0:
+            native_table(args, old_package)
+        if args.blocks > 0:
+            blocks_table(args, old_package)
         if args.ppo_steps > 0:
             ppo_table(args)
 
@@ -490,6 +501,51 @@ def native_table(args: argparse.Namespace, old_package: str | None = None) -> No
           f"best single rate; {_load()}")
 
 
+def blocks_table(args: argparse.Namespace, old_package: str | None = None) -> None:
+    """The native vector env at every --num-envs against the single env in --blocks alternating blocks of
+    --block-steps env steps each (and --baseline-rev's vector env at --ppo-envs envs in the same blocks): the
+    median and quartiles of the per-block ratios. On a VM whose speed drifts by 2x within seconds, a ratio from
+    two measurements tens of milliseconds apart is steadier than one from whole runs seconds apart."""
+    print(f"\n{args.env}: native vector env / single env, {args.blocks} alternating blocks of {args.block_steps} env "
+          f"steps each, wall time; {_load()}\n")
+    print("| envs | single env steps/s (median block) | native steps/s (median block) | ratio: median | "
+          "quartiles |\n|---|---|---|---|---|")  # fmt: skip
+    classes = [(f"{n}", n, None) for n in args.num_envs]
+    if old_package is not None:
+        old_class = importlib.import_module(f"{old_package}.vector").TensegrityVectorEnv
+        classes.append((f"{args.ppo_envs} ({args.baseline_rev})", args.ppo_envs, old_class))
+    spec = gym.spec(args.env)
+    for name, n, vector_class in classes:
+        single = gym.make(args.env)
+        single.reset(seed=0)
+        cls = vector_class or importlib.import_module("tensegrity_gym.vector").TensegrityVectorEnv
+        envs = cls(num_envs=n, max_episode_steps=spec.max_episode_steps, **spec.kwargs)
+        envs.reset(seed=0)
+        rng = np.random.default_rng(0)
+        batches = max(1, args.block_steps // n)
+        one = rng.uniform(-1, 1, (batches * n, *single.action_space.shape))
+        many = rng.uniform(-1, 1, (batches, *envs.action_space.shape))
+        rates = np.zeros((args.blocks + 1, 2))
+        for b in range(args.blocks + 1):  # block 0 warms both up
+            start = time.perf_counter()
+            for a in one:
+                _, _, terminated, truncated, _ = single.step(a)
+                if terminated or truncated:
+                    single.reset()
+            rates[b, 0] = len(one) / (time.perf_counter() - start)
+            start = time.perf_counter()
+            for a in many:
+                envs.step(a)
+            rates[b, 1] = batches * n / (time.perf_counter() - start)
+        envs.close()
+        single.close()
+        ratio = rates[1:, 1] / rates[1:, 0]
+        q1, q3 = np.percentile(ratio, [25, 75])
+        print(f"| {name} | {np.median(rates[1:, 0]):,.0f} | {np.median(rates[1:, 1]):,.0f} | {np.median(ratio):.2f}× | "
+              f"{q1:.2f}–{q3:.2f}× |", flush=True)  # fmt: skip
+    print(f"\n{_load()}")
+
+
 def ppo_table(args: argparse.Namespace) -> None:
     """SB3 PPO wall time on the native env and on SubprocVecEnv at the same N, interleaved rounds."""
     n = args.ppo_envs
@@ -497,7 +553,7 @@ def ppo_table(args: argparse.Namespace) -> None:
           f"wall time, {args.native_rounds} interleaved rounds; {_load()}\n")
     print("| round | native s | subproc s | subproc / native |\n|---|---|---|---|")
     best = [math.inf, math.inf]
-    for r in range(args.native_rounds):
+    for r in range(max(1, args.native_rounds)):
         native = ppo_wall_time(args.env, "native", n, args.ppo_steps)
         subproc = ppo_wall_time(args.env, "subproc", n, args.ppo_steps)
         best = [min(best[0], native), min(best[1], subproc)]
