@@ -217,13 +217,14 @@ def native_rate(env_id: str, steps: int, num_envs: int, vector_class=None, with_
 
 
 def fixed_cost_us(vector_class, env_id: str, num_envs: int, batches: int = 300) -> float:
-    """CPU µs (this thread) per batch step of ``vector_class`` with N envs in one thread and every env's physics
-    (``_do_substeps``) replaced by a no-op: the vector env's own cost per step (numpy, Python, read-outs of
+    """CPU µs (this thread) per batch step of ``vector_class`` with N envs in one thread and the physics
+    (``_step_batch``, or in older revisions every env's ``_do_substeps``) replaced by a no-op: the vector env's own cost per step (numpy, Python, read-outs of
     an unchanging state), best of REPEATS runs of ``batches`` steps."""
     spec = gym.spec(env_id)
     envs = vector_class(num_envs=num_envs, num_threads=1, max_episode_steps=None, **spec.kwargs)
     envs.reset(seed=0)
-    for e in envs.envs:
+    envs._step_batch = lambda active: None  # this checkout: the batch of simulations
+    for e in envs.envs:  # revisions before mujoco.batch: each env's own substeps
         e._do_substeps = lambda: None
     actions = np.random.default_rng(0).uniform(-1, 1, (batches, *envs.action_space.shape))
     for a in actions[:20]:  # warm-up

@@ -6,6 +6,8 @@ method reads the current ``MjData`` (after ``mj_step`` or ``mj_forward``) withou
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import mujoco
 import numpy as np
 
@@ -52,6 +54,64 @@ def cable_tensions(length: np.ndarray, velocity: np.ndarray, rest: np.ndarray, s
     np.multiply(stiffness, t, out=t)
     t += damping * velocity
     return clip_ufunc(t, 0.0, max_tension, out=t)
+
+
+class PlaneContacts:
+    """The contact points that MuJoCo tests against a plane floor (geom 0): both end spheres of every capsule
+    and every sphere that may collide with it, for :meth:`penetration` of a batch of simulations."""
+
+    def __init__(self, models: Sequence[mujoco.MjModel]) -> None:
+        model, g = models[0], mujoco.mjtGeom
+        if model.geom_type[0] != g.mjGEOM_PLANE:
+            raise ValueError("PlaneContacts needs a plane as geom 0")
+        if model.npair or model.nexclude:
+            raise ValueError("PlaneContacts handles models without explicit contact pairs or excludes only")
+        collides = (model.geom_contype & model.geom_conaffinity[0]) | (model.geom_contype[0] & model.geom_conaffinity)
+        ids = np.flatnonzero(collides)
+        ids = ids[ids > 0]
+        types = model.geom_type[ids]
+        if not np.isin(types, (g.mjGEOM_CAPSULE, g.mjGEOM_SPHERE)).all():
+            raise ValueError("PlaneContacts handles capsules and spheres only")
+        self.capsules, self.spheres = ids[types == g.mjGEOM_CAPSULE], ids[types == g.mjGEOM_SPHERE]
+        caps = self.capsules  # as a slice where it can be (the rods' capsules are consecutive): a view, not a copy
+        self._capsule_index = slice(caps[0], caps[-1] + 1) if caps.size and (np.diff(caps) == 1).all() else caps
+        self.refresh(models)
+
+    def refresh(self, models: Sequence[mujoco.MjModel]) -> None:
+        """Re-read the geom sizes of the N simulations' models (after editing them)."""
+        size = np.stack([m.geom_size for m in models])  # (N, ngeom, 3)
+        self.half_lengths = size[:, self.capsules, 1][:, :, None, None].copy()  # (N, C, 1, 1)
+        self.capsule_radii = size[:, self.capsules, 0][:, :, None].copy()  # (N, C, 1)
+        self.sphere_radii = size[:, self.spheres, 0].copy()  # (N, S)
+
+    def penetration(self, geom_xpos: np.ndarray, geom_xmat: np.ndarray) -> np.ndarray:
+        """(N,) deepest penetration (m, >= 0) into the floor of N simulations' (N, ngeom, 3) ``geom_xpos`` and
+        (N, ngeom, 9) ``geom_xmat``, with MuJoCo's arithmetic (``mjc_PlaneCapsule``, ``mjraw_PlaneSphere``) in
+        its order, so that it equals :meth:`TensegrityPhysics.ground_penetration` bit for bit. Computed, not
+        read from contacts: ``mujoco.batch`` gives the geom frames of every simulation but not its contacts."""
+        origin, normal = geom_xpos[:, None, :1], geom_xmat[:, None, :1, 2::3]  # the plane's position and z axis
+        # Both ends of every capsule, (N, C, 2, 3): centre + axis * half length, centre + (-(axis * half length))
+        # (= centre - segment, bit for bit). The axis is the geom's z column.
+        caps = self._capsule_index
+        segment = geom_xmat[:, caps, None, 2::3] * self.half_lengths
+        ends = segment * _SIGNS
+        ends += geom_xpos[:, caps, None]
+        ends -= origin
+        ends *= normal
+        dist = _add_reduce(ends, axis=-1)  # x + y + z, left to right: mju_dot3
+        dist -= self.capsule_radii
+        deepest = _min_reduce(dist.reshape(len(dist), -1), axis=1)
+        if self.spheres.size:
+            centres = geom_xpos[:, self.spheres] - origin[:, 0]
+            centres *= normal[:, 0]
+            spheres = _add_reduce(centres, axis=-1)
+            spheres -= self.sphere_radii
+            np.minimum(deepest, _min_reduce(spheres, axis=1), out=deepest)
+        return np.where(deepest < 0.0, -deepest, 0.0)
+
+
+_SIGNS = np.array([[1.0], [-1.0]])  # the two ends of a capsule segment
+_add_reduce, _min_reduce = np.add.reduce, np.minimum.reduce
 
 
 class TensegrityPhysics:

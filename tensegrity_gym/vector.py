@@ -1,13 +1,16 @@
 """Native batched env: N tensegrity simulations stepped in C threads, one numpy pass for the rest.
 
 :class:`TensegrityVectorEnv` is a Gymnasium ``VectorEnv`` over N :class:`~tensegrity_gym.envs.TensegrityEnv`
-instances. The single envs own the model, the reset draws (face, yaw, heading from each env's own
-``np_random``), the task objects and the physics read-outs; the vector env steps their ``MjData`` in a
-persistent thread pool (MuJoCo releases the GIL inside ``mj_step``) with the env's own substep sequence,
-gathers each env's read-outs with one ``take`` from its MjData buffer (``TensegrityPhysics.buffer``), then
-computes rewards, observations, terminations and the info of the whole batch in numpy. With the same seeds
-it returns exactly the single envs' trajectories (``tests/test_vector.py``); ``benchmarks/throughput.md``
-has the costs.
+instances. The single envs own the models, the reset draws (face, yaw, heading from each env's own
+``np_random``), the task objects and the physics read-outs. The simulations run in MuJoCo's own batch
+(``mujoco.batch.Batch``, one persistent MjData per env, each on its env's model): one call steps them all
+with the env's substep sequence on ``num_threads`` C threads, the calling one included, and copies every
+read-out into (N, ...) arrays, without the GIL. The vector env then computes rewards, observations,
+terminations, ground penetration and the info of the whole batch in numpy. With the same seeds it returns
+exactly the single envs' trajectories (``tests/test_vector.py``); ``benchmarks/throughput.md`` has the costs.
+The sub-envs' own ``data`` follow their simulations only when ``sync_envs``, ``call``, ``get_attr`` or
+``render`` copies them over; change an env's state through ``call`` (e.g. ``call("set_state", qpos, qvel,
+indices=[i])``).
 
     envs = gym.make_vec("Tensegrity/SixBar-v0", num_envs=8, vectorization_mode="vector_entry_point")
     obs, info = envs.reset(seed=0)            # env i seeded with 0 + i
@@ -31,18 +34,18 @@ from __future__ import annotations
 
 import itertools
 import os
-import threading
-import weakref
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
+import mujoco
 import numpy as np
+from mujoco.batch import Batch
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .envs.tensegrity import MAX_SPEED, TensegrityEnv
-from .physics import cable_tensions
+from .physics import BUFFER_FIELDS, PlaneContacts, cable_tensions
 from .physics import clip_ufunc as _clip
 from .tasks import HeadingTask
 
@@ -110,9 +113,12 @@ class TensegrityVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.num_threads = min(int(num_threads), self.num_envs)
-        self._pool = StepThreads(self.num_threads - 1) if self.num_threads > 1 else None
-        if self._pool is not None:  # an env dropped without close() still stops its threads
-            weakref.finalize(self, self._pool.close)
+        # The simulations: one persistent MjData per env in MuJoCo's batch, each on its env's own model (so that
+        # faults and edits reach it), stepped on num_threads C threads (the calling one included) without the GIL.
+        self._batch = Batch(e0.model, nsim=self.num_envs, nthread=self.num_threads, persistent=True)
+        self._frame_skip = e0.frame_skip
+        # The sub-envs' own MjData are copies, brought up to date on demand (sync_envs, call, get_attr, render).
+        self._stale = np.zeros(self.num_envs, dtype=bool)
 
         # Constants shared by all envs (same kwargs -> same model, rest state and reward weights).
         ph = e0.physics
@@ -205,10 +211,10 @@ class TensegrityVectorEnv(VectorEnv):
             motor = motor * self._motor_scale
         ctrl = motor @ self._ctrl_map_t
         xy0 = self._com[:, :2]  # the last step's CoM (rows of an earlier gather buffer, not written below)
-        penetration = self._info["ground_penetration"].copy()
-        bad = self._bad_count.copy()
+        penetration = np.empty(n)
+        bad = np.empty(n, dtype=np.int64)
         g = np.empty((n, self._gather_size))  # every read-out of this step: obs parts first (see _build_gather)
-        new_warnings = self._run_physics(None if all_active else active.tolist(), ctrl, penetration, bad, g)
+        new_warnings = self._run_physics(None if all_active else np.flatnonzero(active), ctrl, penetration, bad, g)
         com = g[:, lay["com"]]
         # Divergence: a new bad qpos/qvel/qacc warning, or a free-body linear velocity that is not <= MAX_SPEED
         # (a NaN fails the comparison). One scalar test first: per row only if it fails.
@@ -325,33 +331,52 @@ class TensegrityVectorEnv(VectorEnv):
         """Every env's frame (``render_mode`` as in the single env, without "human")."""
         if self.render_mode is None:
             return None
+        self.sync_envs()
         return tuple(e.render() for e in self.envs)
 
     def close_extras(self, **kwargs: Any) -> None:
-        if self._pool is not None:
-            self._pool.close()
-            self._pool = None
+        self._batch = None
         for e in self.envs:
             e.close()
 
     # --- sub-env access (faults, disturbances, read-outs) ------------------------------------
     def call(self, name: str, *args: Any, indices: Sequence[int] | None = None, **kwargs: Any) -> tuple[Any, ...]:
-        """Call method ``name`` (or read attribute ``name``) of the envs at ``indices`` (default all);
-        afterwards the vector env re-reads the faults and disturbances of every env."""
+        """Call method ``name`` (or read attribute ``name``) of the envs at ``indices`` (default all), on their
+        up-to-date MjData; what the call changes in an env's MjData or model (a state, faults) is what that env
+        steps from next. Afterwards the vector env re-reads the faults and disturbances of every env."""
+        rows = list(range(self.num_envs) if indices is None else indices)
+        self.sync_envs(rows)
         out = []
-        for i in range(self.num_envs) if indices is None else indices:
+        for i in rows:
             attr = getattr(self.envs[i], name)
             out.append(attr(*args, **kwargs) if callable(attr) else attr)
         self._refresh_hooks()
+        self._load_states(rows)
         return tuple(out)
 
     def get_attr(self, name: str) -> tuple[Any, ...]:
-        """Attribute ``name`` of every env."""
+        """Attribute ``name`` of every env (on up-to-date MjData)."""
+        self.sync_envs()
         return tuple(getattr(e, name) for e in self.envs)
+
+    def sync_envs(self, indices: Sequence[int] | None = None) -> None:
+        """Bring the MjData of the sub-envs at ``indices`` (default all) up to date with their simulation.
+
+        The simulations run in MuJoCo's batch (``mujoco.batch.Batch``); ``envs.envs[i].data`` follows only when
+        this (or ``call``, ``get_attr``, ``render``) copies it over. Writes to it then take effect through
+        ``call``, not directly."""
+        for i in range(self.num_envs) if indices is None else indices:
+            if self._stale[i]:
+                self._batch.get_data(int(i), self.envs[i].data)
+                self._stale[i] = False
 
     # --- internals --------------------------------------------------------------------------
     def _refresh_hooks(self) -> None:
         envs = self.envs
+        models = [e.model for e in envs]
+        self._batch.set_models(models)  # again after every call: faults and edits of an env's model
+        if self._plane_contacts is not None:
+            self._plane_contacts.refresh(models)
         self._disturbance = np.stack([e._disturbance for e in envs])
         self._disturbed = any(e._disturbed for e in envs)
         self._motor_scale = np.stack([e._motor_scale for e in envs])
@@ -396,47 +421,74 @@ class TensegrityVectorEnv(VectorEnv):
         for name, idx in parts:
             self._layout[name] = slice(start, start + idx.size)
             start += idx.size
-        self._gather_index = np.concatenate([idx for _, idx in parts])
+        index = np.concatenate([idx for _, idx in parts])  # into one env's MjData buffer
         self._gather_size = start
-        self._per_env = []
-        for e in self.envs:
-            if e.physics.buffer_offsets != ph.buffer_offsets:
-                raise RuntimeError("the envs' MjData buffers have different layouts")
-            self._per_env.append((e, e._ctrl_view, e.physics.buffer, e._bad_view, e.physics.ground_penetration))
+        # The same read-outs from the batch: its live (N, ...) arrays of the buffer's fields side by side, and the
+        # buffer indices mapped to columns of that concatenation.
+        n, data, b = self.num_envs, e0.data, self._batch
+        self._fields, column, first = [], np.full(ph.buffer.size, -1), 0
+        for name in BUFFER_FIELDS:
+            field = b.bind(name)
+            flat = field.reshape(n, -1)
+            if not np.shares_memory(flat, field):
+                raise RuntimeError(f"mujoco.batch's {name} is not a view that reshapes without a copy")
+            self._fields.append(flat)
+            size = getattr(data, name).size
+            column[ph.buffer_offsets[name] : ph.buffer_offsets[name] + size] = first + np.arange(size)
+            first += size
+        self._gather_index = column[index]
+        if (self._gather_index < 0).any():
+            raise RuntimeError("a read-out lies outside the MjData fields the vector env binds")
+        self._ctrl_rows = b.bind("ctrl")
+        i, j, k = e0._bad_warnings
+        if (j, k) != (i + 1, i + 2):
+            raise RuntimeError("mjtWarning's bad qpos / qvel / qacc warnings are not consecutive")
+        self._warnings = b.warning[:, i : k + 1, 1]  # (N, 3) live view: each env's bad qpos / qvel / qacc counts
+        try:
+            self._plane_contacts: PlaneContacts | None = PlaneContacts([e.model for e in self.envs])
+            self._geom_xpos, self._geom_xmat = b.bind("geom_xpos"), b.bind("geom_xmat")
+        except ValueError:  # a heightfield floor: contacts read from each env's synced MjData instead
+            self._plane_contacts = None
 
-    def _run_physics(self, active: list[bool] | None, ctrl: np.ndarray, penetration: np.ndarray, bad: np.ndarray,
+    def _run_physics(self, active: np.ndarray | None, ctrl: np.ndarray, penetration: np.ndarray, bad: np.ndarray,
                      gather: np.ndarray) -> bool:
-        """Step the ``active`` envs (None: all; controls, ``TensegrityEnv._do_substeps``, ground penetration,
-        bad-warning count), fill every env's row of ``gather``; returns whether a bad-warning count changed.
-
-        Only the substeps run in the threads (:class:`StepThreads`): their Python between MuJoCo calls is a
-        few µs, so the threads seldom wait for the GIL (on a 2-vCPU VM every wait costs a ~50 µs wake-up). The
-        controls before and the read-outs after run in this thread."""
-        per_env, index, actuated = self._per_env, self._gather_index, self._ctrl_index
-        rows = range(self.num_envs) if active is None else [i for i, on in enumerate(active) if on]
-        for i in rows:
-            env, ctrl_view, _, _, _ = per_env[i]
-            if ctrl_view is not None:
-                ctrl_view[:] = ctrl[i]
-            else:
-                env.data.ctrl[actuated] = ctrl[i]
-        jobs = [per_env[i][0]._do_substeps for i in rows]
-        if self._pool is not None:
-            self._pool.run(jobs)
+        """Step the ``active`` envs (row indices; None: all) with the controls ``ctrl``, the env's substeps
+        (``TensegrityEnv._do_substeps``: ``frame_skip`` physics steps, then positions, velocities and sensors
+        at the new state), and fill every env's ``penetration`` (m), bad-warning count ``bad`` and row of
+        ``gather``; returns whether a bad-warning count changed."""
+        self._ctrl_rows[:, self._ctrl_index] = ctrl
+        self._step_batch(active)
+        if active is None:
+            self._stale[:] = True
         else:
-            for job in jobs:
-                job()
-        warned = False
+            self._stale[active] = True
+        np.concatenate(self._fields, axis=1).take(self._gather_index, axis=1, out=gather, mode="clip")
+        if self._plane_contacts is not None:
+            penetration[:] = self._plane_contacts.penetration(self._geom_xpos, self._geom_xmat)
+        else:
+            self.sync_envs()
+            penetration[:] = [e.physics.ground_penetration() for e in self.envs]
+        _add_reduce(self._warnings, axis=1, out=bad)
+        return bool((bad != self._bad_count).any())
+
+    def _step_batch(self, active: np.ndarray | None) -> None:
+        self._batch.step(active, nstep=self._frame_skip, stage=mujoco.mjtStage.mjSTAGE_VEL)
+
+    def _load_states(self, rows: Sequence[int]) -> None:
+        """Restart the simulations of ``rows`` from their envs' MjData (after a reset, or a call that may have
+        changed it): the integration state, with the warning counters at 0. Their next step is a whole
+        ``mj_step``: it computes positions and velocities again (the same values the env's MjData has) where a
+        continuing simulation starts from those of its last step."""
+        if len(rows) == 0:
+            return
+        ids = np.asarray(rows, dtype=np.int32)
+        b, spec = self._batch, mujoco.mjtState.mjSTATE_INTEGRATION
+        b.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
         for i in rows:
-            _, _, _, bad_view, ground_penetration = per_env[i]
-            penetration[i] = ground_penetration()
-            count = sum(bad_view.tolist())
-            if count != bad[i]:
-                bad[i] = count
-                warned = True
-        for i, (_, _, buffer, _, _) in enumerate(per_env):
-            buffer.take(index, out=gather[i], mode="clip")  # "clip": out is written directly, unbuffered
-        return warned
+            env = self.envs[i]
+            mujoco.mj_getState(env.model, env.data, b.state[i], spec)
+        self._stale[ids] = False
+        self._bad_count[ids] = _add_reduce(self._warnings[ids], axis=1)
 
     def _observe(self, g: np.ndarray, com: np.ndarray, command: np.ndarray) -> Any:
         """This step's observations as column ranges of the gather buffer ``g`` (finished in place, with the
@@ -484,8 +536,8 @@ class TensegrityVectorEnv(VectorEnv):
             env = self.envs[i]
             self._command[i] = env._command
             self._com[i] = env.data.subtree_com[0]
-            self._bad_count[i] = env._bad_count
             self._elapsed[i] = 0
+        self._load_states(rows)
 
     def _batched_info(self, info: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """``info`` with Gymnasium's all-True masks (``_key`` after each key): one array per key, the rows of
@@ -496,72 +548,6 @@ class TensegrityVectorEnv(VectorEnv):
     @staticmethod
     def _copy_obs(obs: Any) -> Any:
         return {k: v.copy() for k, v in obs.items()} if isinstance(obs, dict) else obs.copy()
-
-
-class StepThreads:
-    """``n`` persistent threads that run the jobs of a batch together with the calling thread.
-
-    ``run(jobs)`` hands out the jobs one at a time from one iterator shared by every thread (``next`` on a list
-    iterator is atomic under the GIL): a thread slowed by other work on the machine takes fewer, and the
-    calling thread starts at once instead of waiting for a wake-up. Written here rather than taken from
-    ``concurrent.futures``: a ``ThreadPoolExecutor`` round trip (Future, queue, Condition) costs ~90 µs on the
-    project's 2-vCPU VM against ~55 µs for this pair of raw locks per thread, and a batch of 8 envs takes
-    ~600 µs. The threads are daemons; ``close`` stops them.
-    """
-
-    def __init__(self, n: int) -> None:
-        self._jobs: Iterable[Callable[[], None]] = iter(())
-        self._errors: list[BaseException] = []
-        self._closed = False
-        self._locks = []  # (go, done) per thread, both held while the thread is idle
-        for k in range(n):
-            go, done = threading.Lock(), threading.Lock()
-            go.acquire()
-            done.acquire()
-            threading.Thread(target=self._serve, args=(go, done), name=f"tensegrity-step-{k}", daemon=True).start()
-            self._locks.append((go, done))
-
-    def _serve(self, go: threading.Lock, done: threading.Lock) -> None:
-        while True:
-            go.acquire()
-            if self._closed:
-                done.release()
-                return
-            try:
-                for job in self._jobs:
-                    job()
-            except BaseException as e:  # raised again by run() in the calling thread
-                self._errors.append(e)
-            done.release()
-
-    def run(self, jobs: Sequence[Callable[[], None]]) -> None:
-        """Call every job once, in this thread and the pool's; returns when all have returned. The first
-        exception of a pool thread is raised here (the other jobs still run)."""
-        if self._closed:
-            raise RuntimeError("StepThreads.run after close()")
-        self._jobs = iter(jobs)
-        for go, _ in self._locks:
-            go.release()
-        try:
-            for job in self._jobs:
-                job()
-        finally:
-            for _, done in self._locks:
-                done.acquire()
-            self._jobs = iter(())
-        if self._errors:
-            error, self._errors = self._errors[0], []
-            raise error
-
-    def close(self) -> None:
-        """Stop the threads (idempotent)."""
-        if self._closed:
-            return
-        self._closed = True
-        for go, _ in self._locks:
-            go.release()
-        for _, done in self._locks:
-            done.acquire()
 
 
 def _masked_info(info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:

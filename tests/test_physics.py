@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+import pytest
 
 import tensegrity_gym  # noqa: F401
-from tensegrity_gym.physics import cable_tensions
+from tensegrity_gym.physics import PlaneContacts, cable_tensions
 
 
 def _reference_tensions(length, velocity, rest, k, d, max_tension):
@@ -48,3 +49,27 @@ def test_ground_penetration_and_node_positions_match_numpy_definitions():
         seen += int(floor.any())
         assert np.array_equal(ph.node_positions(), data.site_xpos[ph.node_sites])
     assert seen > 0  # the robot stood on the floor
+
+
+@pytest.mark.parametrize(("env_id", "kwargs"), [("Tensegrity/SixBar-v0", {}), ("Tensegrity/CenterPayload-v0", {}),
+                                                ("Tensegrity/SixBar-v0", {"terrain": "incline", "incline_deg": 7.0})])
+def test_plane_contacts_give_the_contact_penetration_bit_for_bit(env_id, kwargs):
+    env = gym.make(env_id, **kwargs).unwrapped
+    env.reset(seed=2)
+    plane = PlaneContacts([env.model])
+    rng = np.random.default_rng(3)
+    deep = 0
+    for _ in range(300):
+        _, _, terminated, _, info = env.step(rng.uniform(-1, 1, env.action_space.shape))
+        if terminated:
+            env.reset()
+        got = plane.penetration(env.data.geom_xpos[None], env.data.geom_xmat[None])
+        assert got.shape == (1,) and got[0] == env.physics.ground_penetration()
+        deep += int(got[0] > 0)
+    assert deep > 100  # the rods' ends rest slightly inside the floor most of the time
+
+
+def test_plane_contacts_refuse_a_heightfield_floor():
+    env = gym.make("Tensegrity/SixBar-v0", terrain="rough").unwrapped
+    with pytest.raises(ValueError, match="plane"):
+        PlaneContacts([env.model])

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import gc
-import threading
-import time
 import warnings
 
 import gymnasium as gym
@@ -13,7 +10,7 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import tensegrity_gym  # noqa: F401
-from tensegrity_gym.vector import StepThreads, TensegrityVectorEnv
+from tensegrity_gym.vector import TensegrityVectorEnv
 
 SIXBAR = "Tensegrity/SixBar-v0"
 # Short episodes and a strict health range: truncations and terminations (and autoresets) within 150 steps.
@@ -74,8 +71,9 @@ def run_both(native, sync, steps: int, seed: int = 0, hook=None) -> tuple[int, i
         ("Tensegrity/CenterPayload-v0", {"obs_mode": "both", "reset_noise_scale": 0.01}),
         ("Tensegrity/SixBarUnderactuated-v0", {"task": "waypoints", "waypoints": [[0.3, 0.0], [0.3, 0.3]],
                                                "forward_speed_cap": 0.1, **ROUGH}),  # fmt: skip
+        (SIXBAR, {"terrain": "incline", "incline_deg": 7.0, "healthy_com_height_range": (0.99, 1.01)}),
     ],
-    ids=["sixbar", "paired-sensors-correction", "payload-both-noise", "underactuated-waypoints-rough"],
+    ids=["sixbar", "paired-sensors-correction", "payload-both-noise", "underactuated-waypoints-rough", "incline"],
 )
 def test_same_trajectories_as_single_envs(env_id, kwargs):
     native, sync = make_pair(env_id, 3, **{**FAST, **kwargs})
@@ -112,9 +110,10 @@ def test_divergence_faults_and_disturbance_as_single_envs():
             for v in (native, sync):
                 v.call("set_faults", stuck=[2], snapped=[0])
                 v.call("set_actuator_disturbance", np.full(24, 0.1))
-        if t == 20:
-            for d in (native.envs[1].data, sync.envs[1].unwrapped.data):
-                d.qvel[:] = np.nan  # a blow-up: flagged, last finite observation, then autoreset
+        if t == 20:  # a blow-up: flagged, last finite observation, then autoreset
+            qpos, qvel = sync.envs[1].unwrapped.data.qpos.copy(), np.full(native.envs[1].model.nv, np.nan)
+            native.call("set_state", qpos, qvel, indices=[1])
+            sync.envs[1].unwrapped.set_state(qpos, qvel)
     assert run_both(native, sync, 40, hook=hook)[2] == 1
 
 
@@ -132,51 +131,32 @@ def test_threads_give_the_same_results():
         assert np.array_equal(a, b)
 
 
-def test_step_threads_run_every_job_once_and_raise_a_pool_error():
-    pool = StepThreads(2)
-    before = threading.active_count()
-    ran: list[tuple[int, str]] = []
-
-    def job(k: int):
-        def run() -> None:
-            time.sleep(0.002)  # releases the GIL, as mj_step does: the jobs spread over the threads
-            ran.append((k, threading.current_thread().name))
-        return run
-
-    for _ in range(3):
-        ran.clear()
-        pool.run([job(k) for k in range(12)])
-        assert sorted(k for k, _ in ran) == list(range(12))
-    assert len({name for _, name in ran}) > 1  # not all in the calling thread
-
-    def fail() -> None:
-        if threading.current_thread() is not threading.main_thread():
-            raise KeyError("in a pool thread")
-        time.sleep(0.05)  # the calling thread holds on to this job until a pool thread has taken the other
-
-    with pytest.raises(KeyError, match="in a pool thread"):
-        pool.run([fail, fail])
-    pool.run([job(0)])  # still usable, the error not raised twice
-    pool.close()
-    pool.close()
-    deadline = time.monotonic() + 5
-    while threading.active_count() > before - 2 and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert threading.active_count() == before - 2
-    with pytest.raises(RuntimeError, match="after close"):
-        pool.run([job(0)])
-
-
-def test_a_dropped_vector_env_stops_its_threads():
-    before = threading.active_count()
-    env = TensegrityVectorEnv(num_envs=3, num_threads=3)
-    assert threading.active_count() == before + 2
-    del env
-    gc.collect()
-    deadline = time.monotonic() + 5
-    while threading.active_count() > before and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert threading.active_count() == before
+def test_sub_env_data_follow_their_simulations_when_synced():
+    native, sync = make_pair(SIXBAR, 2, max_episode_steps=50)
+    native.reset(seed=1)
+    sync.reset(seed=1)
+    rng = np.random.default_rng(2)
+    for _ in range(12):
+        a = rng.uniform(-1, 1, native.action_space.shape)
+        native.step(a)
+        sync.step(a)
+    stale = native.envs[0].data.qpos.copy()
+    datas = native.get_attr("data")  # synced first
+    for d, ref in zip(datas, sync.get_attr("data"), strict=True):
+        for field in ("qpos", "qvel", "act", "site_xpos", "sensordata"):
+            assert np.array_equal(getattr(d, field), getattr(ref, field)), field
+        assert d.ncon == ref.ncon and np.array_equal(d.contact.dist, ref.contact.dist)
+    assert not np.array_equal(stale, datas[0].qpos)  # it had been left behind by the steps
+    assert native.render() is None  # no render_mode
+    frames = TensegrityVectorEnv(num_envs=1, render_mode="rgb_array")
+    single = gym.make(SIXBAR, render_mode="rgb_array")
+    frames.reset(seed=3)
+    single.reset(seed=3)
+    for _ in range(5):
+        a = rng.uniform(-1, 1, frames.action_space.shape)
+        frames.step(a)
+        single.step(a[0])
+    assert np.array_equal(frames.render()[0], single.render())  # the frame of the current state
 
 
 def test_vector_env_checks():

@@ -80,11 +80,13 @@ class NativeVecEnv(VecEnv):
         self.venv.close()
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        return [getattr(self.envs[i], attr_name) for i in self._get_indices(indices)]
+        indices = list(self._get_indices(indices))
+        self.venv.unwrapped.sync_envs(indices)  # the sub-envs' MjData follow the batch only when asked
+        return [getattr(self.envs[i], attr_name) for i in indices]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        for i in self._get_indices(indices):
-            setattr(self.envs[i], attr_name, value)
+        # Through call: what the new value changes in an env's MjData or model is what that env steps from next.
+        self.venv.unwrapped.call("__setattr__", attr_name, value, indices=list(self._get_indices(indices)))
 
     def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
                    **method_kwargs: Any) -> list[Any]:  # fmt: skip
