@@ -75,6 +75,9 @@ class PlaneContacts:
         self.capsules, self.spheres = ids[types == g.mjGEOM_CAPSULE], ids[types == g.mjGEOM_SPHERE]
         caps = self.capsules  # as a slice where it can be (the rods' capsules are consecutive): a view, not a copy
         self._capsule_index = slice(caps[0], caps[-1] + 1) if caps.size and (np.diff(caps) == 1).all() else caps
+        # A level floor through the origin (flat terrain): MuJoCo's distance is then the height minus the radius,
+        # exactly (x * 0 + y * 0 + z * 1 = z), so only heights are needed.
+        self._level = all((m.geom_pos[0] == 0).all() and (m.geom_quat[0] == (1, 0, 0, 0)).all() for m in models)
         self.refresh(models)
 
     def refresh(self, models: Sequence[mujoco.MjModel]) -> None:
@@ -89,6 +92,8 @@ class PlaneContacts:
         (N, ngeom, 9) ``geom_xmat``, with MuJoCo's arithmetic (``mjc_PlaneCapsule``, ``mjraw_PlaneSphere``) in
         its order, so that it equals :meth:`TensegrityPhysics.ground_penetration` bit for bit. Computed, not
         read from contacts: ``mujoco.batch`` gives the geom frames of every simulation but not its contacts."""
+        if self._level:
+            return self._level_penetration(geom_xpos, geom_xmat)
         origin, normal = geom_xpos[:, None, :1], geom_xmat[:, None, :1, 2::3]  # the plane's position and z axis
         # Both ends of every capsule, (N, C, 2, 3): centre + axis * half length, centre + (-(axis * half length))
         # (= centre - segment, bit for bit). The axis is the geom's z column.
@@ -107,6 +112,16 @@ class PlaneContacts:
             spheres = _add_reduce(centres, axis=-1)
             spheres -= self.sphere_radii
             np.minimum(deepest, _min_reduce(spheres, axis=1), out=deepest)
+        return np.where(deepest < 0.0, -deepest, 0.0)
+
+    def _level_penetration(self, geom_xpos: np.ndarray, geom_xmat: np.ndarray) -> np.ndarray:
+        caps = self._capsule_index
+        centre, rise = geom_xpos[:, caps, 2], geom_xmat[:, caps, 8] * self.half_lengths[:, :, 0, 0]
+        lower = np.minimum(centre + rise, centre - rise)  # the height of the lower end
+        lower -= self.capsule_radii[:, :, 0]
+        deepest = _min_reduce(lower, axis=1)
+        if self.spheres.size:
+            np.minimum(deepest, _min_reduce(geom_xpos[:, self.spheres, 2] - self.sphere_radii, axis=1), out=deepest)
         return np.where(deepest < 0.0, -deepest, 0.0)
 
 
