@@ -39,10 +39,10 @@ from typing import Any
 
 import mujoco
 import numpy as np
-from mujoco.batch import Batch
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
+from mujoco.batch import Batch
 
 from .envs.tensegrity import MAX_SPEED, TensegrityEnv
 from .physics import BUFFER_FIELDS, PlaneContacts, cable_tensions
@@ -437,6 +437,7 @@ class TensegrityVectorEnv(VectorEnv):
             column[ph.buffer_offsets[name] : ph.buffer_offsets[name] + size] = first + np.arange(size)
             first += size
         self._gather_index = column[index]
+        self._side_by_side = np.empty((n, first))  # the bound fields side by side, rewritten every step
         if (self._gather_index < 0).any():
             raise RuntimeError("a read-out lies outside the MjData fields the vector env binds")
         self._ctrl_rows = b.bind("ctrl")
@@ -462,7 +463,8 @@ class TensegrityVectorEnv(VectorEnv):
             self._stale[:] = True
         else:
             self._stale[active] = True
-        np.concatenate(self._fields, axis=1).take(self._gather_index, axis=1, out=gather, mode="clip")
+        side_by_side = np.concatenate(self._fields, axis=1, out=self._side_by_side)
+        side_by_side.take(self._gather_index, axis=1, out=gather, mode="clip")  # "clip": written directly, unbuffered
         if self._plane_contacts is not None:
             penetration[:] = self._plane_contacts.penetration(self._geom_xpos, self._geom_xmat)
         else:
