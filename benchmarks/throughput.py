@@ -10,8 +10,9 @@ N = 1 ... 64 beside the single env, in interleaved rounds (each round measures t
 ratio has its reference from the same minutes; with ``--baseline-rev`` also that revision's vector env at
 ``--ppo-envs`` envs), and SB3 PPO wall time on the native env vs ``SubprocVecEnv`` at the same N, interleaved
 too. The load average is printed beside each table: on a shared machine the wall-time ratios depend on it.
-After the native-env rounds (before PPO), the same ratios from ``--blocks`` alternating blocks of ``--block-steps`` env steps (single env, native env):
-the median of the per-block ratios and its quartiles, which the machine's drift moves far less than whole runs.
+After the native-env rounds (before PPO), the same ratios from ``--blocks`` alternating blocks of
+``--block-steps`` env steps (single env, native env): the median of the per-block ratios and its quartiles,
+which the machine's drift moves far less than whole runs.
 ``--fixed-cost`` measures the native env's own cost per batch step (physics replaced by a no-op, CPU time) of
 this checkout and ``--baseline-rev``, interleaved.
 
@@ -218,8 +219,9 @@ def native_rate(env_id: str, steps: int, num_envs: int, vector_class=None, with_
 
 def fixed_cost_us(vector_class, env_id: str, num_envs: int, batches: int = 300) -> float:
     """CPU µs (this thread) per batch step of ``vector_class`` with N envs in one thread and the physics
-    (``_step_batch``, or in older revisions every env's ``_do_substeps``) replaced by a no-op: the vector env's own cost per step (numpy, Python, read-outs of
-    an unchanging state), best of REPEATS runs of ``batches`` steps."""
+    (``_step_batch``, or in older revisions every env's ``_do_substeps``) replaced by a no-op: the vector env's
+    own cost per step (numpy, Python, read-outs of an unchanging state), best of REPEATS runs of ``batches``
+    steps."""
     spec = gym.spec(env_id)
     envs = vector_class(num_envs=num_envs, num_threads=1, max_episode_steps=None, **spec.kwargs)
     envs.reset(seed=0)

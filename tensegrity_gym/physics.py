@@ -16,6 +16,8 @@ from .topology import Topology
 # The ufunc behind np.clip (NaN-propagating maximum then minimum), without np.clip's Python wrapper
 # (numpy 1.x: np.core).
 clip_ufunc = (np._core if hasattr(np, "_core") else np.core).umath.clip
+_add_reduce, _min_reduce = np.add.reduce, np.minimum.reduce  # .sum() / .min() without their Python wrappers
+_SIGNS = np.array([[1.0], [-1.0]])  # the two ends of a capsule segment (PlaneContacts)
 
 
 # The MjData arrays that data_buffer() spans: every float64 read-out of a step (env and vector env).
@@ -123,10 +125,6 @@ class PlaneContacts:
         if self.spheres.size:
             np.minimum(deepest, _min_reduce(geom_xpos[:, self.spheres, 2] - self.sphere_radii, axis=1), out=deepest)
         return np.where(deepest < 0.0, -deepest, 0.0)
-
-
-_SIGNS = np.array([[1.0], [-1.0]])  # the two ends of a capsule segment
-_add_reduce, _min_reduce = np.add.reduce, np.minimum.reduce
 
 
 class TensegrityPhysics:
