@@ -545,8 +545,8 @@ def blocks_table(args: argparse.Namespace, old_package: str | None = None) -> No
         ratio = rates[1:, 1] / rates[1:, 0]
         q1, q3 = np.percentile(ratio, [25, 75])
         single_median, native_median = np.median(rates[1:], axis=0)
-        print(f"| {name} | {single_median:,.0f} | {native_median:,.0f} | {np.median(ratio):.2f}× | {q1:.2f}–{q3:.2f}× |",
-              flush=True)  # fmt: skip
+        print(f"| {name} | {single_median:,.0f} | {native_median:,.0f} | {np.median(ratio):.2f}× "
+              f"| {q1:.2f}–{q3:.2f}× |", flush=True)  # fmt: skip
     print(f"\n{_load()}")
 
 
