@@ -26,12 +26,14 @@ import sys
 from pathlib import Path
 
 import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import rolling  # noqa: E402  (benchmarks/ is not a package: the episode runner of rolling.py)
 
 from experts.distributed import WorkersLost, add_arguments, check_backend, run_jobs, write_csv  # noqa: E402
 from tensegrity_gym.mjcf import rest_length_bounds  # noqa: E402
 from tensegrity_gym.params import get_preset  # noqa: E402
+from tensegrity_gym.versions import stamped
 from training.evaluation_plots import pyplot  # noqa: E402
 
 PARAMS = {"stiffness": "cable stiffness (N/m)", "pretension": "pretension (N)"}
@@ -330,7 +332,7 @@ def report(csv_path: Path, out: Path) -> str:
         raise SystemExit(f"no runs in {csv_path}")
     summary = summarise(rows)
     md = table(summary) + "\n\nFitted trends (speed of all runs, terminated ones included):\n\n" + trends(summary)
-    (out / "table.md").write_text(md + "\n")
+    (out / "table.md").write_text(stamped(md))
     plot(summary, out / "fig_4_8.png")
     return md
 
@@ -380,13 +382,13 @@ def main(argv: list[str] | None = None) -> None:
     parallel = {"workers": args.workers, "backend": args.backend, "address": args.address}
     if args.floor_check:
         md = floor_check(headings, [args.seed + i for i in range(len(headings))], args.seconds, **parallel)
-        (out / "floor_check.md").write_text(md + "\n")
+        (out / "floor_check.md").write_text(stamped(md))
         print(md + f"\n\nwrote {out / 'floor_check.md'}")
         return
     if args.compliance:
         jobs = [(p_, lvl) for p_ in args.params for lvl in args.levels]
         md = compliance_table(run_jobs(_compliance_job, jobs, progress=True, desc="compliance", **parallel))
-        (out / "compliance.md").write_text(md + "\n")
+        (out / "compliance.md").write_text(stamped(md))
         print(md + f"\n\nwrote {out / 'compliance.md'}")
         return
     if not args.report_only:

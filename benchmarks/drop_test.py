@@ -44,6 +44,7 @@ from tqdm import tqdm
 
 import tensegrity_gym  # noqa: F401  (registers the envs)
 from tensegrity_gym.equilibrium import transform_free_bodies
+from tensegrity_gym.versions import stamped
 from training.evaluation_plots import pyplot
 
 VARIANTS = {
@@ -382,7 +383,7 @@ def main(argv: list[str] | None = None) -> int:
     notes = "\n\nContact limits (5 mm rule):\n\n" + "\n".join(f"- {x}" for x in limits) + "\n"
     if skipped:
         notes += "\nSkipped:\n\n" + "\n".join(f"- {x}" for x in skipped) + "\n"
-    (args.out / "table.md").write_text(md + notes)
+    (args.out / "table.md").write_text(stamped(md + notes))
     summary = {
         "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
         "wall_s": wall, "n_drops": len(rows), "all_finite": all(r["finite"] for r in rows),

@@ -46,6 +46,7 @@ import numpy as np
 import tensegrity_gym  # noqa: F401  (registers the envs)
 from experts.distributed import add_arguments, check_arguments, kept, release_kept, run_jobs
 from tensegrity_gym.estimation import make_estimator
+from tensegrity_gym.versions import stamped
 from tensegrity_gym.wrappers import SensorNoise
 from training.evaluation_plots import pyplot
 
@@ -282,7 +283,7 @@ def at_rest(seeds: int, steps: int, out: Path | None, plots: bool, ukf_kwargs: d
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "summary.json").write_text(json.dumps(result, indent=1))
-        (out / "table.md").write_text(format_table(summaries) + "\n")
+        (out / "table.md").write_text(stamped(format_table(summaries)))
         if plots:
             box_plots(parts, out)
     return result
@@ -351,7 +352,7 @@ def rolling(preset: str, seconds: float, headings: tuple[float, ...], out: Path 
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "rolling.json").write_text(json.dumps(result, indent=1))
-        (out / "rolling.md").write_text(rolling_report(result) + "\n")
+        (out / "rolling.md").write_text(stamped(rolling_report(result)))
     return result
 
 
@@ -410,7 +411,7 @@ def closed_loop(preset: str, seconds: float, headings: tuple[float, ...], pipeli
         from training.evaluate import _jsonable
 
         (out / f"{name}.json").write_text(json.dumps(_jsonable(result), indent=1))
-        (out / f"{name}.md").write_text(closed_loop_report(result) + "\n")
+        (out / f"{name}.md").write_text(stamped(closed_loop_report(result)))
     return result
 
 

@@ -20,6 +20,7 @@ import shlex
 import sys
 from pathlib import Path
 
+from tensegrity_gym.versions import stamped
 from training.evaluate import DEFAULT_HEADINGS_DEG
 
 
@@ -72,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     table = "\n".join(lines)
     print(table)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "table.md").write_text(table + "\n")
+    (out / "table.md").write_text(stamped(table))
     (out / "summary.json").write_text(json.dumps(results, indent=2, default=lambda x: None if x != x else str(x)))
     return 0
 

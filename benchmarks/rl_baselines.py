@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tensegrity_gym.versions import stamped
 from training.evaluation_plots import pyplot
 
 THESIS_CM_S = {"Tensegrity/SixBar-v0": 38.2, "Tensegrity/SixBarPaired-v0": 37.9}  # thesis Table 4.4, MPC
@@ -123,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
                      f"{THESIS_CM_S.get(r['env_id'], float('nan'))} |")  # fmt: skip
     table = "\n".join(lines)
     print(table)
-    (out / "table.md").write_text(table + "\n")
+    (out / "table.md").write_text(stamped(table))
     (out / "summary.json").write_text(json.dumps({"runs": rows, "expert_cm_s": experts,
                                                   "expert_kwargs": args.expert_kwargs}, indent=2, default=str))
     for env_id, items in curves.items():

@@ -57,10 +57,11 @@ import gymnasium as gym
 import numpy as np
 
 import experts
-from experts.distributed import add_arguments, check_arguments, run_jobs, write_csv
 import tensegrity_gym  # noqa: F401  (registers the envs)
+from experts.distributed import add_arguments, check_arguments, run_jobs, write_csv
 from experts.minimax import QwwNotNegativeDefinite
 from tensegrity_gym.episode import run_episode
+from tensegrity_gym.versions import stamped
 from tensegrity_gym.wrappers import ActuatorDisturbance, SensorNoise
 from training.evaluate import DEFAULT_HEADINGS_DEG, MAX_PENETRATION_M, MIN_COM_HEIGHT_RATIO
 from training.evaluation_plots import pyplot
@@ -468,7 +469,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     run_jobs(run_job, jobs, args.workers, args.backend, args.address, on_result=save, desc="episodes")
     rows = kept + [finished[j] for j in sorted(finished)]
     md = summary_table(rows) + "\nPer episode:\n\n" + table(rows)
-    (args.out / f"{'gamma_sweep' if sweep else 'table'}.md").write_text(md)
+    (args.out / f"{'gamma_sweep' if sweep else 'table'}.md").write_text(stamped(md))
     if not args.no_plots:
         if sweep:
             plot_gamma_sweep(rows, args.out / "gamma_sweep.png")

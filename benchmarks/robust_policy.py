@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from tensegrity_gym.versions import stamped
 from training.evaluate import DEFAULT_HEADINGS_DEG, evaluate
 
 ROWS = {
@@ -143,7 +144,7 @@ def main(argv: list[str] | None = None) -> None:
         lines.append(f"| {r['row']} | {r['speed_cm_s']:.1f} | {r['slowest_cm_s']:.1f} | {r['heading_err_deg']:.1f} | "
                      f"{r['passed']}/{r['episodes']} | {r['min_com_ratio']:.3f} | {r['predict_us']:.0f} | "
                      f"{r['step_us']:.0f} | {ratio} |")  # fmt: skip
-    (out / "table.md").write_text("\n".join(lines) + "\n")
+    (out / "table.md").write_text(stamped("\n".join(lines)))
     print("\n".join(lines))
 
 

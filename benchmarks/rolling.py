@@ -31,6 +31,7 @@ import experts
 import tensegrity_gym  # noqa: F401
 from experts.distributed import add_arguments, check_backend, run_jobs
 from tensegrity_gym.episode import ENERGY_DEFINITIONS, run_episode
+from tensegrity_gym.versions import stamped
 from training.evaluation_plots import pyplot
 
 VARIANTS = {
@@ -225,9 +226,9 @@ def main(argv: list[str] | None = None) -> None:
         w.writeheader()
         w.writerows({k: r[k] for k in keys} for r in rows)
     md = table(rows)
-    (out / "table.md").write_text(md + "\n")
+    (out / "table.md").write_text(stamped(md))
     cot = cot_table(rows)
-    (out / "cot_definitions.md").write_text(cot + "\n")
+    (out / "cot_definitions.md").write_text(stamped(cot))
     md += "\n\nCost of transport by motor-power model (J/(m kg)):\n\n" + cot
     plot(rows, out / "tracks.png")
     print(md)

@@ -52,10 +52,11 @@ import gymnasium as gym
 import numpy as np
 
 import experts
+import tensegrity_gym  # noqa: F401  (registers the envs)
 from experts.costs import RollingWeights
 from experts.distributed import add_arguments, check_arguments, run_jobs, write_csv
-import tensegrity_gym  # noqa: F401  (registers the envs)
 from tensegrity_gym.episode import run_episode
+from tensegrity_gym.versions import stamped
 from training.evaluate import DEFAULT_HEADINGS_DEG, MAX_PENETRATION_M, MIN_COM_HEIGHT_RATIO
 
 VARIANTS = {
@@ -466,7 +467,7 @@ def main(argv: list[str] | None = None) -> int:
     if order != sorted(order):  # finished out of order (workers > 1): this run's rows in job order, as serially
         _reorder(path, done_rows)
     md = table(rows)
-    (args.out / "table.md").write_text(md + "\n")
+    (args.out / "table.md").write_text(stamped(md))
     files = [path, args.out / "table.md", plot(rows, args.out / "speed_vs_angle.png")]
     summary = {"config": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}, "n_runs": len(rows)}
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

@@ -31,6 +31,7 @@ import mujoco
 import numpy as np
 
 import tensegrity_gym  # noqa: F401  (registers the envs)
+from tensegrity_gym.versions import stamped
 
 VARIANTS = {"SixBar": "Tensegrity/SixBar-v0", "SixBarPaired": "Tensegrity/SixBarPaired-v0",
             "SixBarUnderactuated": "Tensegrity/SixBarUnderactuated-v0"}  # fmt: skip
@@ -163,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
         lines.append("")
     md = "\n".join(lines)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "table.md").write_text(md + "\n")
+    (args.out / "table.md").write_text(stamped(md))
     (args.out / "summary.json").write_text(json.dumps({"config": {k: str(v) for k, v in vars(args).items()},
                                                        "results": summary}, indent=2) + "\n")  # fmt: skip
     print(md)

@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from experts.distributed import add_arguments, check_arguments, run_jobs, write_csv
+from tensegrity_gym.versions import stamped
 from training.evaluate import DEFAULT_HEADINGS_DEG, evaluate
 
 ENV_ID = "Tensegrity/SixBar-v0"
@@ -216,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
                        desc="groups")  # fmt: skip
     rows += [r for new in results for r in new]
     text = table(rows)
-    (args.out / "table.md").write_text(text)
+    (args.out / "table.md").write_text(stamped(text))
     print(text)
     return 0
 

@@ -670,12 +670,14 @@ def _description(config: GenerationConfig) -> str:
 
 def _metadata(config: GenerationConfig, env: gym.Env) -> dict[str, Any]:
     import tensegrity_gym
+    from tensegrity_gym.versions import engine_versions
 
     u = env.unwrapped
     layouts = {m: {k: [s.start, s.stop] for k, s in u.obs_layout(m).items()} for m in ("state", "sensors")}
     preset = dataclasses.asdict(u.params)
     return {"format_version": FORMAT_VERSION, "code_version": tensegrity_gym.__version__,
-            "config": config.to_json(), "params": preset, "obs_layouts": layouts}  # fmt: skip
+            "versions": engine_versions(), "config": config.to_json(), "params": preset,
+            "obs_layouts": layouts}  # fmt: skip
 
 
 CODE_URL_LABELS = ("repository", "source", "sourcecode", "code", "homepage")  # [project.urls] keys, in order

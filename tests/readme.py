@@ -9,9 +9,9 @@ README = Path(__file__).resolve().parent.parent / "README.md"
 _BLOCK = re.compile(r"^```(\w+)\n(.*?)^```", re.MULTILINE | re.DOTALL)
 
 
-def readme_blocks(language: str) -> list[str]:
-    """Every fenced code block of ``language`` ("bash", "python") in README.md, in order."""
-    return [body for lang, body in _BLOCK.findall(README.read_text()) if lang == language]
+def readme_blocks(language: str, file: Path = README) -> list[str]:
+    """Every fenced code block of ``language`` ("bash", "python") in ``file`` (README.md), in order."""
+    return [body for lang, body in _BLOCK.findall(file.read_text()) if lang == language]
 
 
 def readme_commands() -> list[str]:

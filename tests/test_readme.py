@@ -52,6 +52,9 @@ def _cheap(command: str, tmp: Path) -> list[str]:
     if argv[:3] == ["python", "-m", "rl_zoo3.train"]:
         argv[0] = sys.executable
         argv += ["-f", str(tmp / "logs")]
+    if argv[:3] == ["python", "-m", "rl_zoo3.enjoy"]:  # plays what rl_zoo3.train wrote under tmp/logs
+        argv[0] = sys.executable
+        argv[argv.index("-f") + 1] = str(tmp / "logs")
     if argv[0] == "tensegrity-gym":
         argv = [sys.executable, "-m", "tensegrity_gym", *argv[1:]]
     if "demo" in argv:
@@ -79,15 +82,42 @@ def test_the_readme_has_its_two_commands_first():
 
 @pytest.mark.parametrize("index", range(len(readme_blocks("python"))))
 def test_python_snippet_runs_alone(index, tmp_path):
-    code = readme_blocks("python")[index].replace("learn(10_000)", "learn(256)")
+    code = readme_blocks("python")[index].replace("learn(8_192", "learn(256")
     _run([sys.executable, "-c", code], tmp_path)
+
+
+SHIPPED_SNIPPETS = [(f, i) for f in sorted((ROOT / "pretrained").glob("*/*/README.md"))
+                    for i in range(len(readme_blocks("python", f)))]  # fmt: skip
+
+
+@pytest.mark.parametrize("file, index", SHIPPED_SNIPPETS, ids=[f"{f.parent.name}-{i}" for f, i in SHIPPED_SNIPPETS])
+def test_shipped_policy_readme_snippet_runs_alone(file, index, tmp_path):
+    pytest.importorskip("stable_baselines3" if file.parent.name == "ppo" else "torch")
+    _run([sys.executable, "-c", readme_blocks("python", file)[index]], tmp_path)
+
+
+# The CPU-only install: PyTorch's CPU index is not reachable from CI, so the test below checks its second
+# half (the cpu extra); its size and time were measured by hand with PyTorch's CPU wheel (README).
+CPU_INSTALL = ("python3 -m venv .venv && . .venv/bin/activate && "
+               "pip install torch --index-url https://download.pytorch.org/whl/cpu")
+
+
+def test_cpu_extra_is_everything_but_the_gpu_extra():
+    import tomllib
+
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    names = {name: set(re.search(r"\[(.*)\]", spec[0]).group(1).split(",")) for name, spec in extras.items()
+             if name in ("cpu", "all")}  # fmt: skip
+    assert names["cpu"] == names["all"] - {"gpu"}
+    assert any(c.startswith(CPU_INSTALL) and c.endswith('pip install -e ".[cpu]"') for c in readme_commands())
 
 
 def test_every_readme_command_is_checked():
     """Each command is run by one of the tests below, or is the test run itself."""
     covered = ("tensegrity-gym demo", "python -m pytest", "tensegrity-gym generate", "tensegrity-gym train-bc",
                "tensegrity-gym dagger", "tensegrity-gym evaluate", "tensegrity-gym train-rl",
-               "python -m rl_zoo3.train", "MUJOCO_GL=egl tensegrity-gym demo")  # fmt: skip
+               "python -m rl_zoo3.train", "python -m rl_zoo3.enjoy", "MUJOCO_GL=egl tensegrity-gym demo",
+               CPU_INSTALL)  # fmt: skip
     for command in readme_commands():
         assert INSTALL.sub("", command).startswith(covered), f"README command not covered by tests/test_readme.py: {command}"
 
@@ -121,8 +151,9 @@ def test_rl_commands(tmp_path):
         _run(_cheap(command, tmp_path), tmp_path)
     if importlib.util.find_spec("rl_zoo3") is None:  # not imported here: rl_zoo3 patches gymnasium's TimeLimit
         pytest.skip("rl_zoo3 is not installed (pip install -e '.[rl]')")
-    for command in _commands("python -m rl_zoo3.train"):
-        _run(_cheap(command, tmp_path), tmp_path)
+    for command in _commands("python -m rl_zoo3.train") + _commands("python -m rl_zoo3.enjoy"):
+        proc = _run(_cheap(command, tmp_path), tmp_path)
+    assert "Mean reward" in proc.stdout  # enjoy loaded the trained agent and played it
 
 
 def _robot_fraction(frame) -> float:

@@ -3,7 +3,9 @@ with the same actions agree within float32 tolerances and end on the same steps.
 
 The first run compiles Warp's kernels for the CPU (about 45 s of CPU time, 133 s of wall time for this module on
 the loaded 2-core machine with an empty kernel cache; 31 s with the cache under ~/.cache/warp warm): the tests that
-build a Warp env are marked slow. Skipped when mujoco_warp (the gpu extra) is not installed.
+build a Warp env are marked slow, all but one: the smoke test builds and steps 2 worlds in the default suite
+(about 50 s of kernel compilation on an empty cache), so a broken mujoco / mujoco-warp pin fails CI. Skipped
+when mujoco_warp (the gpu extra) is not installed.
 """
 
 from __future__ import annotations
@@ -30,15 +32,15 @@ TOL = {"node_positions": 5e-3, "node_velocities": 0.1, "rest_lengths": 1e-5, "co
 NEAR_BOUND = 2e-3  # m: CoM heights this close to a health limit may fall on either side in float32
 
 
-def make_pair(**kwargs):
+def make_pair(n: int = N, **kwargs):
     try:  # imported here, not at collection: the fast tests below never import warp
         warp_backend.require_warp()
     except ImportError as error:  # installed but not importable (e.g. a broken CUDA/warp install)
         pytest.skip(str(error))
     warp_backend.wp.config.quiet = True  # no line per kernel module loaded
-    warp = gym.make_vec(SIXBAR, num_envs=N, vectorization_mode="vector_entry_point", backend="warp", device="cpu",
+    warp = gym.make_vec(SIXBAR, num_envs=n, vectorization_mode="vector_entry_point", backend="warp", device="cpu",
                         **kwargs)  # fmt: skip
-    c = gym.make_vec(SIXBAR, num_envs=N, vectorization_mode="vector_entry_point", **kwargs)
+    c = gym.make_vec(SIXBAR, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
     return warp, c
 
 
@@ -65,6 +67,25 @@ def default_run():  # only slow tests use it: it compiles Warp's kernels on firs
     warp, c = make_pair()
     layout = c.envs[0].obs_layout()
     yield warp, run_pair(warp, c), layout
+    warp.close()
+    c.close()
+
+
+@needs_warp
+def test_mujoco_warp_is_on_the_mujoco_minor():  # mujoco-warp 4.0 on mujoco 4.2 fails: MjModel has no nefm0dof
+    from importlib.metadata import version
+
+    minor = {name: ".".join(version(name).split(".")[:2]) for name in ("mujoco", "mujoco-warp")}
+    assert minor["mujoco"] == minor["mujoco-warp"], f"install matching minor versions (pyproject pins them): {minor}"
+
+
+@needs_warp
+def test_smoke_two_worlds_step_on_the_cpu_device():  # default suite: the only test here that compiles kernels
+    warp, c = make_pair(2)
+    steps = run_pair(warp, c, steps=10)
+    for t, (w, cc) in enumerate(steps[1:], 1):
+        assert np.isfinite(w[0]).all() and not w[2].any() and not w[4]["diverged"].any(), f"step {t}"
+        np.testing.assert_allclose(w[0], cc[0], atol=TOL["node_velocities"], err_msg=f"step {t}: Warp vs C")
     warp.close()
     c.close()
 

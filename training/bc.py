@@ -215,7 +215,10 @@ def save_policy(folder: Path, net: Any, mean: np.ndarray, std: np.ndarray, layou
     tmp = folder / f".{name}.tmp"
     torch.save(blob, tmp)
     tmp.replace(folder / name)
-    (folder / "env.json").write_text(json.dumps({"env_id": env_id, "env_kwargs": env_kwargs, "algo": algo}, indent=2))
+    from tensegrity_gym.versions import engine_versions
+
+    info = {"env_id": env_id, "env_kwargs": env_kwargs, "algo": algo, "versions": engine_versions()}
+    (folder / "env.json").write_text(json.dumps(info, indent=2))
 
 
 def load_bc_policy(path: str | Path) -> BCPolicy:

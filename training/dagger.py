@@ -161,13 +161,16 @@ def round_config(base: dict[str, Any], episodes: Path, count: int, seed: int) ->
 def write_pipeline(folder: Path, env_id: str, env_kwargs: dict[str, Any], estimator: str) -> Path:
     """``folder/estimated/pipeline.json``: the state policy in ``folder`` run on ``estimator``'s estimate
     from the sensor observation (a :func:`training.load_policy` sensors pipeline); returns that folder."""
+    from tensegrity_gym.versions import engine_versions
+
     from .policies import PIPELINE_FILE
 
     sensors = {k: v for k, v in env_kwargs.items() if k != "obs_mode"}
     target = folder / "estimated"
     target.mkdir(exist_ok=True)
     spec = {"kind": "state_estimate", "env_id": env_id, "env_kwargs": {**sensors, "obs_mode": "sensors"},
-            "base": "..", "estimator": estimator, "estimator_kwargs": {}, "sensor_noise": {}}  # fmt: skip
+            "base": "..", "estimator": estimator, "estimator_kwargs": {}, "sensor_noise": {},
+            "versions": engine_versions()}  # fmt: skip
     (target / PIPELINE_FILE).write_text(json.dumps(spec, indent=2) + "\n")
     return target
 

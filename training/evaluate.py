@@ -49,6 +49,8 @@ from typing import Any
 
 import numpy as np
 
+from tensegrity_gym.versions import engine_versions
+
 # The command line, re-exported: tensegrity-gym evaluate and python -m training.evaluate run it through
 # this module (training.evaluate_cli imports this one only inside its functions).
 from .evaluate_cli import build_parser, main, run  # noqa: F401
@@ -360,6 +362,7 @@ def evaluate(
             "waypoint_radius": waypoint_radius, "sensor_noise": bool(sensor_noise),
             "disturbance": float(disturbance), "disturbance_mode": disturbance_mode,
             "rules": {"max_penetration_m": MAX_PENETRATION_M, "min_com_height_ratio": MIN_COM_HEIGHT_RATIO},
+            "versions": engine_versions(),
         },  # fmt: skip
         "summary": summary,
         "runs": runs,

@@ -8,6 +8,8 @@ The command line of :func:`training.evaluate.evaluate` (which says what is measu
     python -m training.evaluate expert:mpc --json mpc.json
     tensegrity-gym evaluate pretrained/SixBar-v0/sensors --sensor-noise --no-square
     tensegrity-gym evaluate expert:ilqr --observer ukf --sensor-noise --no-square
+    tensegrity-gym evaluate pretrained/SixBar-v0/terrain --terrain rough             # a saved policy on terrain
+    tensegrity-gym evaluate expert:ilqr --env-kwargs '{"terrain": "incline", "incline_deg": 5}'
     tensegrity-gym evaluate expert:mpc --workers 4                                  # 4 local processes
     tensegrity-gym evaluate expert:mpc --workers 16 --backend ray --address auto    # a Ray cluster
 
@@ -41,12 +43,44 @@ def _number(what: str, positive: bool = True) -> Callable[[str], float]:
     return parse
 
 
+def _json_object(text: str) -> dict[str, Any]:
+    """An argparse type: a JSON object (env kwargs)."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"must be a JSON object, e.g. '{{\"terrain\": \"rough\"}}': {exc}") from exc
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"must be a JSON object (env kwargs by name), got {text!r}")
+    return value
+
+
+def _user_env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """The env kwargs given on the command line: ``--env-kwargs``, then the flags that name one."""
+    flags = {"terrain": args.terrain, "incline_deg": args.incline_deg}
+    return {**args.env_kwargs, **{k: v for k, v in flags.items() if v is not None}}
+
+
+def output_name(path: Path) -> str:
+    """The default output folder name of a saved policy: its path with ``_`` for ``/``, so that
+    ``outputs/bc/sixbar`` and ``outputs/dagger/sixbar`` do not write to the same folder (a leading
+    ``outputs/`` is dropped; a folder outside the working directory keeps its last two parts)."""
+    folder = (path.parent if path.suffix == ".zip" else path).resolve()
+    try:
+        parts = folder.relative_to(Path.cwd().resolve()).parts
+    except ValueError:
+        parts = folder.parts[-2:]
+    if len(parts) > 1 and parts[0] == "outputs":
+        parts = parts[1:]
+    return "_".join(parts) or folder.name
+
+
 _positive, _positive_metres, _finite = _number("number of seconds"), _number("distance in metres"), _number("number of degrees", positive=False)
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     """The ``evaluate`` arguments (pass a subparser to add them to another CLI)."""
     from experts.distributed import add_arguments
+    from tensegrity_gym.terrain import TERRAINS
     from tensegrity_gym.wrappers import DISTURBANCE_MODES
 
     from .evaluate import DEFAULT_ENV, DEFAULT_HEADINGS_DEG
@@ -61,6 +95,13 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--observer", default=None, choices=["ekf", "ukf"],
                    help="expert:ilqr / mpc / minimax plan from this filter's estimate of the sensor observation "
                         "(obs_mode sensors with node velocities) instead of the true state (default: true state)")
+    p.add_argument("--terrain", default=None, choices=list(TERRAINS),
+                   help="the ground (env kwarg terrain; default: the policy's own, flat for an expert)")
+    p.add_argument("--incline-deg", type=_finite, default=None, metavar="DEG",
+                   help="slope of --terrain incline in degrees, [0, 45) (env kwarg incline_deg; default the env's, 5)")
+    p.add_argument("--env-kwargs", type=_json_object, default={}, metavar="JSON",
+                   help="more env kwargs as a JSON object, e.g. '{\"terrain\": \"hills\", \"terrain_seed\": 3}'; "
+                        "they override a saved policy's own env_kwargs, and --terrain / --incline-deg override them")
     p.add_argument("--sensor-noise", action="store_true",
                    help="Table 5.2 sensor noise on what the policy (or the observer) sees; a sensors pipeline "
                         "adds its estimator on top (default off)")
@@ -121,7 +162,7 @@ def _resolve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> tuple
             kw["observer"] = args.observer
             env_kwargs = {"obs_mode": "sensors", "sensor_velocities": True}
             name += f"_{args.observer}"
-        return args.policy, args.env or DEFAULT_ENV, env_kwargs, kw, name
+        return args.policy, args.env or DEFAULT_ENV, {**env_kwargs, **_user_env_kwargs(args)}, kw, name
     if args.model is not None:
         parser.error("--model applies to expert:ilqr, expert:mpc and expert:minimax only, not to a saved policy")
     if args.observer is not None:
@@ -141,11 +182,13 @@ def _resolve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> tuple
     if args.env is not None and args.env != env_id:
         parser.error(f"--env {args.env} does not match the env the policy at {args.policy} was trained on "
                      f"({env_id}); leave --env out for a saved policy")  # fmt: skip
-    name = (path.parent if path.suffix == ".zip" else path).resolve().name
-    return policy, env_id, dict(getattr(policy, "env_kwargs", {}) or {}), {}, name
+    env_kwargs = {**dict(getattr(policy, "env_kwargs", {}) or {}), **_user_env_kwargs(args)}
+    return policy, env_id, env_kwargs, {}, output_name(path)
 
 
 def _print_report(result: dict[str, Any]) -> None:
+    from tensegrity_gym.versions import versions_line
+
     runs, s = result["runs"], result["summary"]
     heads = [r for r in runs if r["kind"] == "heading"]
     if heads:
@@ -166,6 +209,7 @@ def _print_report(result: dict[str, Any]) -> None:
           f" | |heading error| {s['mean_abs_heading_error_deg']:.1f} deg | rules passed "
           f"{s['pass_fraction'] * 100:.0f} % of {s['n_headings']} | inference median "
           f"{s['inference_us_median']:.0f} us (p95 {s['inference_us_p95']:.0f} us)")  # fmt: skip
+    print(f"engine: {versions_line(result['config']['versions'])}")
 
 
 def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:

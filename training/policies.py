@@ -24,6 +24,11 @@ puts the same wrappers on an env already made. A sensors pipeline folder (``pipe
 
 ``base`` is a policy folder relative to the pipeline folder (or absolute), loaded with
 :func:`load_policy`; :class:`EstimatedStatePolicy` runs it on the estimate.
+
+Every folder's JSON (``env.json`` or ``pipeline.json``) records ``versions``, the engine and learning
+stack it was made with (:func:`tensegrity_gym.versions.engine_versions`); ``load_policy`` sets
+``policy.versions`` and warns (:class:`~tensegrity_gym.versions.EngineMismatchWarning`) when the
+running MuJoCo is another, since its speed and rule margins were measured on that engine.
 """
 
 from __future__ import annotations
@@ -35,6 +40,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from tensegrity_gym.versions import check_engine
 
 PIPELINE_FILE = "pipeline.json"
 PIPELINE_KINDS = ("state_estimate",)
@@ -169,7 +176,7 @@ def load_pipeline(folder: Path, device: str = "cpu") -> EstimatedStatePolicy:
     if cfg["kind"] not in PIPELINE_KINDS:
         raise ValueError(f"{file}: unknown kind {cfg['kind']!r} (known: {', '.join(PIPELINE_KINDS)})")
     base_path = Path(cfg["base"])
-    base = load_policy(base_path if base_path.is_absolute() else folder / base_path, device)
+    base = _load_any(base_path if base_path.is_absolute() else folder / base_path, device)
     return EstimatedStatePolicy(base, cfg["env_id"], cfg["env_kwargs"], cfg["estimator"],
                                 cfg.get("estimator_kwargs"), cfg.get("sensor_noise"))  # fmt: skip
 
@@ -186,6 +193,27 @@ def load_policy(path: str | Path, device: str = "cpu") -> Any:
     import tensegrity_gym  # noqa: F401  (registers the envs, so gym.make(policy.env_id) works)
 
     path = Path(path)
+    policy = _load_any(path, device)
+    policy.versions = recorded_versions(path)
+    check_engine(policy.versions, str(path))
+    return policy
+
+
+def recorded_versions(path: Path) -> dict[str, str]:
+    """The engine versions a policy folder (or its ``model.zip`` / ``policy.pt``) records ({} if none)."""
+    folder = path if path.is_dir() else path.parent
+    for name in (PIPELINE_FILE, "env.json"):
+        if (folder / name).is_file():
+            try:
+                versions = json.loads((folder / name).read_text()).get("versions")
+            except (json.JSONDecodeError, AttributeError):  # the loader has already said what is wrong
+                return {}
+            return dict(versions) if isinstance(versions, dict) else {}
+    return {}
+
+
+def _load_any(path: Path, device: str) -> Any:
+    """Any policy folder, without the engine check (the pipeline's base is part of the pipeline)."""
     if (path / PIPELINE_FILE).is_file():
         return load_pipeline(path, device)
     return _with_env_makers(_load(path, device))
@@ -244,7 +272,7 @@ def _load(path: Path, device: str) -> Any:
     if "residual" in info:  # a correction on top of the base policy kept in the run folder (training.residual)
         from .residual import ResidualPolicy
 
-        return ResidualPolicy(policy, load_policy(folder / info["residual"]["base"], device), info["residual"]["scale"])
+        return ResidualPolicy(policy, _load_any(folder / info["residual"]["base"], device), info["residual"]["scale"])
     return policy
 
 

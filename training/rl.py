@@ -29,6 +29,8 @@ from typing import Any
 
 import gymnasium as gym
 
+from tensegrity_gym.versions import engine_versions
+
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 ALGOS = ("ppo", "sac")
 
@@ -332,7 +334,7 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
         eval_env = VecNormalize(eval_env, **{**norm, "training": False, "norm_reward": False})
 
     info = {"env_id": args.env, "env_kwargs": env_kwargs, "algo": args.algo, "seed": args.seed,
-            "hyperparams": hp, "command": command, "vec": vec}  # fmt: skip
+            "hyperparams": hp, "command": command, "vec": vec, "versions": engine_versions()}  # fmt: skip
     if residual is not None:
         from .residual import BASE_FOLDER
 

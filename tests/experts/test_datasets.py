@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 
@@ -38,6 +39,7 @@ def test_round_trip_recovers_env_and_every_step():
     assert ds.storage.metadata.get("code_permalink") == datasets.code_url()  # a real URL or absent
     meta = ds.storage.metadata["tensegrity_gym"]
     assert meta["config"]["seed"] == 5 and meta["params"]["rod_length"] == pytest.approx(0.6)
+    assert meta["versions"]["mujoco"] == mujoco.__version__  # the engine the demonstrations ran on
     env = ds.recover_environment()
     assert env.spec.kwargs["obs_mode"] == "both" and env.observation_space == ds.observation_space
     assert any(w.name == "DomainRandomization" for w in env.spec.additional_wrappers)

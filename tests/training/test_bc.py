@@ -10,6 +10,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from tensegrity_gym.versions import engine_versions  # noqa: E402
 from training import bc, load_policy  # noqa: E402
 from training.bc import BCConfig, BCPolicy, command_frame, train_bc  # noqa: E402
 
@@ -77,6 +78,7 @@ def test_numpy_inference_matches_the_torch_network_and_runs_in_the_env(tmp_path)
     obs = _random_obs(400, rng)
     act = rng.uniform(-1, 1, (400, 24))
     train_bc(*_episodes(obs, act, 4), ENV, tmp_path, BCConfig(hidden=(32, 32), epochs=2), progress=False)
+    assert json.loads((tmp_path / "env.json").read_text())["versions"] == engine_versions()  # the engine it ran on
     blob = torch.load(tmp_path / "policy.pt", weights_only=False)
     policy = load_policy(tmp_path / "policy.pt")
     net = bc.build_net(42, 24, BCConfig(hidden=(32, 32)))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -13,6 +14,7 @@ import pytest
 import training
 from tensegrity_gym.cli import main
 from training import evaluate as ev
+from training import evaluate_cli as ev_cli
 
 
 def test_default_headings_are_the_held_out_ones():
@@ -142,4 +144,40 @@ def test_saved_policy_runs_on_its_own_env(tmp_path, monkeypatch, capsys):
             "--out", str(tmp_path / "o"), "--no-progress-bar"]  # fmt: skip
     assert ev.main(argv) == 0
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())["summary"]
-    assert summary["env_id"] == "Tensegrity/SixBar-v0" and summary["name"] == tmp_path.name
+    assert summary["env_id"] == "Tensegrity/SixBar-v0" and summary["name"] == f"{tmp_path.parent.name}_{tmp_path.name}"
+
+
+def test_default_output_folders_of_same_named_policies_differ(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    paths = ("outputs/bc/sixbar", "outputs/dagger/sixbar", "outputs/bc/sixbar/model.zip")
+    names = {ev_cli.output_name(Path(p)) for p in paths}
+    assert names == {"bc_sixbar", "dagger_sixbar"}
+    assert ev_cli.output_name(Path("pretrained/SixBar-v0/ppo")) == "pretrained_SixBar-v0_ppo"
+    assert ev_cli.output_name(tmp_path.parent / "elsewhere" / "run") == "elsewhere_run"  # outside the working dir
+
+
+def test_env_kwargs_and_terrain_reach_a_saved_policys_env(tmp_path, monkeypatch):
+    policy = _fake_policy("Tensegrity/SixBar-v0")
+    policy.env_kwargs = {"obs_mode": "state", "terrain_seed": 1}
+    monkeypatch.setattr(training, "load_policy", lambda path, **kw: policy)
+    argv = [str(tmp_path), "--headings", "0", "--seconds", "0.05", "--no-square", "--out", str(tmp_path / "o"),
+            "--no-progress-bar", "--env-kwargs", '{"terrain": "incline", "terrain_seed": 2}', "--terrain", "rough"]
+    assert ev.main(argv) == 0
+    config = json.loads((tmp_path / "o" / "summary.json").read_text())["config"]
+    assert config["env_kwargs"] == {"obs_mode": "state", "terrain_seed": 2, "terrain": "rough"}  # flags win
+    assert config["versions"]["mujoco"]  # every result names its engine
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [(["--env-kwargs", "{terrain: rough}"], "must be a JSON object"),
+     (["--env-kwargs", "[1]"], "must be a JSON object"),
+     (["--terrain", "sand"], "invalid choice: 'sand'"),
+     (["--env-kwargs", '{"terrain": "sand"}'], "terrain must be one of")],
+)
+def test_bad_env_kwargs_exit_2_with_a_message(extra, message, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["evaluate", "expert:gait", "--headings", "0", "--seconds", "0.05", "--no-square", *extra])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -123,3 +124,26 @@ def test_an_unknown_env_id_fails_at_load_naming_it(tmp_path, name):
     (folder / "env.json").write_text(json.dumps({**info, "env_id": "Tensegrity/SevenBar-v0"}))
     with pytest.raises(ValueError, match=r"env.json: unknown env id 'Tensegrity/SevenBar-v0'"):
         load_policy(folder)
+
+
+@pytest.mark.parametrize("name", ["bc", "robust"])
+def test_load_warns_when_the_policy_was_made_on_another_mujoco(tmp_path, name):
+    import mujoco
+
+    from tensegrity_gym.versions import EngineMismatchWarning
+
+    folder = _copy_shipped(name, tmp_path)
+    file = folder / ("pipeline.json" if (folder / "pipeline.json").is_file() else "env.json")
+    info = json.loads(file.read_text())
+    (file).write_text(json.dumps({**info, "versions": {"mujoco": "3.9.9"}}))
+    with pytest.warns(EngineMismatchWarning, match=rf"made with mujoco 3\.9\.9, running mujoco {mujoco.__version__}"):
+        policy = load_policy(folder)
+    assert policy.versions == {"mujoco": "3.9.9"}
+    (file).write_text(json.dumps({**info, "versions": {"mujoco": mujoco.__version__}}))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", EngineMismatchWarning)  # the running engine: silent
+        load_policy(folder)
+    (file).write_text(json.dumps({k: v for k, v in info.items() if k != "versions"}))
+    with pytest.warns(EngineMismatchWarning, match="does not record the MuJoCo version"):
+        load_policy(folder)
+
