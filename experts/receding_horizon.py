@@ -49,6 +49,11 @@ VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
     # 17-27 (mean 23.7), 30 -> 21-33 (mean 27.1, 1.9x the compute); shape 10 at horizon 20: mean 21.6.
     "six_bar_rod_actuated": {"horizon": 20},
 }
+# Knots on any ground but flat, whatever the variant's flat default: a climb needs to see a whole
+# face-to-face roll. SixBar-v0 straight up 5 deg, seed 0: 24.1 cm/s at 10 knots, 51.4 at 20; on 3 cm
+# rough ground at 20 knots, 8 held-out headings: 101.1 cm/s (flat 94.1), 8/8 within the rules
+# (benchmarks/terrain.md, MuJoCo 4.0.1).
+TERRAIN_HORIZON = 20
 # Cost while a cable is snapped (fault-aware experts): min CoM height as a fraction of the damaged
 # robot's own rest height, and the height weight. At the 8 held-out headings (SixBar-v0, one random
 # cable) the intact cost (0.9, 2000) kept 3 of 8 episodes above 0.75 x that rest height; this one
@@ -76,7 +81,8 @@ class ILQRExpert:
         env: a ``Tensegrity/*`` env (wrapped or not).
         model: ``"mujoco"`` (the env's own physics: no model mismatch) or ``"point_mass"``.
         horizon: knots of one control step each (10 ms by default); default 10, or the variant's
-            entry in ``VARIANT_DEFAULTS``.
+            entry in ``VARIANT_DEFAULTS``; at least :data:`TERRAIN_HORIZON` (20) on an incline,
+            rough ground or hills.
         iterations: iLQR iterations per control update (warm-started from the shifted plan).
         min_height_ratio: CoM height, as a fraction of the settled rest height, below which the
             cost penalises (keeps the robot rolling rather than crawling); default 0.9, or the
@@ -117,7 +123,10 @@ class ILQRExpert:
     ) -> None:
         u = env.unwrapped
         defaults = VARIANT_DEFAULTS.get(u.topology.name, {})
-        horizon = defaults.get("horizon", 10) if horizon is None else horizon
+        if horizon is None:
+            horizon = defaults.get("horizon", 10)
+            if u.terrain.kind != "flat":
+                horizon = max(horizon, TERRAIN_HORIZON)
         if weights is None or isinstance(weights, dict):
             weights = _with_weights(defaults.get("weights", RollingWeights()), weights or {})
         min_height_ratio = defaults.get("min_height_ratio", 0.9) if min_height_ratio is None else min_height_ratio

@@ -127,3 +127,15 @@ def test_mpc_with_observer_gives_finite_actions():
         action, _ = expert.predict(obs)
         assert np.isfinite(action).all() and env.action_space.contains(action) and expert.source.estimator.steps == k
         obs, *_ = env.step(action)
+
+
+@pytest.mark.parametrize(
+    "env_id, terrain, horizon",
+    [("Tensegrity/SixBar-v0", "flat", 10), ("Tensegrity/SixBar-v0", "incline", 20),
+     ("Tensegrity/SixBar-v0", "rough", 20), ("Tensegrity/SixBar-v0", "hills", 20),
+     ("Tensegrity/SixBarPaired-v0", "incline", 20), ("Tensegrity/SixBarUnderactuated-v0", "flat", 20)],
+)
+def test_default_horizon_is_longer_on_any_ground_but_flat(env_id, terrain, horizon):
+    env = gym.make(env_id, terrain=terrain)
+    assert experts.make("ilqr", env, model="mujoco").solver.horizon == horizon  # (the model does not matter)
+    assert experts.make("ilqr", env, model="mujoco", horizon=7).solver.horizon == 7  # an explicit horizon wins
