@@ -129,6 +129,9 @@ class TensegrityVectorEnv(VectorEnv):
         self._terminate_when_unhealthy = e0._terminate_when_unhealthy
         self._ctrl_map_t = e0._ctrl_map.T.copy()  # (n_motors, A): motor @ map_t = ctrl of the actuated cables
         self._neutral_rest = e0._neutral_rest
+        # action_mode="target" and obs_frame="command": the single env's own transforms, applied to the batch.
+        self._tracking, self._frames = e0._tracking, e0._frames
+        self._act_now = np.zeros((self.num_envs, e0.data.act.size))  # each env's act before its next step
         # ctrl indices of the integrator actuators (act order), and the actuated cables among all cables
         self._ctrl_index, self._actuated, self._all_actuated = e0._actuated, ph.actuated, ph._all_actuated
         # Plain heading tasks keep their command for the whole episode: no per-env task calls per step.
@@ -206,6 +209,8 @@ class TensegrityVectorEnv(VectorEnv):
 
         # Controls: the same arithmetic as TensegrityEnv.step, over the batch.
         _clip(a, -1.0, 1.0, out=a)
+        if self._tracking is not None:
+            a = self._tracking.rates(a, self._act_now)
         motor = a + self._disturbance if self._disturbed else a
         if self._motor_faults:
             motor = motor * self._motor_scale
@@ -307,6 +312,7 @@ class TensegrityVectorEnv(VectorEnv):
             for k in REWARD_KEYS:
                 info[k][keep] = 0.0
         self._com = com
+        self._act_now[:] = g[:, lay["act"]]  # rows reset below are loaded from their envs
         self._obs, self._info = obs, info
 
         if not all_active:  # next-step autoreset: the action of these envs was ignored
@@ -489,6 +495,7 @@ class TensegrityVectorEnv(VectorEnv):
         for i in rows:
             env = self.envs[i]
             mujoco.mj_getState(env.model, env.data, b.state[i], spec)
+            self._act_now[i] = env.data.act
         self._stale[ids] = False
         self._bad_count[ids] = _add_reduce(self._warnings[ids], axis=1)
 
@@ -504,11 +511,15 @@ class TensegrityVectorEnv(VectorEnv):
             if e0._payload_cols is not None:
                 state[:, e0._payload_cols] -= com
             state[:, -2:] = command
+            if self._frames is not None:
+                self._frames["state"].apply(state, command)
             out["state"] = state
         if "sensors" in self._layout:
             sensors = g[:, self._layout["sensors"]]
             sensors[:, e0._deviation_cols] -= self._neutral_rest
             sensors[:, -2:] = command
+            if self._frames is not None:
+                self._frames["sensors"].apply(sensors, command)
             out["sensors"] = sensors
         return out if self._obs_mode == "both" else out[self._obs_mode]
 

@@ -52,7 +52,7 @@ torch: Any = None
 wp: Any = None
 
 # Env kwargs whose non-default values this backend does not implement, with what they must be.
-_UNSUPPORTED = {"heading_correction": None, "render_mode": None}
+_UNSUPPORTED = {"heading_correction": None, "render_mode": None, "action_mode": "velocity", "obs_frame": "world"}
 REWARD_KEYS = ("reward_forward", "reward_shape", "reward_ctrl", "reward_survive", "reward_low_com")
 
 

@@ -303,6 +303,9 @@ def check_sensor_observation(env: gym.Env, who: str) -> None:
     if base.obs_mode not in ("sensors", "both"):
         raise ValueError(f"{who} needs a sensor observation: make the env with obs_mode='sensors' and "
                          f"sensor_velocities=True, got obs_mode={base.obs_mode!r}")  # fmt: skip
+    if base.obs_frame != "world":  # the filters' measurement model is written in the world frame
+        raise ValueError(f"{who} needs world-frame observations: make the env with obs_frame='world', "
+                         f"got obs_frame={base.obs_frame!r}")  # fmt: skip
     layout = base.obs_layout("sensors")
     if "node_velocities" not in layout:
         raise ValueError(f"{who} needs the gyro-derived node velocities: make the env with sensor_velocities=True")

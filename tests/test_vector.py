@@ -72,8 +72,13 @@ def run_both(native, sync, steps: int, seed: int = 0, hook=None) -> tuple[int, i
         ("Tensegrity/SixBarUnderactuated-v0", {"task": "waypoints", "waypoints": [[0.3, 0.0], [0.3, 0.3]],
                                                "forward_speed_cap": 0.1, **ROUGH}),  # fmt: skip
         (SIXBAR, {"terrain": "incline", "incline_deg": 7.0, "healthy_com_height_range": (0.99, 1.01)}),
+        ("Tensegrity/SixBarPaired-v0", {"action_mode": "target", "obs_frame": "command", "obs_mode": "both",
+                                        "sensor_velocities": True}),
+        ("Tensegrity/SixBarRodActuated-v0", {"action_mode": "target", "target_scale": 0.1, "obs_frame": "command",
+                                             "task": "waypoints", "healthy_com_height_range": (0.999, 1.0005)}),
     ],
-    ids=["sixbar", "paired-sensors-correction", "payload-both-noise", "underactuated-waypoints-rough", "incline"],
+    ids=["sixbar", "paired-sensors-correction", "payload-both-noise", "underactuated-waypoints-rough", "incline",
+         "paired-target-command-frame", "rod-target-command-frame-waypoints"],
 )
 def test_same_trajectories_as_single_envs(env_id, kwargs):
     native, sync = make_pair(env_id, 3, **{**FAST, **kwargs})

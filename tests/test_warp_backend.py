@@ -177,7 +177,8 @@ def test_bad_actions_raise(default_run, action, match):
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [({"terrain": "rough"}, "terrain"), ({"heading_correction": 0.1}, "heading_correction"),
-     ({"autoreset_mode": "SameStep"}, "NextStep"), ({"num_envs": 0}, "num_envs"), ({"backend": "gpu"}, "backend")],
+     ({"autoreset_mode": "SameStep"}, "NextStep"), ({"num_envs": 0}, "num_envs"), ({"backend": "gpu"}, "backend"),
+     ({"action_mode": "target"}, "action_mode='target'"), ({"obs_frame": "command"}, "obs_frame='command'")],
 )
 def test_bad_arguments_raise(kwargs, match):  # checked before mujoco_warp is imported: runs without the extra
     with pytest.raises(ValueError, match=match):

@@ -13,6 +13,11 @@ non-finite value raises ``ValueError``. Motors map to cables through the topolog
 matrix (the 12-motor variant drives 24 cables in pairs, +u on one cable and -u on its partner).
 Rest lengths stop at their bounds (``rest_length_range``).
 
+``action_mode="target"`` (:mod:`tensegrity_gym.actions`): each action in [-1, 1] is instead the
+motor's target, ``target_scale`` (default 0.3) times its neutral length at +-1 (one cable per motor:
+a rest length of ``neutral * (1 + target_scale * a)``), reached at full motor speed; zero is the
+neutral shape. ``ctrl_cost`` then charges the motor rates that tracking commands.
+
 ``SixBarRodActuated-v0`` (thesis sec. 4.9.1, preset ``rod_actuated``: Table 4.1's 1 m robot) has
 6 motors, one per telescoping rod: the action is each rod's length rate as a fraction of
 ``max_rod_speed`` (0.10 m/s), lengths stop at ``rod_length_range`` (0.75-1.15 x nominal), and all
@@ -41,6 +46,10 @@ come before the command: 80 values for SixBar.
 
 ``obs_mode="both"``: ``Dict({"state": ..., "sensors": ...})`` with the two vectors above (what the
 demonstration datasets store, so a policy can be trained on either).
+
+``obs_frame="command"`` (:mod:`tensegrity_gym.frames`): the same layout in the command's frame
+(vectors turned about z so the command is +x, the state's rest lengths as deviations from neutral,
+the command slot (1, 0)); the default ``"world"`` is the above.
 
 ## Rewards
 ``reward = healthy_reward + forward_reward - shape_cost - ctrl_cost - low_com_cost`` with
@@ -87,7 +96,9 @@ import numpy as np
 from gymnasium import spaces, utils
 from gymnasium.envs.mujoco import MujocoEnv
 
+from ..actions import ACTION_MODES, TargetTracking
 from ..equilibrium import rest_states, transform_free_bodies
+from ..frames import OBS_FRAMES, CommandFrame
 from ..mjcf import build_mjcf, motor_rate_map
 from ..params import DEFAULT_PRESET, Params, get_preset
 from ..rendering import prepare_rendering
@@ -132,6 +143,9 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         terrain_seed: int = 0,
         obs_mode: str = "state",
         sensor_velocities: bool = False,
+        obs_frame: str = "world",
+        action_mode: str = "velocity",
+        target_scale: float = 0.3,
         frame_skip: int = 5,
         timestep: float = 0.002,
         forward_reward_weight: float = 1.0,
@@ -160,6 +174,10 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         _check_choice("task", task, TASKS)
         _check_choice("obs_mode", obs_mode, OBS_MODES)
+        _check_choice("obs_frame", obs_frame, OBS_FRAMES)
+        _check_choice("action_mode", action_mode, ACTION_MODES)
+        if not (math.isfinite(target_scale) and 0 < target_scale <= 1):
+            raise ValueError(f"target_scale must be in (0, 1] (a fraction of the neutral length), got {target_scale!r}")
         if not (isinstance(frame_skip, int | np.integer) and frame_skip >= 1):
             raise ValueError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
         lo, hi = healthy_com_height_range
@@ -254,6 +272,11 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self._dev = np.zeros(len(actuated))
         self._zero_action = np.zeros(self.topology.n_motors)  # a @ 0 is NaN iff a has a non-finite value
         self._dt = self.dt
+        self.action_mode, self.obs_frame = action_mode, obs_frame
+        self._tracking = (TargetTracking(self._ctrl_map, self._neutral_rest, target_scale, self._dt)
+                          if action_mode == "target" else None)  # fmt: skip
+        self._frames = {m: CommandFrame(self.obs_layout(m), self._neutral_rest) for m in ("state", "sensors")
+                        } if obs_frame == "command" else None  # fmt: skip
         # Views into MjData (MuJoCo updates them in place; cached to keep step() lean).
         d = self.data
         self._com, self._act = d.subtree_com[0], d.act
@@ -541,6 +564,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         if not a.dot(self._zero_action) == 0.0:  # element-wise: 1e307 is finite (and clipped), a sum of them is not
             raise ValueError(f"action must be finite, got {a}")
         a = _clip(a, -1.0, 1.0, out=self._action)
+        if self._tracking is not None:  # targets -> the motor rates that reach them (at full speed while far)
+            a = self._tracking.rates(a, self._act)
         com = self._com  # view of the whole-robot centre of mass, updated in place by MuJoCo
         x0, y0, _ = com.tolist()
         command = self._command
@@ -628,10 +653,14 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
     # --- observation and info ---------------------------------------------------------------
     def _get_obs(self) -> np.ndarray | dict[str, np.ndarray]:
         if self._obs_mode == "state":
-            return self.state_observation()
+            return self._framed(self.state_observation(), "state")
         if self._obs_mode == "sensors":
-            return self._sensor_obs()
-        return {"state": self.state_observation(), "sensors": self._sensor_obs()}
+            return self._framed(self._sensor_obs(), "sensors")
+        return {"state": self._framed(self.state_observation(), "state"),
+                "sensors": self._framed(self._sensor_obs(), "sensors")}  # fmt: skip
+
+    def _framed(self, obs: np.ndarray, mode: str) -> np.ndarray:
+        return obs if self._frames is None else self._frames[mode].apply(obs, self._command)
 
     def _sensor_obs(self) -> np.ndarray:
         obs = self._buffer.take(self._sensor_index, mode="clip")  # rod z axes, act, [node velocities], command
@@ -687,6 +716,7 @@ _NUMERIC_KWARGS = (
     ("forward_reward_weight", False, False), ("forward_speed_cap", True, False), ("shape_cost_weight", False, False),
     ("ctrl_cost_weight", False, False), ("healthy_reward", False, False), ("low_com_cost_weight", False, False),
     ("reset_noise_scale", False, False), ("width", False, True), ("height", False, True),
+    ("target_scale", False, False),
 )  # fmt: skip
 
 

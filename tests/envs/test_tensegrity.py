@@ -23,9 +23,11 @@ SHAPES = {  # (state obs, sensor obs, motors)
 }
 
 
-@pytest.mark.parametrize("obs_mode", ["state", "sensors"])
-def test_check_env_gymnasium_and_sb3(env_id, obs_mode):
-    env = gym.make(env_id, obs_mode=obs_mode)
+@pytest.mark.parametrize("obs_mode, learnable", [("state", False), ("sensors", False), ("state", True)],
+                         ids=["state", "sensors", "state-target-command-frame"])
+def test_check_env_gymnasium_and_sb3(env_id, obs_mode, learnable):
+    extra = {"action_mode": "target", "obs_frame": "command"} if learnable else {}
+    env = gym.make(env_id, obs_mode=obs_mode, **extra)
     check_env(env.unwrapped, skip_render_check=True)
     sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
     sb3_env_checker.check_env(env.unwrapped, warn=False)
