@@ -17,7 +17,7 @@ Augmentation: each training sample is relabelled by a random rotational symmetry
 (``tensegrity_gym.symmetry``: same physical state, permuted node/rod/cable/motor names, permuted
 expert action) and gets Gaussian noise of ``noise`` standard deviations on every standardised input.
 
-Run folder: ``policy.pt`` (best validation loss), ``last.pt``, ``env.json`` (env id and kwargs the
+Run folder: ``policy.safetensors`` (best validation loss), ``last.safetensors``, ``env.json`` (env id and kwargs the
 policy expects), ``config.json``, ``train_log.csv``, TensorBoard events in ``tb/``.
 Inference (``BCPolicy.predict``) runs the network in numpy, float32, standardisation and command-frame
 rotation folded into the first layer: tens of microseconds per step, no torch call overhead.
@@ -49,12 +49,14 @@ from .policy_inputs import (  # noqa: F401  (VECTOR_PARTS: re-exported)
     vector_slices,
     without_command,
 )
+from .safe_files import load_legacy_torch, load_tensors, save_tensors
 
 PRESETS: dict[str, dict[str, Any]] = {
     "thesis": {"hidden": (100, 100), "activation": "tanh"},  # thesis Fig. 6.1: 2 x 100, tanh
     "default": {"hidden": (256, 256, 256), "activation": "relu"},
 }
 ACTION_MODES = ("continuous", "discrete")
+POLICY_FILE, LEGACY_POLICY_FILE = "policy.safetensors", "policy.pt"  # the network (best validation loss)
 DISCRETE_THRESHOLD = 1.0 / 3.0  # expert actions with |a| below this count as "hold" (0)
 
 
@@ -200,21 +202,23 @@ class BCPolicy:
 
 def save_policy(folder: Path, net: Any, mean: np.ndarray, std: np.ndarray, layout: dict[str, slice],
                 config: BCConfig, n_motors: int, env_id: str, env_kwargs: dict[str, Any],
-                algo: str = "bc", name: str = "policy.pt") -> None:  # fmt: skip
+                algo: str = "bc", name: str = POLICY_FILE) -> None:  # fmt: skip
+    """The network (weights (in, out) and biases), standardisation and settings as ``folder/name``, a
+    safetensors file (:func:`training.safe_files.save_tensors`: nothing executable), and ``env.json``."""
     import torch
 
     linear = [m for m in net if isinstance(m, torch.nn.Linear)]
-    blob = {
-        "format": 1, "algo": algo, "env_id": env_id, "env_kwargs": env_kwargs, "n_motors": n_motors,
+    weights = [(m.weight.detach().cpu().numpy().T.copy(), m.bias.detach().cpu().numpy().copy()) for m in linear]
+    meta = {
+        "format": 2, "algo": algo, "env_id": env_id, "env_kwargs": env_kwargs, "n_motors": n_motors,
         "activation": config.act_fn, "action_mode": config.action_mode,
-        "layout": {k: [s.start, s.stop] for k, s in layout.items()},
-        "mean": mean.tolist(), "std": std.tolist(), "history": config.history,
-        "weights": [(m.weight.detach().cpu().numpy().T.copy(), m.bias.detach().cpu().numpy().copy()) for m in linear],
-        "config": asdict(config),
+        "layout": {k: [s.start, s.stop] for k, s in layout.items()}, "history": config.history,
+        "layers": len(weights), "config": asdict(config),
     }  # fmt: skip
-    tmp = folder / f".{name}.tmp"
-    torch.save(blob, tmp)
-    tmp.replace(folder / name)
+    tensors = {"mean": np.asarray(mean, np.float64), "std": np.asarray(std, np.float64)}
+    for i, (w, b) in enumerate(weights):
+        tensors[f"layer{i}.weight"], tensors[f"layer{i}.bias"] = w, b
+    save_tensors(folder / name, tensors, meta)
     from tensegrity_gym.versions import engine_versions
 
     info = {"env_id": env_id, "env_kwargs": env_kwargs, "algo": algo, "versions": engine_versions()}
@@ -222,15 +226,20 @@ def save_policy(folder: Path, net: Any, mean: np.ndarray, std: np.ndarray, layou
 
 
 def load_bc_policy(path: str | Path) -> BCPolicy:
-    """Load ``policy.pt`` from a BC/DAgger run folder (or the file itself)."""
-    import torch
-
+    """Load ``policy.safetensors`` (or a legacy ``policy.pt``) from a BC/DAgger run folder, or the file itself."""
     path = Path(path)
-    file = path / "policy.pt" if path.is_dir() else path
+    file = path / POLICY_FILE if path.is_dir() else path
+    if path.is_dir() and not file.is_file() and (path / LEGACY_POLICY_FILE).is_file():
+        file = path / LEGACY_POLICY_FILE
     if not file.is_file():
         raise FileNotFoundError(f"no BC policy at {file}")
     try:
-        blob = torch.load(file, map_location="cpu", weights_only=False)
+        if file.suffix == ".safetensors":
+            tensors, blob = load_tensors(file)
+            layers = [(tensors[f"layer{i}.weight"], tensors[f"layer{i}.bias"]) for i in range(blob["layers"])]
+            blob.update(mean=tensors["mean"], std=tensors["std"], weights=layers)
+        else:  # torch.load(weights_only=True): tensors, numpy arrays and plain values only
+            blob = load_legacy_torch(file)
         layout = {k: slice(a, b) for k, (a, b) in blob["layout"].items()}
         history = int(blob.get("history", 1))
         frame = layout["command"].stop
@@ -395,7 +404,7 @@ def train_bc(
                 if k != "epoch":
                     writer.add_scalar(f"bc/{k}", v, epoch + 1)
         bar.set_postfix(train=f"{row['train_loss']:.4f}", val=f"{val_loss:.4f}")
-        save_policy(out, net, *save_args, name="last.pt")
+        save_policy(out, net, *save_args, name="last.safetensors")
         if val_loss < best - 1e-6:
             best, best_epoch, stale = val_loss, epoch + 1, 0
             save_policy(out, net, *save_args)

@@ -31,7 +31,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="one or more Minari dataset ids (e.g. tensegrity/sixbar-ilqr-v0) and/or folders of "
                         "episode_*.npz files (DAgger rounds, generator staging); required")  # fmt: skip
     p.add_argument("--out", required=True,
-                   help="run folder to write: policy.pt, last.pt, env.json, config.json, train_log.csv, tb/; required")
+                   help="run folder to write: policy.safetensors, last.safetensors, env.json, config.json, train_log.csv, tb/; required")
     p.add_argument("--env", default=None,
                    help="env id; must equal the env the data was recorded on (default: taken from the first --data)")
     p.add_argument("--episodes", type=int, default=None, help="use only the first N episodes of --data (default all)")
@@ -102,7 +102,7 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         parser.error(str(exc))
     report = train_bc(obs, act, env_id, args.out, config, env_kwargs=env_kwargs)
     print(json.dumps(report, indent=2))
-    print(f"wrote {args.out}/policy.pt (load with training.load_policy({str(args.out)!r}))")
+    print(f"wrote {args.out}/policy.safetensors (load with training.load_policy({str(args.out)!r}))")
     return 0
 
 

@@ -108,7 +108,7 @@ def dagger(
     rows: list[dict[str, Any]] = []
     previous = Path(init) if init else out / "round_0"
     if init is None:
-        if not (previous / "policy.pt").is_file():
+        if not (previous / "policy.safetensors").is_file():
             report = train_bc(obs, act, env_id, previous, config, env_kwargs=env_kwargs, progress=progress)
         else:  # resumed: round 0 keeps its log row
             report = json.loads((previous / "config.json").read_text())["report"]
@@ -126,7 +126,7 @@ def dagger(
         new_obs, new_act = load_transitions([episodes], obs_key="estimate" if estimator else config.obs_mode)
         obs, act = obs + new_obs, act + new_act
         labels += steps
-        if not (folder / "policy.pt").is_file():
+        if not (folder / "policy.safetensors").is_file():
             report = train_bc(obs, act, env_id, folder, config, env_kwargs=env_kwargs, algo="dagger", progress=progress)
         else:
             report = json.loads((folder / "config.json").read_text())["report"]
@@ -134,7 +134,7 @@ def dagger(
                      "rollout_speed_m_s": speed, "best_val_loss": report["best_val_loss"]})  # fmt: skip
         _write_rows(out / "dagger_log.csv", rows)
         previous = folder
-    for name in ("policy.pt", "env.json", "config.json", "train_log.csv"):
+    for name in ("policy.safetensors", "env.json", "config.json", "train_log.csv"):
         shutil.copy2(previous / name, out / name)
     if estimator is not None:
         write_pipeline(out, env_id, env_kwargs, estimator)
@@ -220,7 +220,7 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         parser.error(str(exc))
     for row in rows:
         print(json.dumps(row))
-    print(f"wrote {args.out}/policy.pt (load with training.load_policy({str(args.out)!r}))")
+    print(f"wrote {args.out}/policy.safetensors (load with training.load_policy({str(args.out)!r}))")
     return 0
 
 

@@ -126,6 +126,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="folder for runs.csv, summary.json and the plots (default outputs/evaluate/NAME)")
     p.add_argument("--json", default=None,
                    help="also write the summary dictionary to this JSON file (default: only summary.json in --out)")
+    p.add_argument("--allow-pickle", action="store_true",
+                   help="let a saved policy's pickles load (SB3's own model.zip loading, vecnormalize.pkl): they can run "
+                        "any code, so only for a folder you trust; python -m training.safe_files FOLDER --trust "
+                        "converts one for good (default off: nothing is unpickled)")
     p.add_argument("--no-progress-bar", action="store_true",
                    help="hide the tqdm progress bar over episodes (default shown)")
     add_arguments(p, "episodes")
@@ -172,8 +176,11 @@ def _resolve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> tuple
         parser.error(f"no policy at {args.policy} (give a saved policy folder or expert:ilqr|expert:mpc|expert:gait)")
     import training
 
+    if args.allow_pickle and args.workers > 1:
+        parser.error("--allow-pickle runs in this process only (--workers 1); convert the folder instead: "
+                     f"python -m training.safe_files {args.policy} --trust")  # fmt: skip
     try:
-        policy = training.load_policy(str(path))
+        policy = training.load_policy(str(path), allow_pickle=args.allow_pickle)
     except (FileNotFoundError, ValueError, OSError, ModuleNotFoundError, KeyError) as exc:
         parser.error(f"cannot load the policy at {args.policy}: {exc}")
     env_id = getattr(policy, "env_id", None)

@@ -7,8 +7,10 @@
     action, _ = p.predict(obs)          # raw observation in, action in the env's box out
 
 The run folder holds ``model.zip``, ``env.json`` and, when the run normalised observations,
-``vecnormalize.pkl``; ``predict`` applies those saved statistics (frozen) before the network.
-Loading unpickles files: only load run folders you trust.
+``vecnormalize.json``; ``predict`` applies those saved statistics (frozen) before the network.
+Loading unpickles nothing (:mod:`training.safe_files`): ``vecnormalize.json`` holds the statistics, and
+the pickled entries of SB3's ``model.zip`` are rebuilt from their JSON; ``allow_pickle=True`` lets SB3
+load its own way, for folders you trust.
 
 Every loaded policy has ``make_env(sensor_noise=True, **env_kwargs)``: the whole stack it expects,
 ``gym.make(p.env_id, **{**p.env_kwargs, **env_kwargs})`` under Table 5.2
@@ -43,7 +45,10 @@ import numpy as np
 
 from tensegrity_gym.versions import check_engine
 
+from .safe_files import NORMALIZATION_FILE, PICKLE_HINT, load_normalization, sb3_custom_objects
+
 PIPELINE_FILE = "pipeline.json"
+BC_FILES = ("policy.safetensors", "policy.pt")  # BC / DAgger networks: safetensors, or a legacy torch file
 PIPELINE_KINDS = ("state_estimate",)
 
 
@@ -163,8 +168,9 @@ class EstimatedStatePolicy:
         return f"EstimatedStatePolicy({self.estimator} -> {self.base!r}, {self.env_id}, {self.env_kwargs})"
 
 
-def load_pipeline(folder: Path, device: str = "cpu") -> EstimatedStatePolicy:
-    """Load a sensors-pipeline folder (``pipeline.json``, module docstring)."""
+def load_pipeline(folder: Path, device: str = "cpu", allow_pickle: bool = False) -> EstimatedStatePolicy:
+    """Load a sensors-pipeline folder (``pipeline.json``, module docstring); its ``base`` must be a relative
+    path inside the collection the pipeline ships in (the folder's parent, e.g. ``pretrained/SixBar-v0``)."""
     file = folder / PIPELINE_FILE
     try:
         cfg = json.loads(file.read_text())
@@ -175,25 +181,27 @@ def load_pipeline(folder: Path, device: str = "cpu") -> EstimatedStatePolicy:
         raise ValueError(f"{file} lacks {', '.join(missing)}")
     if cfg["kind"] not in PIPELINE_KINDS:
         raise ValueError(f"{file}: unknown kind {cfg['kind']!r} (known: {', '.join(PIPELINE_KINDS)})")
-    base_path = Path(cfg["base"])
-    base = _load_any(base_path if base_path.is_absolute() else folder / base_path, device)
+    base = _load_any(inside(str(cfg["base"]), folder, folder.parent, file), device, allow_pickle)
     return EstimatedStatePolicy(base, cfg["env_id"], cfg["env_kwargs"], cfg["estimator"],
                                 cfg.get("estimator_kwargs"), cfg.get("sensor_noise"))  # fmt: skip
 
 
-def load_policy(path: str | Path, device: str = "cpu") -> Any:
+def load_policy(path: str | Path, device: str = "cpu", allow_pickle: bool = False) -> Any:
     """Load a saved policy: a ``training.rl`` run folder (or its ``model.zip``), a BC / DAgger
-    folder (``policy.pt``, from ``training.bc`` / ``training.dagger``) or a sensors pipeline
-    (``pipeline.json``).
+    folder (``policy.safetensors``, or a legacy ``policy.pt``, from ``training.bc`` / ``training.dagger``)
+    or a sensors pipeline (``pipeline.json``).
 
     Either way the result has SB3-style ``predict(obs, state, episode_start, deterministic)``,
     ``env_id`` / ``env_kwargs`` and ``make_env(sensor_noise=True, **env_kwargs)`` /
     ``wrap_env(env, sensor_noise=True)`` (module docstring).
+
+    Nothing is unpickled (:mod:`training.safe_files`) unless ``allow_pickle=True``, which lets SB3 load
+    ``model.zip`` its own way and reads a ``vecnormalize.pkl``: only for folders you trust.
     """
     import tensegrity_gym  # noqa: F401  (registers the envs, so gym.make(policy.env_id) works)
 
     path = Path(path)
-    policy = _load_any(path, device)
+    policy = _load_any(path, device, allow_pickle)
     policy.versions = recorded_versions(path)
     check_engine(policy.versions, str(path))
     return policy
@@ -212,11 +220,22 @@ def recorded_versions(path: Path) -> dict[str, str]:
     return {}
 
 
-def _load_any(path: Path, device: str) -> Any:
+def _load_any(path: Path, device: str, allow_pickle: bool = False) -> Any:
     """Any policy folder, without the engine check (the pipeline's base is part of the pipeline)."""
     if (path / PIPELINE_FILE).is_file():
-        return load_pipeline(path, device)
-    return _with_env_makers(_load(path, device))
+        return load_pipeline(path, device, allow_pickle)
+    return _with_env_makers(_load(path, device, allow_pickle))
+
+
+def inside(base: str, folder: Path, root: Path, source: Path) -> Path:
+    """``folder / base`` if ``base`` is a relative path that stays inside ``root``; else ``ValueError`` naming
+    ``source`` (a downloaded folder must not send the loader anywhere else on the machine)."""
+    if Path(base).is_absolute():
+        raise ValueError(f"{source}: base {base!r} must be a relative path (inside {root})")
+    target = (folder / base).resolve()
+    if not target.is_relative_to(root.resolve()):
+        raise ValueError(f"{source}: base {base!r} leaves {root}; a base must stay inside the collection it ships in")
+    return folder / base
 
 
 def _with_env_makers(policy: Any) -> Any:
@@ -228,12 +247,12 @@ def _with_env_makers(policy: Any) -> Any:
     return policy
 
 
-def _load(path: Path, device: str) -> Any:
-    if path.name == "policy.pt" or (path / "policy.pt").is_file():
+def _load(path: Path, device: str, allow_pickle: bool = False) -> Any:
+    if path.name in BC_FILES or any((path / name).is_file() for name in BC_FILES):
         from .bc import load_bc_policy
 
         policy = load_bc_policy(path)
-        info_file = (path.parent if path.name == "policy.pt" else path) / "env.json"
+        info_file = (path.parent if path.name in BC_FILES else path) / "env.json"
         if info_file.is_file():  # the folder's env.json is what users read and edit: it wins over policy.pt's copy
             info = _read_env_json(info_file)
             policy.env_id, policy.env_kwargs = info["env_id"], dict(info["env_kwargs"])
@@ -243,9 +262,10 @@ def _load(path: Path, device: str) -> Any:
 
     folder = path.parent if path.suffix == ".zip" else path
     if not folder.is_dir():
-        raise FileNotFoundError(f"no policy folder at {folder} (expected policy.pt from BC/DAgger, "
+        raise FileNotFoundError(f"no policy folder at {folder} (expected policy.safetensors from BC/DAgger, "
                                 f"model.zip + env.json from training.rl, or {PIPELINE_FILE})")
     model_file, info_file, norm_file = folder / "model.zip", folder / "env.json", folder / "vecnormalize.pkl"
+    norm_json = folder / NORMALIZATION_FILE
     for f in (model_file, info_file):
         if not f.is_file():
             raise FileNotFoundError(f"{folder} is not a training.rl run folder: {f.name} is missing")
@@ -254,13 +274,24 @@ def _load(path: Path, device: str) -> Any:
     algos = {"ppo": PPO, "sac": SAC}
     if info["algo"] not in algos:
         raise ValueError(f"{info_file}: unknown algo {info['algo']!r} (known: {', '.join(algos)})")
+    if not allow_pickle:  # the model's pickled entries rebuilt from JSON, its spaces from its own env
+        import gymnasium as gym
+
+        with gym.make(info["env_id"], **info["env_kwargs"]) as env:
+            custom = sb3_custom_objects(model_file, info["algo"], env)
     try:
-        model = algos[info["algo"]].load(model_file, device=device)
+        safe = {} if allow_pickle else {"custom_objects": custom}
+        model = algos[info["algo"]].load(model_file, device=device, **safe)
     except Exception as exc:  # noqa: BLE001 - zip, pickle and torch errors alike: name the file
         raise ValueError(f"{model_file} is not a readable {info['algo'].upper()} model (corrupted or truncated?): "
                          f"{type(exc).__name__}: {exc}") from exc  # fmt: skip
     vec_normalize = None
-    if norm_file.is_file():
+    if norm_json.is_file():
+        vec_normalize = load_normalization(norm_json, model.observation_space, model.action_space)
+    elif norm_file.is_file() and not allow_pickle:
+        raise ValueError(f"{norm_file} is a pickle; convert it with training.safe_files.save_normalization, or load "
+                         f"it {PICKLE_HINT}")  # fmt: skip
+    elif norm_file.is_file():
         try:
             with norm_file.open("rb") as fh:
                 vec_normalize = pickle.load(fh)  # statistics only: VecNormalize.__setstate__ leaves venv None
@@ -272,7 +303,8 @@ def _load(path: Path, device: str) -> Any:
     if "residual" in info:  # a correction on top of the base policy kept in the run folder (training.residual)
         from .residual import ResidualPolicy
 
-        return ResidualPolicy(policy, _load_any(folder / info["residual"]["base"], device), info["residual"]["scale"])
+        base = inside(str(info["residual"]["base"]), folder, folder, info_file)
+        return ResidualPolicy(policy, _load_any(base, device, allow_pickle), info["residual"]["scale"])
     return policy
 
 

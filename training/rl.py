@@ -7,7 +7,7 @@ Read top to bottom: hyper-parameters (rl-zoo3 YAML) -> vectorised envs (+ VecNor
 held-out-heading eval env -> callbacks (eval, checkpoints) -> ``learn`` -> save the run folder:
 
     OUT/model.zip          the SB3 model
-    OUT/vecnormalize.pkl   observation/reward statistics (only with ``normalize``)
+    OUT/vecnormalize.json  observation/reward statistics (only with ``normalize``; JSON, not a pickle)
     OUT/env.json           env_id, env_kwargs, algo, hyper-parameters and the command line
     OUT/best/              the same three files for the best evaluation so far
     OUT/checkpoints/       periodic checkpoints; OUT/eval/evaluations.npz; OUT/tb/ TensorBoard logs
@@ -30,6 +30,8 @@ from typing import Any
 import gymnasium as gym
 
 from tensegrity_gym.versions import engine_versions
+
+from .safe_files import NORMALIZATION_FILE, save_normalization
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 ALGOS = ("ppo", "sac")
@@ -344,7 +346,7 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
         folder.mkdir(parents=True, exist_ok=True)
         model.save(folder / "model.zip")
         if isinstance(model.get_env(), VecNormalize):
-            model.get_env().save(str(folder / "vecnormalize.pkl"))
+            save_normalization(model.get_env(), folder / NORMALIZATION_FILE)  # what load_policy reads, no pickle
         (folder / "env.json").write_text(json.dumps(info, indent=2, default=str))
         if residual is not None:
             from .residual import copy_base

@@ -13,6 +13,7 @@ torch = pytest.importorskip("torch")
 from tensegrity_gym.versions import engine_versions  # noqa: E402
 from training import bc, load_policy  # noqa: E402
 from training.bc import BCConfig, BCPolicy, command_frame, train_bc  # noqa: E402
+from training.safe_files import load_tensors  # noqa: E402
 
 ENV = "Tensegrity/SixBar-v0"
 
@@ -79,11 +80,12 @@ def test_numpy_inference_matches_the_torch_network_and_runs_in_the_env(tmp_path)
     act = rng.uniform(-1, 1, (400, 24))
     train_bc(*_episodes(obs, act, 4), ENV, tmp_path, BCConfig(hidden=(32, 32), epochs=2), progress=False)
     assert json.loads((tmp_path / "env.json").read_text())["versions"] == engine_versions()  # the engine it ran on
-    blob = torch.load(tmp_path / "policy.pt", weights_only=False)
-    policy = load_policy(tmp_path / "policy.pt")
+    tensors, _ = load_tensors(tmp_path / "policy.safetensors")
+    policy = load_policy(tmp_path / "policy.safetensors")
     net = bc.build_net(42, 24, BCConfig(hidden=(32, 32)))
     linear = [m for m in net if isinstance(m, torch.nn.Linear)]
-    for m, (w, b) in zip(linear, blob["weights"]):
+    weights = [(tensors[f"layer{i}.weight"], tensors[f"layer{i}.bias"]) for i in range(len(linear))]
+    for m, (w, b) in zip(linear, weights):
         m.weight.data, m.bias.data = torch.as_tensor(w.T.copy()), torch.as_tensor(b)
     x = (command_frame(obs, policy.layout) - policy.mean) / policy.std
     with torch.no_grad():

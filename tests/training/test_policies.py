@@ -59,19 +59,24 @@ def test_every_shipped_policy_makes_the_env_it_expects(name, mode):
 
 
 def test_pipeline_folder_errors(tmp_path):
+    for name in ("dagger_state", "bc"):  # a collection: the pipeline's base is a sibling folder
+        _copy_shipped(name, tmp_path)
+    folder = tmp_path / "pipeline"
+    folder.mkdir()
     cfg = {"kind": "state_estimate", "env_id": "Tensegrity/SixBar-v0",
            "env_kwargs": {"obs_mode": "sensors", "sensor_velocities": True},
-           "base": str(ROOT / "dagger_state"), "estimator": "ukf"}  # fmt: skip
-    (tmp_path / "pipeline.json").write_text(json.dumps(cfg))
-    assert isinstance(load_policy(tmp_path), EstimatedStatePolicy)  # an absolute base path
+           "base": "../dagger_state", "estimator": "ukf"}  # fmt: skip
+    (folder / "pipeline.json").write_text(json.dumps(cfg))
+    assert isinstance(load_policy(folder), EstimatedStatePolicy)
     for change, match in [({"estimator": "pf"}, "estimator must be"), ({"kind": "x"}, "unknown kind"),
-                          ({"base": str(ROOT / "bc")}, "must observe obs_mode='state'")]:  # fmt: skip
-        (tmp_path / "pipeline.json").write_text(json.dumps({**cfg, **change}))
+                          ({"base": "../bc"}, "must observe obs_mode='state'"),
+                          ({"base": str(ROOT / "dagger_state")}, "must be a relative path")]:  # fmt: skip
+        (folder / "pipeline.json").write_text(json.dumps({**cfg, **change}))
         with pytest.raises(ValueError, match=match):
-            load_policy(tmp_path)
-    (tmp_path / "pipeline.json").write_text(json.dumps({k: v for k, v in cfg.items() if k != "base"}))
+            load_policy(folder)
+    (folder / "pipeline.json").write_text(json.dumps({k: v for k, v in cfg.items() if k != "base"}))
     with pytest.raises(ValueError, match="lacks base"):
-        load_policy(tmp_path)
+        load_policy(folder)
 
 
 @pytest.mark.slow
@@ -94,7 +99,7 @@ def _copy_shipped(name: str, tmp_path: Path) -> Path:
     return folder
 
 
-@pytest.mark.parametrize("name, file", [("bc", "policy.pt"), ("ppo", "model.zip"), ("ppo", "vecnormalize.pkl")])
+@pytest.mark.parametrize("name, file", [("bc", "policy.safetensors"), ("ppo", "model.zip"), ("ppo", "vecnormalize.json")])
 def test_a_corrupted_policy_file_is_named_in_the_error(tmp_path, name, file):
     if name == "ppo":
         pytest.importorskip("stable_baselines3")

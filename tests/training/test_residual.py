@@ -90,10 +90,10 @@ def test_bad_actions_are_errors():
 def test_copy_base_makes_the_run_folder_self_contained(tmp_path):
     src = tmp_path / "bc"
     src.mkdir()
-    (src / "policy.pt").write_bytes(b"x")
+    (src / "policy.safetensors").write_bytes(b"x")
     (src / "env.json").write_text("{}")
     dst = copy_base(src, tmp_path / "run")
-    assert sorted(p.name for p in dst.iterdir()) == ["env.json", "policy.pt"]
-    (src / "policy.pt").write_bytes(b"changed")
+    assert sorted(p.name for p in dst.iterdir()) == ["env.json", "policy.safetensors"]
+    (src / "policy.safetensors").write_bytes(b"changed")
     assert copy_base(src, tmp_path / "run") == dst  # a second save of the same run folder copies nothing
-    assert (dst / "policy.pt").read_bytes() == b"x"
+    assert (dst / "policy.safetensors").read_bytes() == b"x"

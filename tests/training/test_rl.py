@@ -65,7 +65,7 @@ def _episode(policy, steps: int = 40) -> int:
 
 
 def test_ppo_smoke(ppo_run: Path) -> None:
-    for name in ("model.zip", "vecnormalize.pkl", "env.json", "best/model.zip", "best/vecnormalize.pkl",
+    for name in ("model.zip", "vecnormalize.json", "env.json", "best/model.zip", "best/vecnormalize.json",
                  "eval/evaluations.npz", "checkpoints/model_1024_steps.zip",
                  "checkpoints/model_2048_steps.zip"):  # fmt: skip
         assert (ppo_run / name).is_file(), name
@@ -85,7 +85,7 @@ def test_sac_smoke(sac_run: Path) -> None:
     policy = load_policy(sac_run / "model.zip")
     assert policy.algo == "sac" and policy.env_kwargs == {"obs_mode": "sensors"}
     assert policy.observation_space.shape == (44,)
-    assert (sac_run / "vecnormalize.pkl").is_file()  # sac.yml: normalise observations, not rewards
+    assert (sac_run / "vecnormalize.json").is_file()  # sac.yml: normalise observations, not rewards
     assert policy.vec_normalize.norm_obs and not policy.vec_normalize.norm_reward
     assert _episode(policy) > 0
     from training.evaluate import evaluate
@@ -95,10 +95,10 @@ def test_sac_smoke(sac_run: Path) -> None:
 
 
 def test_vecnormalize_saved_and_applied(ppo_run: Path) -> None:
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+    from training.safe_files import load_normalization
 
     policy = load_policy(ppo_run)
-    stats = VecNormalize.load(str(ppo_run / "vecnormalize.pkl"), DummyVecEnv([lambda: rl.make_env(ENV)]))
+    stats = load_normalization(ppo_run / "vecnormalize.json", policy.observation_space, policy.action_space)
     assert stats.obs_rms.count > 1000 and np.any(np.abs(stats.obs_rms.mean) > 1e-3)
     env = rl.make_env(ENV)
     obs = np.stack([env.reset(seed=s)[0] for s in range(4)]).astype(np.float32)
@@ -214,7 +214,7 @@ def test_residual_run_folder_loads_as_base_plus_correction(tmp_path: Path) -> No
             "--checkpoint-freq", "0", "--residual-on", str(bc_dir), "--residual-scale", "0.25",
             "-params", "n_steps:16", "batch_size:16", "n_epochs:1", *TINY]  # fmt: skip
     assert _run(argv) == 0
-    assert (out / "base" / "policy.pt").is_file()
+    assert (out / "base" / "policy.safetensors").is_file()
     policy, bc = load_policy(out), load_policy(bc_dir)
     assert isinstance(policy, ResidualPolicy) and policy.scale == 0.25
     assert policy.env_kwargs["obs_mode"] == "sensors"
