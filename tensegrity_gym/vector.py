@@ -10,7 +10,8 @@ terminations, ground penetration and the info of the whole batch in numpy. With 
 exactly the single envs' trajectories (``tests/test_vector.py``); ``benchmarks/throughput.md`` has the costs.
 The sub-envs' own ``data`` follow their simulations only when ``sync_envs``, ``call``, ``get_attr`` or
 ``render`` copies them over; change an env's state through ``call`` (e.g. ``call("set_state", qpos, qvel,
-indices=[i])``).
+indices=[i])``) or ``set_attr``: the vector env then re-reads what it keeps of those envs (CoM, command, and
+after ``call("reset", ...)`` the observation, info and step count).
 
     envs = gym.make_vec("Tensegrity/SixBar-v0", num_envs=8, vectorization_mode="vector_entry_point")
     obs, info = envs.reset(seed=0)            # env i seeded with 0 + i
@@ -160,17 +161,12 @@ class TensegrityVectorEnv(VectorEnv):
 
     # --- Gymnasium API ----------------------------------------------------------------------
     def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None):
-        """Reset every env (or those of ``options["reset_mask"]``). ``seed``: an int (env i gets seed + i), a
-        list of N ints / None, or None. Other ``options`` go to every env's reset (``face``, ``yaw``, ...)."""
+        """Reset every env (or those of ``options["reset_mask"]``). ``seed``: an int >= 0 (env i gets seed + i), a
+        sequence (list, numpy array) of N ints >= 0 / None, or None. Other ``options`` go to every env's reset
+        (``face``, ``yaw``, ...)."""
+        self._check_open()
         n = self.num_envs
-        if seed is None:
-            seeds: list[int | None] = [None] * n
-        elif isinstance(seed, int | np.integer) and not isinstance(seed, bool):
-            seeds = [int(seed) + i for i in range(n)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != n:
-                raise ValueError(f"seed must be an int, None or a list of {n} seeds, got {len(seeds)} seeds")
+        seeds = _check_seeds(seed, n)
         options = dict(options) if options is not None else None
         mask = np.ones(n, dtype=bool)
         if options is not None and "reset_mask" in options:
@@ -194,6 +190,7 @@ class TensegrityVectorEnv(VectorEnv):
         return self._copy_obs(self._obs), _masked_info(self._info, mask)
 
     def step(self, actions: Any):
+        self._check_open()
         if not self._reset_done:
             raise RuntimeError("call reset() before step()")
         a = self._check_actions(actions)
@@ -335,6 +332,7 @@ class TensegrityVectorEnv(VectorEnv):
 
     def render(self) -> tuple[Any, ...] | None:
         """Every env's frame (``render_mode`` as in the single env, without "human")."""
+        self._check_open()
         if self.render_mode is None:
             return None
         self.sync_envs()
@@ -347,36 +345,111 @@ class TensegrityVectorEnv(VectorEnv):
 
     # --- sub-env access (faults, disturbances, read-outs) ------------------------------------
     def call(self, name: str, *args: Any, indices: Sequence[int] | None = None, **kwargs: Any) -> tuple[Any, ...]:
-        """Call method ``name`` (or read attribute ``name``) of the envs at ``indices`` (default all), on their
-        up-to-date MjData; what the call changes in an env's MjData or model (a state, faults) is what that env
-        steps from next. Afterwards the vector env re-reads the faults and disturbances of every env."""
-        rows = list(range(self.num_envs) if indices is None else indices)
-        self.sync_envs(rows)
-        out = []
-        for i in rows:
+        """Call method ``name`` (or read attribute ``name``) of the envs at ``indices`` (default all; distinct
+        integers in [0, num_envs - 1], negative ones counted from the end as in Python; results in their order), on
+        their up-to-date MjData and command; what the call changes in an env's MjData or model (a state, faults) is
+        what that env steps from next. Afterwards the vector env re-reads the faults and disturbances of every env
+        and the CoM and command of those called; ``"reset"`` also sets their cached observation, info and step
+        count as a reset does (a pending next-step autoreset stays pending, as in Gymnasium's ``SyncVectorEnv``)."""
+        self._check_open()
+        rows = self._check_indices(indices)
+
+        def run(i: int) -> Any:
             attr = getattr(self.envs[i], name)
-            out.append(attr(*args, **kwargs) if callable(attr) else attr)
-        self._refresh_hooks()
-        self._load_states(rows)
-        return tuple(out)
+            return attr(*args, **kwargs) if callable(attr) else attr
+
+        return self._through_envs(rows, run, reset=name == "reset")
+
+    def set_attr(self, name: str, values: list[Any] | tuple[Any, ...] | Any) -> None:
+        """Set attribute ``name`` of every env, as Gymnasium's ``VectorEnv``: ``values`` a list or tuple of
+        ``num_envs`` values (one per env), anything else one value for all; through ``call``'s path, so that the
+        change reaches the simulations."""
+        self._check_open()
+        n = self.num_envs
+        if not isinstance(values, list | tuple):
+            values = [values] * n
+        if len(values) != n:
+            raise ValueError(f"values must be one value or a list or tuple of {n} values, got {len(values)}")
+        self._through_envs(list(range(n)), lambda i: self.envs[i].set_wrapper_attr(name, values[i]))
 
     def get_attr(self, name: str) -> tuple[Any, ...]:
-        """Attribute ``name`` of every env (on up-to-date MjData)."""
+        """Attribute ``name`` of every env (on up-to-date MjData and commands)."""
+        self._check_open()
         self.sync_envs()
         return tuple(getattr(e, name) for e in self.envs)
 
     def sync_envs(self, indices: Sequence[int] | None = None) -> None:
-        """Bring the MjData of the sub-envs at ``indices`` (default all) up to date with their simulation.
+        """Bring the sub-envs at ``indices`` (default all) up to date with their simulation: their MjData and
+        their command (which the vector env updates during an episode).
 
         The simulations run in MuJoCo's batch (``mujoco.batch.Batch``); ``envs.envs[i].data`` follows only when
         this (or ``call``, ``get_attr``, ``render``) copies it over. Writes to it then take effect through
         ``call``, not directly."""
-        for i in range(self.num_envs) if indices is None else indices:
+        self._check_open()
+        rows = self._check_indices(indices)
+        self._sync_data(rows)
+        if self._reset_done:
+            for i in rows:
+                self.envs[i]._command = self._command[i].copy()
+
+    # --- internals --------------------------------------------------------------------------
+    def _check_open(self) -> None:
+        if self._batch is None:
+            raise RuntimeError(f"{type(self).__name__} is closed")
+
+    def _check_indices(self, indices: Any) -> list[int]:
+        """``call``'s ``indices`` as row numbers (None: all), or ``ValueError`` naming the argument and the range."""
+        n = self.num_envs
+        if indices is None:
+            return list(range(n))
+        bad = f"indices must be None or a sequence of distinct integers in [0, {n - 1}] (negative: from the end)"
+        if isinstance(indices, str | bytes | dict) or not hasattr(indices, "__iter__"):
+            raise ValueError(f"{bad}, got {indices!r}")
+        try:
+            items = list(indices)
+        except TypeError:  # e.g. a 0-d array
+            raise ValueError(f"{bad}, got {indices!r}") from None
+        rows = []
+        for i in items:
+            if isinstance(i, bool | np.bool_) or not isinstance(i, int | np.integer) or not -n <= i < n:
+                raise ValueError(f"{bad}, got {indices!r}")
+            rows.append(int(i) % n)
+        if len(set(rows)) != len(rows):
+            raise ValueError(f"{bad}, got {indices!r} (a repeated env)")
+        return rows
+
+    def _through_envs(self, rows: list[int], run: Any, reset: bool = False) -> tuple[Any, ...]:
+        """``run(i)`` for the envs at ``rows`` on their up-to-date MjData and command, then (even if one raised)
+        every cached quantity of those rows re-read from them, their simulations restarted from their MjData and
+        the faults and disturbances of every env re-read. ``reset``: the results are resets, (obs, info), written
+        as ``reset`` writes them (observation, info, command, CoM, step count); a pending autoreset (or
+        ``DISABLED``'s request for a masked reset) stays pending, as in Gymnasium's ``SyncVectorEnv``."""
+        self.sync_envs(rows)
+        out: list[Any] = []
+        try:
+            for i in rows:
+                out.append(run(i))
+        finally:
+            self._refresh_hooks()
+            done = rows[: len(out)] if reset and self._reset_done else []
+            if done:
+                # fresh arrays: the info returned by the last step stays as it was
+                self._obs, self._info = self._copy_obs(self._obs), {k: v.copy() for k, v in self._info.items()}
+                self._write_resets(done, out)
+            rest = rows[len(done) :]
+            for i in rest:
+                env = self.envs[i]
+                self._command[i] = env._command
+                self._com[i] = env.data.subtree_com[0]
+            self._load_states(rest)
+        return tuple(out)
+
+    def _sync_data(self, rows: Any) -> None:
+        for i in rows:
             if self._stale[i]:
                 self._batch.get_data(int(i), self.envs[i].data)
                 self._stale[i] = False
 
-    # --- internals --------------------------------------------------------------------------
     def _refresh_hooks(self) -> None:
         envs = self.envs
         models = [e.model for e in envs]
@@ -474,7 +547,7 @@ class TensegrityVectorEnv(VectorEnv):
         if self._plane_contacts is not None:
             penetration[:] = self._plane_contacts.penetration(self._geom_xpos, self._geom_xmat)
         else:
-            self.sync_envs()
+            self._sync_data(range(self.num_envs))
             penetration[:] = [e.physics.ground_penetration() for e in self.envs]
         _add_reduce(self._warnings, axis=1, out=bad)
         return bool((bad != self._bad_count).any())
@@ -489,7 +562,7 @@ class TensegrityVectorEnv(VectorEnv):
         continuing simulation starts from those of its last step."""
         if len(rows) == 0:
             return
-        ids = np.asarray(rows, dtype=np.int32)
+        ids = np.sort(np.asarray(rows, dtype=np.int32))  # the batch takes sorted ids
         b, spec = self._batch, mujoco.mjtState.mjSTATE_INTEGRATION
         b.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
         for i in rows:
@@ -561,6 +634,28 @@ class TensegrityVectorEnv(VectorEnv):
     @staticmethod
     def _copy_obs(obs: Any) -> Any:
         return {k: v.copy() for k, v in obs.items()} if isinstance(obs, dict) else obs.copy()
+
+
+def _check_seeds(seed: Any, n: int) -> list[int | None]:
+    """``reset``'s ``seed`` as one seed (int or None) per env, or ``ValueError`` naming the argument."""
+    bad = f"seed must be None, an integer >= 0 or a sequence of {n} integers >= 0 / None"
+    if seed is None:
+        return [None] * n
+    if isinstance(seed, np.ndarray) and seed.ndim == 0:
+        seed = seed.item()
+    if isinstance(seed, int | np.integer) and not isinstance(seed, bool | np.bool_):
+        if seed < 0:
+            raise ValueError(f"{bad}, got {seed!r}")
+        return [int(seed) + i for i in range(n)]
+    if isinstance(seed, str | bytes | dict) or not hasattr(seed, "__iter__"):
+        raise ValueError(f"{bad}, got {seed!r}")
+    seeds = list(seed)
+    if len(seeds) != n:
+        raise ValueError(f"{bad}, got {len(seeds)} seeds")
+    for s in seeds:
+        if s is not None and (isinstance(s, bool | np.bool_) or not isinstance(s, int | np.integer) or s < 0):
+            raise ValueError(f"{bad}, got {seed!r}")
+    return [None if s is None else int(s) for s in seeds]
 
 
 def _masked_info(info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:

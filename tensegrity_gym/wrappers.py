@@ -538,9 +538,9 @@ class ActuatorFaults(gym.Wrapper, RecordConstructorArgs):
 
     Args:
         env: env with a TensegrityEnv underneath.
-        stuck: motor indices in [0, n_motors).
+        stuck: distinct motor indices in [0, n_motors), a sequence (``[3]``, not ``3``).
         slow: ``{motor index: speed fraction in [0, 1]}``.
-        snapped: cable indices in [0, n_cables), over all cables.
+        snapped: distinct cable indices in [0, n_cables), over all cables, a sequence.
         at_step: first control step (>= 0) with the faults.
         random_k: faults drawn per episode (above), or ``None``.
     """
@@ -566,8 +566,9 @@ class ActuatorFaults(gym.Wrapper, RecordConstructorArgs):
                 raise ValueError(f"random_k keys must be 'stuck' or 'snapped', got {kind!r}")
             if isinstance(k, bool) or not isinstance(k, int | np.integer) or not 0 <= k <= limits[kind]:
                 raise ValueError(f"random_k[{kind!r}] must be an integer in [0, {limits[kind]}], got {k!r}")
-        self.stuck, self.slow, self.snapped = list(stuck), dict(slow or {}), list(snapped)
-        self._base.check_faults(self.stuck, self.slow, self.snapped)  # ValueError naming a bad index
+        # ValueError naming a bad argument (e.g. stuck=3 for [3]), index or fraction; sorted distinct ints
+        faults = self._base.check_faults(stuck, slow, snapped)
+        self.stuck, self.slow, self.snapped = faults["stuck"], faults["slow"], faults["snapped"]
         self.at_step, self.draws = int(at_step), {k: int(v) for k, v in draws.items()}
         self._rng: np.random.Generator | None = None
         self._episode_faults: tuple[list[int], dict[int, float], list[int]] = (self.stuck, self.slow, self.snapped)

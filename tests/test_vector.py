@@ -5,6 +5,7 @@ from __future__ import annotations
 import warnings
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
@@ -120,6 +121,141 @@ def test_divergence_faults_and_disturbance_as_single_envs():
             native.call("set_state", qpos, qvel, indices=[1])
             sync.envs[1].unwrapped.set_state(qpos, qvel)
     assert run_both(native, sync, 40, hook=hook)[2] == 1
+
+
+def moved(env, dx: float) -> tuple[np.ndarray, np.ndarray]:
+    """The state of ``env`` (a single env) with every free body shifted by ``dx`` m along x."""
+    model, data = env.unwrapped.model, env.unwrapped.data
+    qpos = data.qpos.copy()
+    for j in np.flatnonzero(model.jnt_type == mujoco.mjtJoint.mjJNT_FREE):
+        qpos[model.jnt_qposadr[j]] += dx
+    return qpos, data.qvel.copy()
+
+
+@pytest.mark.parametrize("task", ["heading", "waypoints"])
+def test_call_refreshes_the_batch_as_the_single_envs(task):
+    """After ``call`` the vector env's CoM, command, cached observation / info and step count are the sub-envs':
+    a state moved by 1 m, a reset with an option, faults on unordered and negative indices, a blow-up right after
+    a reset through call (the reset's observation is the last finite one) and waypoint commands mid-episode."""
+    kwargs = {"task": "waypoints", "waypoints": [[0.3, 0.0], [0.3, 0.3]]} if task == "waypoints" else {}
+    native, sync = make_pair(SIXBAR, 3, max_episode_steps=25, **kwargs)
+    option = {"waypoints": [[-0.2, 0.2]]} if task == "waypoints" else {"heading": 1.0}
+
+    def hook(t):
+        if t == 3:  # env 0 moved 1 m: its next reward is a step's progress, not 1 m in one step
+            qpos, qvel = moved(sync.envs[0], 1.0)
+            native.call("set_state", qpos, qvel, indices=[0])
+            sync.envs[0].unwrapped.set_state(qpos, qvel)
+        if t == 6:  # a reset through call: new command and episode (truncation 25 steps later), on env 2
+            obs, info = native.call("reset", options=option, indices=[-1])[0]
+            assert_same((obs, info), sync.envs[2].reset(options=option), "call reset")
+        if t == 9:
+            native.call("set_faults", stuck=[3], indices=[2, 0])
+            for i in (2, 0):
+                sync.envs[i].unwrapped.set_faults(stuck=[3])
+        if t == 12:  # reset, then a blow-up: the step returns the reset's observation and info
+            native.call("reset", indices=[1])
+            sync.envs[1].reset()
+            qpos, qvel = sync.envs[1].unwrapped.data.qpos.copy(), np.full(sync.envs[1].unwrapped.model.nv, np.nan)
+            native.call("set_state", qpos, qvel, indices=np.array([-2]))
+            sync.envs[1].unwrapped.set_state(qpos, qvel)
+
+    _, truncations, divergences = run_both(native, sync, 40, hook=hook)
+    assert divergences == 1 and truncations > 0
+    native.close(), sync.close()
+
+
+def test_call_after_a_state_change_rewards_as_the_single_env():
+    """The symptom of issue 25: a state moved 1 m through call gave a reward of ~100 (1 m in one step)."""
+    native = TensegrityVectorEnv(num_envs=2)
+    single = gym.make(SIXBAR).unwrapped
+    native.reset(seed=0)
+    single.reset(seed=0)
+    qpos, qvel = moved(single, 1.0)
+    native.call("set_state", qpos, qvel, indices=[0])
+    single.set_state(qpos, qvel)
+    zero = np.zeros(24)
+    reward = native.step(np.zeros((2, 24)))[1]
+    assert reward[0] == single.step(zero)[1] and abs(reward[0]) < 2
+    # A call that raises in env 1 after it ran in env 0: env 0's new state is not lost, its CoM is re-read.
+    qpos, qvel = moved(single, -1.0)
+    single.set_state(qpos, qvel)
+    native.envs[1].set_state = lambda *args: 1 / 0
+    with pytest.raises(ZeroDivisionError):
+        native.call("set_state", qpos, qvel)
+    reward = native.step(np.zeros((2, 24)))[1]
+    assert reward[0] == single.step(zero)[1] and abs(reward[0]) < 2
+    native.close(), single.close()
+
+
+@pytest.mark.parametrize("indices", [[0, 0], [2, -1], [3], [-4], [0.0], [True], ["0"], 1, "01", [[0]]])
+def test_call_checks_indices_before_running_anything(indices):
+    env = TensegrityVectorEnv(num_envs=3)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"indices must be .*\[0, 2\]"):
+        env.call("set_faults", stuck=[1], indices=indices)
+    assert env.call("faults") == ({"stuck": [], "slow": {}, "snapped": []},) * 3  # not run on any env
+    env.close()
+
+
+def test_call_indices_any_order_and_negative():
+    env = TensegrityVectorEnv(num_envs=3)
+    env.reset(seed=0)
+    env.call("set_faults", stuck=[1], indices=[1, 0])
+    env.call("set_faults", snapped=[4], indices=(-1,))
+    assert [f["stuck"] for f in env.get_attr("faults")] == [[1], [1], []]
+    assert env.call("faults", indices=[2, 0]) == ({"stuck": [], "slow": {}, "snapped": [4]},
+                                                   {"stuck": [1], "slow": {}, "snapped": []})  # fmt: skip
+    assert env.call("faults", indices=np.array([1])) == env.call("faults", indices=[-2])
+    assert env.call("faults", indices=[]) == ()
+    env.step(np.zeros((3, 24)))  # the batch took the states of every row back
+    env.close()
+
+
+def test_set_attr_reaches_the_simulations():
+    """``set_attr`` (Gymnasium's: one value for all envs or a list of one per env) goes through ``call``'s path: the
+    vector env re-reads what it changed (here the disturbance arrays ``set_actuator_disturbance`` writes)."""
+    native, sync = make_pair(SIXBAR, 3, max_episode_steps=25)
+    per_env = [np.full(24, 0.3), np.linspace(-0.5, 0.5, 24), np.zeros(24)]
+
+    def hook(t):
+        if t == 4:
+            for v in (native, sync):
+                v.set_attr("_disturbance", per_env)
+                v.set_attr("_disturbed", True)  # one value for all
+        if t == 8:
+            for v in (native, sync):
+                v.set_attr("_disturbed", [False] * 3)
+
+    run_both(native, sync, 12, hook=hook)
+    assert all(np.array_equal(a, b) for a, b in zip(native.get_attr("actuator_disturbance"), per_env, strict=True))
+    with pytest.raises(ValueError, match="values must be one value or a list or tuple of 3 values, got 2"):
+        native.set_attr("_disturbed", [True, False])
+    native.close(), sync.close()
+
+
+def test_closed_env_raises():
+    env = TensegrityVectorEnv(num_envs=2)
+    env.reset(seed=0)
+    env.close()
+    for use in (lambda: env.step(np.zeros((2, 24))), lambda: env.reset(seed=0), lambda: env.call("faults"),
+                lambda: env.set_attr("_disturbed", True), lambda: env.get_attr("faults"), env.sync_envs):  # fmt: skip
+        with pytest.raises(RuntimeError, match="TensegrityVectorEnv is closed"):
+            use()
+    env.close()  # closing twice is fine
+
+
+def test_reset_seeds_as_numpy_integers():
+    env = TensegrityVectorEnv(num_envs=3)
+    ref = env.reset(seed=5)
+    for seed in (np.arange(5, 8), [np.int64(5), np.int32(6), 7], (5, 6, 7), np.int64(5), range(5, 8)):
+        assert_same(env.reset(seed=seed), ref, f"seed {seed!r}")
+    for seed in (np.arange(2), [0.5, 1, 2], ["a", "b", "c"], [True, 1, 2], [-1, 0, 1], -1, 1.5, "012",
+                 np.array([[1, 2, 3]])):  # fmt: skip
+        with pytest.raises(ValueError, match="seed must be"):
+            env.reset(seed=seed)
+    env.reset(seed=[None, 1, None])
+    env.close()
 
 
 def test_threads_give_the_same_results():

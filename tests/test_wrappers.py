@@ -501,6 +501,10 @@ def test_actuator_faults_random_draws_are_seeded():
         ({"random_k": {"broken": 1}}, "random_k keys must be 'stuck' or 'snapped'"),
         ({"random_k": {"stuck": 30}}, r"random_k\['stuck'\] must be an integer in \[0, 24\]"),
         ({"random_k": 1.5}, "random_k must be None, an int or a dict"),
+        ({"stuck": 3}, r"stuck must be a sequence of distinct motor indices in \[0, 23\], got 3"),
+        ({"snapped": 5}, r"snapped must be a sequence of distinct cable indices in \[0, 23\], got 5"),
+        ({"slow": [1]}, r"slow must be None or a dict \{motor index: speed fraction in \[0, 1\]\}"),
+        ({"stuck": [2, 2]}, r"stuck indices must be distinct, got \[2, 2\]"),
     ],
 )
 def test_actuator_faults_bad_arguments(kwargs, match):

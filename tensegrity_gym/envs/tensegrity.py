@@ -488,13 +488,18 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         return self._disturbance.copy()
 
     def set_actuator_disturbance(self, disturbance: np.ndarray | None) -> None:
-        """Set the disturbance applied from the next step on (``None``: none); see ``actuator_disturbance``."""
+        """Set the disturbance (n_motors,), each in [-1, 1] (fractions of ``max_cable_speed``, as
+        ``ActuatorDisturbance``'s bound), applied from the next step on (``None``: none); see
+        ``actuator_disturbance``."""
         if disturbance is None:
             self._disturbance[:], self._disturbed = 0.0, False
             return
         w = np.asarray(disturbance, dtype=np.float64)
         if w.shape != self._action_shape or not np.isfinite(w).all():
             raise ValueError(f"disturbance must be a finite array of shape {self._action_shape}, got {w!r}")
+        if not np.abs(w).max(initial=0.0) <= 1.0:
+            raise ValueError("disturbance must be a fraction of max_cable_speed in [-1, 1] per motor, "
+                             f"got values up to {np.abs(w).max():g}")  # fmt: skip
         self._disturbance[:] = w
         self._disturbed = bool(np.any(w))
 
@@ -532,19 +537,34 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
     def check_faults(self, stuck: Sequence[int] = (), slow: dict[int, float] | None = None,
                      snapped: Sequence[int] = ()) -> dict[str, Any]:  # fmt: skip
         """The faults of :meth:`set_faults` validated and normalised (sorted int lists, float fractions),
-        without applying them; ``ValueError`` naming the bad index or fraction."""
+        without applying them; ``ValueError`` naming the bad argument, index or fraction."""
         n_motors, n_cables = self.topology.n_motors, self.topology.n_cables
+        if slow is not None and not isinstance(slow, dict):
+            raise ValueError(f"slow must be None or a dict {{motor index: speed fraction in [0, 1]}}, got {slow!r}")
         slow = dict(slow or {})
-        for name, indices, n in (("stuck", list(stuck), n_motors), ("slow", list(slow), n_motors),
-                                 ("snapped", list(snapped), n_cables)):  # fmt: skip
+        lists = {}
+        for name, value, what, n in (("stuck", stuck, "motor", n_motors), ("snapped", snapped, "cable", n_cables)):
+            items = None
+            if not isinstance(value, str | bytes | dict) and hasattr(value, "__iter__"):
+                try:
+                    items = list(value)
+                except TypeError:  # e.g. a 0-d array
+                    pass
+            if items is None:
+                raise ValueError(f"{name} must be a sequence of distinct {what} indices in [0, {n - 1}], got {value!r}")
+            lists[name] = items
+        for name, indices, n in (("stuck", lists["stuck"], n_motors), ("slow", list(slow), n_motors),
+                                 ("snapped", lists["snapped"], n_cables)):  # fmt: skip
             for i in indices:
                 if isinstance(i, bool) or not isinstance(i, int | np.integer) or not 0 <= i < n:
                     raise ValueError(f"{name} indices must be integers in [0, {n - 1}], got {i!r}")
+            if len(set(map(int, indices))) != len(indices):
+                raise ValueError(f"{name} indices must be distinct, got {indices!r}")
         for i, fraction in slow.items():
             if isinstance(fraction, bool) or not isinstance(fraction, int | float | np.number) or not 0 <= fraction <= 1:
                 raise ValueError(f"slow[{i}] must be a speed fraction in [0, 1], got {fraction!r}")
-        return {"stuck": sorted(int(i) for i in stuck), "slow": {int(i): float(f) for i, f in slow.items()},
-                "snapped": sorted(int(i) for i in snapped)}  # fmt: skip
+        return {"stuck": sorted(int(i) for i in lists["stuck"]), "slow": {int(i): float(f) for i, f in slow.items()},
+                "snapped": sorted(int(i) for i in lists["snapped"])}  # fmt: skip
 
     @property
     def command(self) -> np.ndarray:

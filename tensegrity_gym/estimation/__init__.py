@@ -37,6 +37,7 @@ as an option; ``benchmarks/estimation.md`` measures both and the ground nodes ap
 
 from __future__ import annotations
 
+import inspect
 import math
 from typing import Any
 
@@ -47,6 +48,8 @@ from .noise import ACCEL_STD, POSITION_STD, REST_LENGTH_STD, measurement_covaria
 from .ukf import UnscentedKalmanFilter
 
 ESTIMATORS = {"ekf": ExtendedKalmanFilter, "ukf": UnscentedKalmanFilter}
+# The filter options make_estimator passes on (its **filter_kwargs), per filter.
+FILTER_OPTIONS: dict[str, tuple[str, ...]] = {"ekf": (), "ukf": ("scheme", "alpha", "beta", "kappa", "resample")}
 
 
 def make_estimator(
@@ -77,10 +80,17 @@ def make_estimator(
         accel_std, position_std, rest_length_std: process noise Q (:mod:`.noise`).
         initial_*_std: the initial covariance of :meth:`~.base.KalmanEstimator.reset` from an
             observation (m, m/s, m).
-        filter_kwargs: UKF options ``scheme``, ``alpha``, ``beta``, ``kappa``, ``resample``.
+        filter_kwargs: UKF options ``scheme``, ``alpha``, ``beta``, ``kappa``, ``resample``
+            (:data:`FILTER_OPTIONS`); another keyword raises ``ValueError`` naming it and the allowed ones.
     """
     if name not in ESTIMATORS:
         raise ValueError(f"name must be one of {sorted(ESTIMATORS)}, got {name!r}")
+    options = FILTER_OPTIONS.get(name, ())
+    unknown = sorted(set(filter_kwargs) - set(options))
+    if unknown:
+        keywords = [p.name for p in inspect.signature(make_estimator).parameters.values()
+                    if p.kind is inspect.Parameter.KEYWORD_ONLY]  # fmt: skip
+        raise ValueError(f"unknown {name.upper()} option(s) {unknown}; allowed: {keywords + list(options)}")
     base = env.unwrapped
     if not hasattr(base, "obs_layout") or not hasattr(base, "topology"):
         raise ValueError(f"make_estimator needs a Tensegrity env, got {type(base).__name__}")
@@ -94,8 +104,6 @@ def make_estimator(
         model = PointMassModel.from_env(env)
     if not math.isclose(model.dt, base.dt, rel_tol=1e-9):
         raise ValueError(f"the model's dt ({model.dt} s) must be the env's control step ({base.dt} s)")
-    if name == "ekf" and filter_kwargs:
-        raise ValueError(f"unknown EKF option(s) {sorted(filter_kwargs)}")
     from .initial import RestPoseInitializer
 
     measurement = MeasurementModel.from_env(env, n_points=model.n_points)

@@ -219,6 +219,11 @@ def test_actuator_disturbance_adds_to_the_clipped_action():
     np.testing.assert_array_equal(u.actuator_disturbance, w)
     with pytest.raises(ValueError, match=r"disturbance must be a finite array of shape \(24,\)"):
         u.set_actuator_disturbance(np.zeros(3))
+    u.set_actuator_disturbance(np.r_[np.full(12, -1.0), np.full(12, 1.0)])  # the bound itself: full speed
+    for big in (np.full(24, 1e6), np.r_[1.0 + 1e-9, np.zeros(23)]):  # a fraction of max_cable_speed in [-1, 1]
+        with pytest.raises(ValueError, match=r"disturbance must be a fraction of max_cable_speed in \[-1, 1\]"):
+            u.set_actuator_disturbance(big)
+    np.testing.assert_array_equal(u.actuator_disturbance, np.r_[np.full(12, -1.0), np.full(12, 1.0)])  # unchanged
     u.set_actuator_disturbance(None)
     assert not u.actuator_disturbance.any()
 
@@ -562,3 +567,12 @@ def test_faults_stuck_slow_motors_and_snapped_cables():
         u.set_faults(snapped=[24])
     with pytest.raises(ValueError, match=r"slow\[2\] must be a speed fraction in \[0, 1\]"):
         u.set_faults(slow={2: 1.5})
+    for kwargs, match in (({"stuck": [2, 2]}, r"stuck indices must be distinct, got \[2, 2\]"),
+                          ({"snapped": np.array([5, 1, 5])}, "snapped indices must be distinct"),
+                          ({"stuck": 3}, r"stuck must be a sequence of distinct motor indices in \[0, 23\], got 3"),
+                          ({"snapped": "01"}, r"snapped must be a sequence of distinct cable indices in \[0, 23\]"),
+                          ({"slow": [1]}, r"slow must be None or a dict \{motor index: speed fraction")):  # fmt: skip
+        with pytest.raises(ValueError, match=match):
+            u.set_faults(**kwargs)
+    assert u.faults == {"stuck": [], "slow": {}, "snapped": []}  # refused: nothing applied
+    assert u.check_faults(stuck=np.array([3, 1]), snapped=range(2)) == {"stuck": [1, 3], "slow": {}, "snapped": [0, 1]}

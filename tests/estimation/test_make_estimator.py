@@ -61,6 +61,11 @@ def test_make_estimator_checks() -> None:
         make_estimator("ukf", env, model=PointMassModel.from_env(env, dt=0.01))
     with pytest.raises(ValueError, match="unknown EKF option"):
         make_estimator("ekf", env, scheme="merwe")
+    allowed = r"allowed: \['model', 'orientation_deg', .*'scheme', 'alpha', 'beta', 'kappa', 'resample'\]"
+    with pytest.raises(ValueError, match=r"unknown UKF option\(s\) \['bogus', 'gamma'\]; " + allowed):
+        make_estimator("ukf", env, bogus=1, gamma=2.0)
+    with pytest.raises(ValueError, match=r"unknown EKF option\(s\) \['alpha'\]; allowed: \['model', "):
+        make_estimator("ekf", env, alpha=0.3)
     with pytest.raises(ValueError, match="flat ground"):
         make_estimator("ekf", gym.make("Tensegrity/SixBar-v0", obs_mode="sensors", terrain="incline"))
     est = make_estimator("ekf", env)
