@@ -43,17 +43,6 @@ def _number(what: str, positive: bool = True) -> Callable[[str], float]:
     return parse
 
 
-def _json_object(text: str) -> dict[str, Any]:
-    """An argparse type: a JSON object (env kwargs)."""
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise argparse.ArgumentTypeError(f"must be a JSON object, e.g. '{{\"terrain\": \"rough\"}}': {exc}") from exc
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError(f"must be a JSON object (env kwargs by name), got {text!r}")
-    return value
-
-
 def _user_env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     """The env kwargs given on the command line: ``--env-kwargs``, then the flags that name one."""
     flags = {"terrain": args.terrain, "incline_deg": args.incline_deg}
@@ -81,6 +70,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     """The ``evaluate`` arguments (pass a subparser to add them to another CLI)."""
     from experts.distributed import add_arguments
     from tensegrity_gym.terrain import TERRAINS
+
+    from .rl import json_dict
     from tensegrity_gym.wrappers import DISTURBANCE_MODES
 
     from .evaluate import DEFAULT_ENV, DEFAULT_HEADINGS_DEG
@@ -99,7 +90,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="the ground (env kwarg terrain; default: the policy's own, flat for an expert)")
     p.add_argument("--incline-deg", type=_finite, default=None, metavar="DEG",
                    help="slope of --terrain incline in degrees, [0, 45) (env kwarg incline_deg; default the env's, 5)")
-    p.add_argument("--env-kwargs", type=_json_object, default={}, metavar="JSON",
+    p.add_argument("--env-kwargs", type=json_dict, default={}, metavar="JSON",
                    help="more env kwargs as a JSON object, e.g. '{\"terrain\": \"hills\", \"terrain_seed\": 3}'; "
                         "they override a saved policy's own env_kwargs, and --terrain / --incline-deg override them")
     p.add_argument("--sensor-noise", action="store_true",

@@ -189,7 +189,8 @@ class HeadingCycle(gym.Wrapper):
 # --- command line ------------------------------------------------------------------------------
 
 
-def _json_dict(text: str) -> dict[str, Any]:
+def json_dict(text: str) -> dict[str, Any]:
+    """An argparse type: a JSON object (env kwargs by name)."""
     try:
         value = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -225,7 +226,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="Stable-Baselines3 algorithm: ppo (on-policy) or sac (off-policy) (default ppo)")
     p.add_argument("--env", type=_env_id, default="Tensegrity/SixBar-v0",
                    help="registered env id (default Tensegrity/SixBar-v0)")
-    p.add_argument("--env-kwargs", type=_json_dict, default=None,
+    p.add_argument("--env-kwargs", type=json_dict, default=None,
                    help="JSON object of env kwargs, e.g. '{\"obs_mode\": \"sensors\"}' (replaces the YAML env_kwargs; "
                         "default the YAML's)")
     p.add_argument("-conf", "--conf-file", default=None,

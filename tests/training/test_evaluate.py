@@ -170,7 +170,7 @@ def test_env_kwargs_and_terrain_reach_a_saved_policys_env(tmp_path, monkeypatch)
 
 @pytest.mark.parametrize(
     "extra, message",
-    [(["--env-kwargs", "{terrain: rough}"], "must be a JSON object"),
+    [(["--env-kwargs", "{terrain: rough}"], "not valid JSON"),
      (["--env-kwargs", "[1]"], "must be a JSON object"),
      (["--terrain", "sand"], "invalid choice: 'sand'"),
      (["--env-kwargs", '{"terrain": "sand"}'], "terrain must be one of")],
