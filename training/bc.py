@@ -37,6 +37,8 @@ from typing import Any
 
 import numpy as np
 
+from . import run_folder
+
 # Re-exported: tensegrity-gym train-bc and python -m training.bc run the command line through this module,
 # training.dagger extends its parser (training.bc_cli imports this one only inside its functions).
 from .bc_cli import build_parser, config_from_args, dataset_env, main, run  # noqa: F401
@@ -301,7 +303,7 @@ def train_bc(
     if len(episodes_obs) != len(episodes_act) or not episodes_obs:
         raise ValueError("need the same non-zero number of observation and action episodes")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    run_folder.begin(out)  # removed at the end: a killed run's folder is refused by load_policy
     torch.manual_seed(config.seed)
     env_kwargs = {**(env_kwargs or {}), "obs_mode": config.obs_mode}
     with gym.make(env_id, **env_kwargs) as env:
@@ -421,6 +423,7 @@ def train_bc(
               "val_samples": int(len(xv)) if has_val else 0, "train_episodes": len(train_idx),
               "wall_time_s": time.perf_counter() - start, **{k: v for k, v in rows[best_epoch - 1].items() if k.startswith("val_")}}  # fmt: skip
     (out / "config.json").write_text(json.dumps({"config": asdict(config), "report": report}, indent=2, default=str))
+    run_folder.finish(out)
     return report
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 from collections.abc import Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -31,7 +32,11 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="one or more Minari dataset ids (e.g. tensegrity/sixbar-ilqr-v0) and/or folders of "
                         "episode_*.npz files (DAgger rounds, generator staging); required")  # fmt: skip
     p.add_argument("--out", required=True,
-                   help="run folder to write: policy.safetensors, last.safetensors, env.json, config.json, train_log.csv, tb/; required")
+                   help="run folder to write: policy.safetensors, last.safetensors, env.json, config.json, "
+                        "train_log.csv, tb/; required; a folder that holds files is refused without --overwrite")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an --out that already holds a run: its files are deleted first (default: train-bc "
+                        "refuses such a folder, dagger resumes the rounds in it)")
     p.add_argument("--env", default=None,
                    help="env id; must equal the env the data was recorded on (default: taken from the first --data)")
     p.add_argument("--episodes", type=int, default=None, help="use only the first N episodes of --data (default all)")
@@ -90,6 +95,7 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     """Validate ``args`` (errors exit 2 through ``parser.error``), load the data, train, print the report."""
     from experts.datasets import load_transitions
 
+    from . import run_folder
     from .bc import train_bc
 
     try:
@@ -98,6 +104,7 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         if args.env is not None and args.env != env_id:
             parser.error(f"--env {args.env} differs from the dataset's env {env_id}")
         obs, act = load_transitions(args.data, obs_key=config.obs_mode, limit=args.episodes)
+        run_folder.claim(Path(args.out), args.overwrite)
     except (ValueError, FileNotFoundError) as exc:
         parser.error(str(exc))
     report = train_bc(obs, act, env_id, args.out, config, env_kwargs=env_kwargs)

@@ -42,7 +42,9 @@ from typing import Any
 
 import numpy as np
 
-from .bc import BCConfig, build_parser as bc_parser, config_from_args, train_bc
+from . import run_folder
+from .bc import BCConfig, config_from_args, train_bc
+from .bc import build_parser as bc_parser
 from .policies import load_policy
 
 ROUND_SEED_STRIDE = 100_000  # round k's episodes use seeds dataset_seed + k * stride + i
@@ -108,7 +110,7 @@ def dagger(
     rows: list[dict[str, Any]] = []
     previous = Path(init) if init else out / "round_0"
     if init is None:
-        if not (previous / "policy.safetensors").is_file():
+        if not _finished(previous):
             report = train_bc(obs, act, env_id, previous, config, env_kwargs=env_kwargs, progress=progress)
         else:  # resumed: round 0 keeps its log row
             report = json.loads((previous / "config.json").read_text())["report"]
@@ -126,7 +128,7 @@ def dagger(
         new_obs, new_act = load_transitions([episodes], obs_key="estimate" if estimator else config.obs_mode)
         obs, act = obs + new_obs, act + new_act
         labels += steps
-        if not (folder / "policy.safetensors").is_file():
+        if not _finished(folder):
             report = train_bc(obs, act, env_id, folder, config, env_kwargs=env_kwargs, algo="dagger", progress=progress)
         else:
             report = json.loads((folder / "config.json").read_text())["report"]
@@ -139,6 +141,7 @@ def dagger(
     if estimator is not None:
         write_pipeline(out, env_id, env_kwargs, estimator)
     _write_rows(out / "dagger_log.csv", rows)
+    run_folder.finish(out)  # (--overwrite marked it; the rounds carry their own markers)
     return rows
 
 
@@ -156,6 +159,11 @@ def round_config(base: dict[str, Any], episodes: Path, count: int, seed: int) ->
     episodes.mkdir(parents=True, exist_ok=True)
     saved.write_text(json.dumps(cfg.to_json(), indent=2))
     return cfg
+
+
+def _finished(folder: Path) -> bool:
+    """A round whose BC training ended (a killed one has a policy file, maybe mid-training, and the marker)."""
+    return (folder / "policy.safetensors").is_file() and run_folder.is_complete(folder)
 
 
 def write_pipeline(folder: Path, env_id: str, env_kwargs: dict[str, Any], estimator: str) -> Path:
@@ -212,6 +220,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
 def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     try:
+        if args.overwrite:  # start afresh; without it, the rounds already in --out are resumed
+            run_folder.claim(Path(args.out), overwrite=True)
         rows = dagger(args.data, args.out, rounds=args.rounds, episodes_per_round=args.episodes_per_round,
                       beta=args.beta, decay=args.decay, workers=args.workers, init_episodes=args.episodes,
                       init=args.init, config=config_from_args(args), estimator=args.estimator,

@@ -45,6 +45,7 @@ import numpy as np
 
 from tensegrity_gym.versions import check_engine
 
+from .run_folder import check_complete
 from .safe_files import NORMALIZATION_FILE, PICKLE_HINT, load_normalization, sb3_custom_objects
 
 PIPELINE_FILE = "pipeline.json"
@@ -248,6 +249,7 @@ def _with_env_makers(policy: Any) -> Any:
 
 
 def _load(path: Path, device: str, allow_pickle: bool = False) -> Any:
+    check_complete(path if path.is_dir() else path.parent)  # not a killed run's mid-training files
     if path.name in BC_FILES or any((path / name).is_file() for name in BC_FILES):
         from .bc import load_bc_policy
 

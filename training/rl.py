@@ -31,6 +31,7 @@ import gymnasium as gym
 
 from tensegrity_gym.versions import engine_versions
 
+from . import run_folder
 from .safe_files import NORMALIZATION_FILE, save_normalization
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
@@ -189,6 +190,11 @@ class HeadingCycle(gym.Wrapper):
 # --- command line ------------------------------------------------------------------------------
 
 
+def run_dir(args: argparse.Namespace) -> Path:
+    """The run folder: ``--out``, or ``outputs/rl/ALGO_ENV_seedSEED``."""
+    return Path(args.out or f"outputs/rl/{args.algo}_{args.env.split('/')[-1]}_seed{args.seed}")
+
+
 def json_dict(text: str) -> dict[str, Any]:
     """An argparse type: a JSON object (env kwargs by name)."""
     try:
@@ -243,7 +249,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                         "(SubprocVecEnv) or dummy (DummyVecEnv) (default native; subproc, or dummy for one env, "
                         "with --residual-on, whose wrapper the native env cannot take)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="seed of the model and the envs (default 0)")
-    p.add_argument("--out", default=None, help="run folder (default outputs/rl/ALGO_ENV_seedSEED)")
+    p.add_argument("--out", default=None, help="run folder (default outputs/rl/ALGO_ENV_seedSEED); a folder that "
+                                               "holds files is refused without --overwrite")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an --out that already holds a run: its files are deleted first (default: refuse)")
     p.add_argument("--eval-freq", type=int, default=50_000,
                    help="evaluate every this many timesteps, 0 or less to disable (default 50000)")
     p.add_argument("--eval-episodes", type=_positive_int, default=len(EVAL_HEADINGS),
@@ -315,8 +324,8 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
 
     from .vec import make_train_env
 
-    out = Path(args.out or f"outputs/rl/{args.algo}_{args.env.split('/')[-1]}_seed{args.seed}")
-    out.mkdir(parents=True, exist_ok=True)
+    out = run_dir(args)
+    run_folder.claim(out, args.overwrite)  # (run() checked it first: a used --out is an argparse error)
     env_kwargs = dict(hp.get("env_kwargs", {}))
     n_envs = int(hp["n_envs"])
     residual = None if args.residual_on is None else (str(args.residual_on), args.residual_scale)
@@ -393,6 +402,7 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
         print(f"interrupted at {model.num_timesteps} timesteps; saving the run folder", file=sys.stderr)
     info.update(wall_time_s=time.perf_counter() - start, timesteps=int(model.num_timesteps))
     save_run(out, model)
+    run_folder.finish(out)
     env.close()
     eval_env.close()
     return out
@@ -531,6 +541,7 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: list[st
         if args.init_from_bc is not None:
             hp = init_from_bc_hyperparams(hp, args)
         make_env(args.env, **hp.get("env_kwargs", {})).close()  # bad env kwargs fail here, not mid-run
+        run_folder.check_unused(run_dir(args), args.overwrite)
     except (ValueError, TypeError, FileNotFoundError) as exc:
         parser.error(str(exc))
     if argv is None:  # as typed: "python -m training.rl ..." or "tensegrity-gym train-rl ..."

@@ -1,0 +1,79 @@
+"""Runs never mix: a used --out is refused without --overwrite, and a killed run's folder does not load."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+
+from training import bc, load_policy, run_folder  # noqa: E402
+from training.bc import BCConfig, train_bc  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2] / "pretrained" / "SixBar-v0"
+ENV = "Tensegrity/SixBar-v0"
+
+
+def _tiny_run(out: Path, hidden: tuple[int, ...] = (8,)) -> None:
+    rng = np.random.default_rng(0)
+    obs = [rng.normal(size=(20, 44)) for _ in range(3)]
+    for o in obs:
+        o[:, -2:] = [1.0, 0.0]  # a unit command
+    train_bc(obs, [rng.uniform(-1, 1, (20, 24)) for _ in range(3)], ENV, out, BCConfig(hidden=hidden, epochs=1),
+             progress=False)  # fmt: skip
+
+
+def test_a_finished_run_loads_and_a_killed_one_is_refused(tmp_path):
+    _tiny_run(tmp_path / "a")
+    assert run_folder.is_complete(tmp_path / "a") and load_policy(tmp_path / "a").algo == "bc"
+    run_folder.begin(tmp_path / "a")  # as a run killed while writing this folder leaves it
+    with pytest.raises(ValueError, match="did not finish"):
+        load_policy(tmp_path / "a")
+    with pytest.raises(ValueError, match="did not finish"):
+        load_policy(tmp_path / "a" / "policy.safetensors")
+
+
+def test_train_bc_cli_refuses_a_used_out_unless_overwrite(tmp_path, monkeypatch, capsys):
+    used = tmp_path / "A"
+    _tiny_run(used)
+    monkeypatch.setattr("experts.datasets.load_transitions", lambda *a, **k: ([], []))
+    monkeypatch.setattr("training.bc_cli.dataset_env", lambda data: (ENV, {}))
+    with pytest.raises(SystemExit) as exc:
+        bc.main(["--data", "d", "--out", str(used), "--hidden", "32", "32"])
+    assert exc.value.code == 2 and "already holds a run" in capsys.readouterr().err
+    assert load_policy(used).weights[0][0].shape[1] == 8  # the first run, untouched
+
+
+def test_claim_with_overwrite_empties_the_folder_first(tmp_path):
+    (tmp_path / "A").mkdir()
+    (tmp_path / "A" / "config.json").write_text("{}")
+    run_folder.claim(tmp_path / "A", overwrite=True)
+    assert sorted(p.name for p in (tmp_path / "A").iterdir()) == [run_folder.INCOMPLETE]
+    with pytest.raises(ValueError, match="--out .* already holds a run"):
+        run_folder.claim(tmp_path / "A", overwrite=False)
+    (tmp_path / "F").write_text("x")
+    with pytest.raises(ValueError, match="is a file, not a folder"):
+        run_folder.claim(tmp_path / "F", overwrite=True)
+
+
+def test_train_rl_refuses_a_used_out_before_any_work(tmp_path, capsys):
+    pytest.importorskip("stable_baselines3")
+    from training import rl
+
+    shutil.copytree(ROOT / "ppo", tmp_path / "ppo")
+    with pytest.raises(SystemExit) as exc:
+        rl.main(["--algo", "ppo", "--out", str(tmp_path / "ppo"), "-n", "64"])
+    assert exc.value.code == 2 and "already holds a run" in capsys.readouterr().err
+    assert (tmp_path / "ppo" / "model.zip").is_file()
+
+
+def test_dagger_retrains_a_round_killed_mid_training(tmp_path):
+    from training import dagger
+
+    _tiny_run(tmp_path / "round_1")
+    assert dagger._finished(tmp_path / "round_1")
+    run_folder.begin(tmp_path / "round_1")
+    assert not dagger._finished(tmp_path / "round_1")  # its policy file may be a mid-training checkpoint
