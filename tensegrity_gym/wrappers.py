@@ -233,6 +233,14 @@ class StateEstimate(gym.Wrapper, RecordConstructorArgs):
     policy runs on sensors only. ``info["true_state"]`` holds the true state observation (same
     layout, from the simulator), to measure the estimation error.
 
+    The filter defends itself (``make_estimator``'s innovation gate and consistency monitor,
+    :class:`~tensegrity_gym.estimation.base.KalmanEstimator`), and every info says how it went:
+    ``estimate_nis`` (float, the update's normalised innovation squared; NaN without a reading),
+    ``estimate_rejected`` (the gate refused this reading: a gross outlier), ``estimate_predicted_only``
+    (the reading had a NaN/inf: the filter predicted without it; it never raises once the env has
+    stepped) and ``estimate_consistent`` (False while the recent innovations are too large for the
+    model: an unmodelled fault such as a snapped cable).
+
     Args:
         env: the sensor-observation env (see above). The estimators' point-mass model takes the
             env's terrain (``PointMassModel.from_env``); they have been checked on flat ground only.
@@ -278,14 +286,30 @@ class StateEstimate(gym.Wrapper, RecordConstructorArgs):
         obs, info = self.env.reset(seed=seed, options=options)
         self.estimator.reset(obs, info)
         info[TRUE_STATE_INFO_KEY] = self.true_state()
+        info.update(self._filter_info(rejected=False, predicted_only=False))
         return self._estimate(), info
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
         applied = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-        self.estimator.update(obs, applied)
+        sensors = np.asarray(obs["sensors"] if isinstance(obs, dict) else obs, dtype=np.float64)
+        rejected_before = getattr(self.estimator, "rejected", 0)
+        missing = not np.isfinite(sensors).all()
+        if missing:  # a reading lost (NaN/inf): predict only, flagged; the env has stepped, so never raise here
+            self.estimator.predict(applied, command=sensors[-2:])
+        else:
+            self.estimator.update(obs, applied)
         info[TRUE_STATE_INFO_KEY] = self.true_state()
+        info.update(self._filter_info(getattr(self.estimator, "rejected", 0) > rejected_before, missing))
         return self._estimate(), reward, terminated, truncated, info
+
+    def _filter_info(self, rejected: bool, predicted_only: bool) -> dict[str, Any]:
+        """The filter's health this step (FILTER_INFO_KEYS): its NIS, whether the gate refused the reading or
+        the reading was missing (predict-only), and the consistency monitor's verdict."""
+        est = self.estimator
+        return {"estimate_nis": float(getattr(est, "nis", float("nan"))), "estimate_rejected": bool(rejected),
+                "estimate_predicted_only": bool(predicted_only),
+                "estimate_consistent": bool(getattr(est, "consistent", True))}  # fmt: skip
 
     def true_state(self) -> np.ndarray:
         """The env's true state observation (``obs_mode="state"`` layout), from the simulator."""

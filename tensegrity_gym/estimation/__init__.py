@@ -48,6 +48,7 @@ from .noise import ACCEL_STD, POSITION_STD, REST_LENGTH_STD, measurement_covaria
 from .ukf import UnscentedKalmanFilter
 
 ESTIMATORS = {"ekf": ExtendedKalmanFilter, "ukf": UnscentedKalmanFilter}
+GATE = 10.0  # make_estimator's innovation gate, x nz: normal NIS <= 2 nz, an unmodelled fault <= 7.5 nz (base.py)
 # The filter options make_estimator passes on (its **filter_kwargs), per filter.
 FILTER_OPTIONS: dict[str, tuple[str, ...]] = {"ekf": (), "ukf": ("scheme", "alpha", "beta", "kappa", "resample")}
 
@@ -66,6 +67,7 @@ def make_estimator(
     initial_position_std: float = 0.01,
     initial_velocity_std: float = 0.05,
     initial_rest_length_std: float = 0.005,
+    gate: float | None = GATE,
     **filter_kwargs: Any,
 ) -> KalmanEstimator:
     """An ``"ekf"`` or ``"ukf"`` for a ``Tensegrity/*`` env with a sensor observation.
@@ -80,6 +82,8 @@ def make_estimator(
         accel_std, position_std, rest_length_std: process noise Q (:mod:`.noise`).
         initial_*_std: the initial covariance of :meth:`~.base.KalmanEstimator.reset` from an
             observation (m, m/s, m).
+        gate: the innovation gate as a multiple of the measurement size nz (default :data:`GATE`, 10:
+            gross outliers only, see :class:`~.base.KalmanEstimator`); None: no gate.
         filter_kwargs: UKF options ``scheme``, ``alpha``, ``beta``, ``kappa``, ``resample``
             (:data:`FILTER_OPTIONS`); another keyword raises ``ValueError`` naming it and the allowed ones.
     """
@@ -112,8 +116,10 @@ def make_estimator(
     q = process_covariance(model.n_points, len(base.topology.actuated_cables), model.dt, accel_std, position_std,
                            rest_length_std)  # fmt: skip
     r = measurement_covariance(measurement.layout, orientation_deg, rest_length, node_velocity)
+    if gate is not None and not (math.isfinite(gate) and gate > 0):
+        raise ValueError(f"gate must be None or a positive multiple of nz, got {gate!r}")
     return ESTIMATORS[name](model, measurement, q, r, initializer=initializer, frame_offset=initializer.frame_offset,
-                            **filter_kwargs)  # fmt: skip
+                            gate=None if gate is None else gate * measurement.nz, **filter_kwargs)  # fmt: skip
 
 
 __all__ = ["ESTIMATORS", "ExtendedKalmanFilter", "KalmanEstimator", "MeasurementModel", "UnscentedKalmanFilter",

@@ -15,6 +15,7 @@ translation-invariant).
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -42,6 +43,18 @@ class KalmanEstimator:
         command_size: trailing entries of an observation that are not measured (the env's
             command, 2) and are kept for :meth:`state_observation`.
         frame_offset: (nx,) added to the internal state on output (module docstring).
+        gate: innovation gate: a measurement whose NIS (normalised innovation squared, ``nu^T S^-1 nu``,
+            about ``nz`` on average for a consistent filter) exceeds it is refused, the prediction kept
+            and ``rejected`` counted (None: every measurement corrects, the thesis's filters).
+        consistency_window, consistency_limit: the monitor: :attr:`consistent` is False while the mean
+            NIS of the last ``consistency_window`` updates exceeds ``consistency_limit * nz``.
+
+    Defaults of :func:`~tensegrity_gym.estimation.make_estimator`, from the shipped DAgger policy rolling
+    on Table 5.2 noise, 2 x 500 updates, nz = 78 (UKF; EKF alike): NIS median 81-83, p99 126-132, at most
+    153; 50-update means 72-103. With 6 snapped cables the filter is not told about: median 119-141, at
+    most 583, 50-update means up to 270 (53-73 % of the windows over 1.5 nz); one snapped cable: 3-28 %.
+    So the gate (10 nz) refuses gross outliers only (a 1e6 reading gives ~1e12), and an unmodelled fault
+    is flagged by the monitor rather than gated (gating it would leave the filter predicting on a wrong model).
     """
 
     name = "kalman"
@@ -55,6 +68,9 @@ class KalmanEstimator:
         initializer: Initializer | None = None,
         command_size: int = 2,
         frame_offset: np.ndarray | None = None,
+        gate: float | None = None,
+        consistency_window: int = 50,
+        consistency_limit: float = 1.5,
     ) -> None:
         self.model, self.measurement = model, measurement
         self.nx, self.nu, self.nz = int(model.nx), int(model.nu), int(measurement.nz)
@@ -69,10 +85,21 @@ class KalmanEstimator:
         self.frame_offset = np.zeros(self.nx) if frame_offset is None else np.asarray(frame_offset, dtype=float).copy()
         if self.frame_offset.shape != (self.nx,):
             raise ValueError(f"frame_offset must have shape ({self.nx},), got {self.frame_offset.shape}")
+        if gate is not None and not (np.isfinite(gate) and gate > 0):
+            raise ValueError(f"gate must be None or a positive NIS threshold, got {gate!r}")
+        self.gate = None if gate is None else float(gate)
+        if not (isinstance(consistency_window, int) and consistency_window >= 1 and consistency_limit > 0):
+            raise ValueError("consistency_window must be an integer >= 1 and consistency_limit > 0, got "
+                             f"{consistency_window!r} and {consistency_limit!r}")  # fmt: skip
+        self._window: deque[float] = deque(maxlen=consistency_window)
+        self.consistency_limit = float(consistency_limit)
         self._x: np.ndarray | None = None
         self._P: np.ndarray | None = None
         self.command = np.zeros(self.command_size)
         self.steps = 0  # updates since the last reset
+        self.nis = float("nan")  # the last update's normalised innovation squared
+        self.rejected = 0  # measurements the gate refused since the last reset
+        self.predicted_only = 0  # updates without a usable measurement (predict()) since the last reset
 
     # --- public API ---------------------------------------------------------------------------
     def reset(
@@ -85,7 +112,8 @@ class KalmanEstimator:
         true state perturbed); otherwise ``initializer(z, info)`` makes it from the measurement
         (and ``info``). Either may be given alone when an initializer supplies the other.
         """
-        self.steps = 0
+        self.steps, self.rejected, self.predicted_only, self.nis = 0, 0, 0, float("nan")
+        self._window.clear()
         z = self._measurement_of(obs)
         if state is None or covariance is None:
             if self.initializer is None:
@@ -102,11 +130,29 @@ class KalmanEstimator:
 
     def update(self, obs: Any, action: np.ndarray) -> np.ndarray:
         """Predict with ``action`` (nu,) (applied since the last observation), correct with ``obs``
-        (the env's sensor observation, or a ``"both"`` dict); returns the estimate (nx,), env frame."""
+        (the env's sensor observation, or a ``"both"`` dict); returns the estimate (nx,), env frame.
+        A non-finite observation raises ``ValueError``; :meth:`predict` is the step without one."""
+        return self._advance(obs, action)
+
+    def predict(self, action: np.ndarray, command: np.ndarray | None = None) -> np.ndarray:
+        """Predict with ``action`` only, for a step without a usable measurement (counted in
+        ``predicted_only``); ``command`` (2,) replaces the kept one if given. Returns the estimate."""
+        if command is not None and np.isfinite(command).all():
+            self.command = np.asarray(command, dtype=float).copy()
+        return self._advance(None, action)
+
+    @property
+    def consistent(self) -> bool:
+        """False while the mean NIS of the last ``consistency_window`` updates exceeds ``consistency_limit * nz``
+        (model mismatch: an unmodelled fault, a wrong noise level); True until the window has filled."""
+        window = self._window
+        return len(window) < window.maxlen or sum(window) / len(window) <= self.consistency_limit * self.nz
+
+    def _advance(self, obs: Any, action: np.ndarray) -> np.ndarray:
         if self._x is None:
-            raise ValueError("call reset(obs) before update()")
+            raise ValueError("call reset(obs) before update() or predict()")
         step = self.steps + 1
-        z = self._measurement_of(obs, step)
+        z = None if obs is None else self._measurement_of(obs, step)
         u = np.asarray(action, dtype=float)
         if u.shape != (self.nu,) or not np.isfinite(u).all():
             raise ValueError(f"action must be finite with shape ({self.nu},) at step {step}, got {u.shape}: {u}")
@@ -120,6 +166,11 @@ class KalmanEstimator:
             except np.linalg.LinAlgError:
                 raise ValueError(f"the state covariance is not positive definite at step {step}") from None
         self._x, self._P, self.steps = x, p, step
+        if z is None:
+            self.predicted_only += 1
+            self.nis = float("nan")
+        else:
+            self._window.append(self.nis)
         return self.state
 
     @property
@@ -147,8 +198,23 @@ class KalmanEstimator:
     def _filter_step(
         self, x: np.ndarray, p: np.ndarray, z: np.ndarray, u: np.ndarray, step: int
     ) -> tuple[np.ndarray, np.ndarray]:
-        """One prediction with ``u`` and correction with ``z``: the new mean and covariance."""
+        """One prediction with ``u`` and correction with ``z`` (None: prediction only, :meth:`predict`): the new
+        mean and covariance; the correction goes through :meth:`_accept` (the gate)."""
         raise NotImplementedError
+
+    def _accept(self, innovation: np.ndarray, s: np.ndarray, step: int) -> bool:
+        """Record the update's NIS ``nu^T S^-1 nu`` and whether the gate lets the measurement in (a
+        refused one leaves the prediction as the estimate and is counted in ``rejected``)."""
+        try:
+            c = np.linalg.cholesky(s)
+        except np.linalg.LinAlgError:
+            raise ValueError(f"the innovation covariance is not positive definite at step {step}") from None
+        w = np.linalg.solve(c, innovation)
+        self.nis = float(w @ w)
+        if self.gate is not None and self.nis > self.gate:
+            self.rejected += 1
+            return False
+        return True
 
     # --- helpers ------------------------------------------------------------------------------
     def _measurement_of(self, obs: Any, step: int = 0) -> np.ndarray:

@@ -37,11 +37,16 @@ class ExtendedKalmanFilter(KalmanEstimator):
         else:
             x_p, (a, _) = model.step(x, u), model.jacobians(x, u)
         p_p = a @ p @ a.T + self.Q
+        if z is None:
+            return x_p, p_p
         z_hat, h = self.measurement.jacobian(x_p)
         ph_t = p_p @ h.T
         s = h @ ph_t + self.R
+        innovation = z - z_hat
+        if not self._accept(innovation, s, step):
+            return x_p, p_p
         k = self._solve_gain(ph_t, s, step)
-        x_m = x_p + k @ (z - z_hat)
+        x_m = x_p + k @ innovation
         i_kh = np.eye(self.nx) - k @ h
         p_m = i_kh @ p_p @ i_kh.T + k @ self.R @ k.T
         return x_m, p_m

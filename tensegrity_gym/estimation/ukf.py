@@ -121,6 +121,8 @@ class UnscentedKalmanFilter(KalmanEstimator):
         dx = propagated - x_p
         p_p = (dx.T * wc) @ dx + self.Q  # 5.44
         p_p = (p_p + p_p.T) / 2
+        if z is None:
+            return x_p, p_p
         if self.resample:
             points, wm, wc = self._points(x_p, p_p, step, "predicted")
             dx = points - x_p
@@ -132,8 +134,12 @@ class UnscentedKalmanFilter(KalmanEstimator):
         dz_w = dz.T * wc
         p_zz = dz_w @ dz + self.R  # 5.47
         p_xz = (dx.T * wc) @ dz  # 5.48
-        k = self._solve_gain(p_xz, (p_zz + p_zz.T) / 2, step)  # 5.49
-        x_m = x_p + k @ (z - z_hat)  # 5.50
+        p_zz = (p_zz + p_zz.T) / 2
+        innovation = z - z_hat
+        if not self._accept(innovation, p_zz, step):
+            return x_p, p_p
+        k = self._solve_gain(p_xz, p_zz, step)  # 5.49
+        x_m = x_p + k @ innovation  # 5.50
         p_m = p_p - k @ p_zz @ k.T  # 5.51
         return x_m, p_m
 
