@@ -12,9 +12,14 @@ dataset stores both observation vectors (``obs_mode="both"``: ``"state"`` and ``
 expert's actions and the env's info dict at every step.
 
 Safety: each finished episode is written at once to a staging folder (``.npz``, atomic rename)
-keyed by the dataset id; the Minari dataset is built only when all episodes exist, in a temporary
-folder renamed into place, so a dataset is never half-written. An interrupted run keeps every
-finished episode and ``resume=True`` (``--resume``) generates only the missing ones.
+keyed by the dataset id; the Minari dataset is built only when all episodes exist, in a hidden
+``.partial-*`` folder inside the datasets folder (the same file system) renamed into place, so a
+dataset is never half-written; a build that fails (no space left, ...) leaves no partial folder and
+keeps the staged episodes. An interrupted run keeps every finished episode and ``resume=True``
+(``--resume``) generates only the missing ones; every staged episode is checked first (readable,
+its arrays' shapes, length, finite values, actions in the action space) and a bad one is named in a
+warning and recorded again. A lock file beside the dataset (:func:`dataset_lock`) and one beside the
+staging folder keep two runs of the same dataset id apart.
 
 Terrain randomisation (``terrains``, ``--terrains``): a pool of ground surfaces; episode ``i`` gets
 the one drawn uniformly from the pool by its seed (:func:`episode_terrain_index`; repeat an entry to
@@ -34,6 +39,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import errno
 import json
 import math
 import os
@@ -412,8 +418,12 @@ def write_episode(folder: Path, index: int, data: dict[str, np.ndarray]) -> Path
     """Write episode ``index`` to ``folder`` atomically: a killed writer never leaves a partial episode behind."""
     path = episode_path(folder, index)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
-    np.savez_compressed(tmp, **data)
-    os.replace(tmp, path)
+    try:
+        np.savez_compressed(tmp, **data)
+        os.replace(tmp, path)
+    except BaseException:  # e.g. no space left: no partial file stays behind either
+        tmp.unlink(missing_ok=True)
+        raise
     return path
 
 
@@ -531,25 +541,37 @@ def generate(
         with make_env(config, terrain) as env:
             experts.make(config.expert, env, **config.expert_kwargs)
     stage = staging_dir(config.dataset_id)
-    with _exclusive(stage), session:
+    # Locked beside the dataset (any two runs of this id on this datasets folder, whatever their caches)
+    # and beside the staging folder (any two runs sharing it, whatever their datasets folders).
+    with _exclusive(dataset_lock(config.dataset_id)), _exclusive(Path(f"{stage}.lock")), session:
         return _generate_staged(config, stage, workers, resume, progress, backend, address)
 
 
 def _generate_staged(
     config: GenerationConfig, stage: Path, workers: int, resume: bool, progress: bool, backend: str, address: str | None
 ) -> dict[str, Any]:
+    if dataset_exists(config.dataset_id):  # built by a run that held the lock while this one started up
+        raise ValueError(f"Minari dataset {config.dataset_id!r} already exists; pick another id or version, "
+                         f"or delete it with `minari delete {config.dataset_id}`")  # fmt: skip
     config_file = stage / "config.json"
     if config_file.exists():
         if not resume:
             raise ValueError(f"an interrupted generation of {config.dataset_id!r} is in {stage}: "
                              "pass --resume (resume=True) to finish it, or delete that folder")  # fmt: skip
-        saved = json.loads(config_file.read_text())
+        try:
+            saved = json.loads(config_file.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ValueError(f"--resume: {config_file} is unreadable ({exc}); delete {stage} to start over") from None
+        if not isinstance(saved, dict):
+            raise ValueError(f"--resume: {config_file} holds no generation config; delete {stage} to start over")
         diff = sorted(k for k, v in config.to_json().items() if _jsonable(v) != saved.get(k))
         if diff:
             raise ValueError(f"--resume: the interrupted run in {stage} used different settings for {', '.join(diff)}")
     else:
         stage.mkdir(parents=True, exist_ok=True)
         _write_json_atomic(config_file, config.to_json())
+    _remove_stale_builds(config.dataset_id)  # e.g. of a build that crashed (a full disk can kill the HDF5 writer)
+    rejected = drop_bad_episodes(config, stage)  # recorded again below, as missing episodes
     done_before = sum(episode_path(stage, i).exists() for i in range(config.episodes))
     start = time.perf_counter()
     times = collect_episodes(config, stage, range(config.episodes), workers=workers, progress=progress,
@@ -558,7 +580,8 @@ def _generate_staged(
     build_dataset(config, stage)
     shutil.rmtree(stage)
     return {"dataset_id": config.dataset_id, "episodes": config.episodes, "resumed_with": done_before,
-            "generated": len(times), "wall_time_s": wall, "episode_time_s": float(np.mean(times)) if times else 0.0,
+            "generated": len(times), "re_recorded": rejected, "wall_time_s": wall,
+            "episode_time_s": float(np.mean(times)) if times else 0.0,
             "workers": workers, "backend": backend}  # fmt: skip
 
 
@@ -566,19 +589,27 @@ class DatasetLocked(ValueError):
     """Another process is generating the same dataset id."""
 
 
+def dataset_lock(dataset_id: str) -> Path:
+    """The lock file of ``dataset_id``'s generation: hidden in the datasets folder (``MINARI_DATASETS_PATH``),
+    so that any two runs building this id into this folder exclude each other, whatever their caches."""
+    from minari.storage import get_dataset_path
+
+    return Path(get_dataset_path()) / f".{dataset_id.replace('/', '__')}.lock"
+
+
 @contextlib.contextmanager
-def _exclusive(stage: Path) -> Iterator[None]:
-    """Hold the lock of staging folder ``stage`` (a ``filelock`` beside it, with the holder's PID in
-    ``<stage>.lock.pid``), or raise :class:`DatasetLocked` naming the holder at once."""
+def _exclusive(lock_file: Path) -> Iterator[None]:
+    """Hold the ``filelock`` ``lock_file`` (with the holder's PID in ``<lock_file>.pid``), or raise
+    :class:`DatasetLocked` naming the holder and the lock at once."""
     from filelock import FileLock, Timeout
 
-    stage.parent.mkdir(parents=True, exist_ok=True)
-    lock, pid_file = FileLock(f"{stage}.lock"), Path(f"{stage}.lock.pid")
+    lock_file.parent.mkdir(parents=True, exist_ok=True)
+    lock, pid_file = FileLock(str(lock_file)), Path(f"{lock_file}.pid")
     try:
         lock.acquire(timeout=0)
     except Timeout:
         holder = pid_file.read_text().strip() if pid_file.exists() else "unknown"
-        raise DatasetLocked(f"another generation of this dataset is running (PID {holder}; staging folder {stage}); "
+        raise DatasetLocked(f"another generation of this dataset is running (PID {holder}; lock {lock_file}); "
                             "wait for it, or stop it and pass --resume") from None  # fmt: skip
     try:
         pid_file.write_text(str(os.getpid()))
@@ -588,8 +619,110 @@ def _exclusive(stage: Path) -> Iterator[None]:
         lock.release()
 
 
+class DatasetBuildFailed(OSError):
+    """Writing the Minari dataset failed (e.g. no space left); nothing half-built remains, and the staged
+    episodes are kept for ``--resume``."""
+
+
+NO_SPACE = {errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC)}
+BUILD_MARGIN = 1.25, 16 << 20  # free space a build needs: this factor times its episodes' bytes, plus these bytes
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """What every staged episode of a config holds (:func:`episode_spec`, checked by :func:`check_episode`)."""
+
+    max_steps: int
+    obs_shapes: dict[str, tuple[int, ...]]  # "obs/<mode>": one row's shape
+    info_shapes: dict[str, tuple[int, ...]]  # "info/<key>": one row's shape
+    action_shape: tuple[int, ...]
+    action_low: np.ndarray
+    action_high: np.ndarray
+
+
+def episode_spec(config: GenerationConfig) -> EpisodeSpec:
+    """The :class:`EpisodeSpec` of ``config``: observation and action spaces and the info arrays of its env."""
+    with make_env(config, episode_terrain(config, config.seed)) as env:
+        _, info = env.reset(seed=config.seed)
+        info_shapes = {f"info/{k}": np.asarray(v).shape for k, v in _flat_info(info, env.unwrapped.task).items()}
+        if config.terrains is not None:
+            info_shapes.update({k: v.shape[1:] for k, v in terrain_info(env, 0, 1).items()})
+        spaces, actions = env.observation_space, env.action_space
+        return EpisodeSpec(config.max_steps, {f"obs/{k}": tuple(spaces[k].shape) for k in spaces}, info_shapes,
+                           tuple(actions.shape), np.asarray(actions.low), np.asarray(actions.high))  # fmt: skip
+
+
+def check_episode(path: Path, index: int, config: GenerationConfig, spec: EpisodeSpec) -> dict[str, np.ndarray]:
+    """Staged episode ``index`` of ``config`` at ``path``, loaded and checked against ``spec``; raises
+    ``ValueError`` naming the file if it is unreadable or not what :func:`record_episode` writes."""
+    try:
+        ep = load_episode(path)
+    except Exception as exc:  # BadZipFile, EOFError, OSError, ValueError (pickled objects), ...
+        raise ValueError(f"staged episode {path} is unreadable ({type(exc).__name__}: {exc})") from exc
+    problem = _episode_problem(ep, index, config, spec)
+    if problem:
+        raise ValueError(f"staged episode {path} is invalid: {problem}")
+    return ep
+
+
+def _episode_problem(ep: dict[str, np.ndarray], index: int, config: GenerationConfig, spec: EpisodeSpec) -> str | None:
+    """What is wrong with staged episode ``ep`` (None: nothing)."""
+    steps_keys = ("actions", "executed", "rewards", "terminations", "truncations")
+    need = {*spec.obs_shapes, *spec.info_shapes, *steps_keys, "seed"}
+    if need - set(ep) or set(ep) - need:
+        return f"arrays missing: {sorted(need - set(ep))}, unexpected: {sorted(set(ep) - need)}"
+    seed = ep["seed"]
+    if seed.shape != () or not np.issubdtype(seed.dtype, np.integer) or int(seed) != config.seed + index:
+        return f"seed {seed!r}, expected {config.seed + index}"
+    actions = ep["actions"]
+    steps = len(actions) if actions.ndim else 0
+    if not 1 <= steps <= spec.max_steps:
+        return f"{steps} steps, expected 1..{spec.max_steps} ({config.seconds:g} s)"
+    shapes = {"actions": (steps, *spec.action_shape), "executed": (steps, *spec.action_shape), "rewards": (steps,),
+              "terminations": (steps,), "truncations": (steps,),
+              **{k: (steps + 1, *v) for k, v in {**spec.obs_shapes, **spec.info_shapes}.items()}}  # fmt: skip
+    for key, shape in shapes.items():
+        if ep[key].shape != shape:
+            return f"{key} has shape {ep[key].shape}, expected {shape}"
+    for key, arr in ep.items():
+        if np.issubdtype(arr.dtype, np.inexact) and not np.all(np.isfinite(arr)):
+            return f"{key} holds non-finite values"
+    for key in ("actions", "executed"):
+        if np.any(ep[key] < spec.action_low - 1e-6) or np.any(ep[key] > spec.action_high + 1e-6):
+            return (f"{key} leave the action space [{spec.action_low.min():g}, {spec.action_high.max():g}] "
+                    f"(range {ep[key].min():g}..{ep[key].max():g})")  # fmt: skip
+    term, trunc = ep["terminations"].astype(bool), ep["truncations"].astype(bool)
+    if np.any(term[:-1] | trunc[:-1]):
+        return f"it ends at step {int(np.argmax(term[:-1] | trunc[:-1])) + 1} but has {steps} steps"
+    if not (term[-1] or (trunc[-1] and steps == spec.max_steps)):
+        return f"{steps} steps without terminating, expected {spec.max_steps} ({config.seconds:g} s) or a termination"
+    return None
+
+
+def drop_bad_episodes(config: GenerationConfig, folder: Path) -> list[str]:
+    """Delete the staged episodes of ``config`` in ``folder`` that fail :func:`check_episode`, warning with each
+    file's name and problem, so that they are recorded again; returns their file names."""
+    staged = [(i, episode_path(folder, i)) for i in range(config.episodes)]
+    staged = [(i, p) for i, p in staged if p.exists()]
+    if not staged:
+        return []
+    spec = episode_spec(config)
+    bad = []
+    for index, path in staged:
+        try:
+            check_episode(path, index, config, spec)
+        except ValueError as exc:
+            warnings.warn(f"{exc}; deleted, it is recorded again", UserWarning, stacklevel=2)
+            path.unlink(missing_ok=True)
+            bad.append(path.name)
+    return bad
+
+
 def build_dataset(config: GenerationConfig, folder: Path) -> Any:
-    """Write the Minari dataset from the staged episodes, atomically (temporary root, then rename)."""
+    """Write the Minari dataset from the staged episodes (each checked, :func:`check_episode`), atomically:
+    built in a hidden ``.partial-*`` folder inside the datasets folder (the same file system), then renamed
+    into place. Raises :class:`DatasetBuildFailed` (nothing half-built is left; the episodes stay in ``folder``)
+    if it cannot be written, e.g. when no space is left."""
     from minari.data_collector import EpisodeBuffer
     from minari.storage import get_dataset_path
 
@@ -597,15 +730,54 @@ def build_dataset(config: GenerationConfig, folder: Path) -> Any:
     missing = [p.name for p in paths if not p.exists()]
     if missing:
         raise ValueError(f"cannot build {config.dataset_id!r}: {len(missing)} episodes missing in {folder}")
-    buffers = [_to_buffer(i, load_episode(p), EpisodeBuffer) for i, p in enumerate(paths)]
+    spec = episode_spec(config)
+    episodes = [check_episode(p, i, config, spec) for i, p in enumerate(paths)]
     final = Path(get_dataset_path(config.dataset_id))
     root = Path(get_dataset_path())
-    root.mkdir(parents=True, exist_ok=True)
-    tmp_root = Path(tempfile.mkdtemp(prefix=".partial-", dir=root.parent))
+    needed = BUILD_MARGIN[0] * sum(a.nbytes for ep in episodes for a in ep.values()) + BUILD_MARGIN[1]
+    free = _free_bytes(root)
+    if free < needed:
+        raise _build_failed(config, root, folder, OSError(errno.ENOSPC, f"{free / 2**20:.0f} MiB free, about "
+                                                          f"{needed / 2**20:.0f} MiB needed"))  # fmt: skip
+    buffers = [_to_buffer(i, ep, EpisodeBuffer) for i, ep in enumerate(episodes)]
+    del episodes
+    tmp_root: Path | None = None
     try:
+        tmp_root = Path(tempfile.mkdtemp(prefix=_partial_prefix(config.dataset_id), dir=root))
         return _build_in(config, buffers, tmp_root, final)
+    except OSError as exc:
+        raise _build_failed(config, root, folder, exc) from exc
     finally:  # built and renamed into place, or failed: the temporary root never survives
-        shutil.rmtree(tmp_root, ignore_errors=True)
+        if tmp_root is not None:
+            shutil.rmtree(tmp_root, ignore_errors=True)
+
+
+def _partial_prefix(dataset_id: str) -> str:
+    """The name prefix of ``dataset_id``'s temporary build folders in the datasets folder."""
+    return f".partial-{dataset_id.replace('/', '__')}-"
+
+
+def _remove_stale_builds(dataset_id: str) -> None:
+    """Remove the temporary build folders a crashed build of ``dataset_id`` left (call it holding the lock)."""
+    from minari.storage import get_dataset_path
+
+    for stale in Path(get_dataset_path()).glob(f"{_partial_prefix(dataset_id)}*"):
+        shutil.rmtree(stale, ignore_errors=True)
+
+
+def _free_bytes(folder: Path) -> int:
+    return shutil.disk_usage(folder).free
+
+
+def _build_failed(config: GenerationConfig, root: Path, folder: Path, exc: OSError) -> DatasetBuildFailed:
+    """The clean error of a build that failed with ``exc`` in datasets folder ``root``."""
+    kept = f"the staged episodes are kept in {folder}"
+    if exc.errno in NO_SPACE:
+        message = (f"cannot build {config.dataset_id!r}: no space left in the datasets folder {root} ({exc}); "
+                   f"{kept}: free some space and rerun with --resume")  # fmt: skip
+    else:
+        message = f"cannot build {config.dataset_id!r} in the datasets folder {root} ({exc}); {kept} for --resume"
+    return DatasetBuildFailed(exc.errno, message) if exc.errno else DatasetBuildFailed(message)
 
 
 def _build_in(config: GenerationConfig, buffers: list[Any], tmp_root: Path, final: Path) -> Any:
@@ -874,7 +1046,7 @@ def run(args: Any, parser: Any) -> int:
         report = generate(config, workers=args.workers, resume=args.resume, backend=args.backend, address=args.address)
     except (ValueError, json.JSONDecodeError) as exc:
         parser.error(str(exc))
-    except WorkersLost as exc:  # the finished episodes are kept for --resume
+    except (WorkersLost, DatasetBuildFailed) as exc:  # the finished episodes are kept for --resume
         import sys
 
         print(f"tensegrity-gym generate: {exc}", file=sys.stderr)

@@ -1,8 +1,11 @@
-"""experts.datasets: Minari round trip, kill-and-resume, DAgger-style labelling, CLI errors."""
+"""experts.datasets: Minari round trip, kill-and-resume, checked staged episodes, full disks, datasets on their own
+file system, locks, DAgger-style labelling, CLI errors."""
 
 from __future__ import annotations
 
+import errno
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -25,9 +28,13 @@ GAIT = {"expert": "gait", "expert_kwargs": {}}
 @pytest.fixture(autouse=True)
 def private_roots(tmp_path, monkeypatch):
     """Datasets and staging folders under tmp_path (the gait expert compiles nothing)."""
+    private_roots_env(monkeypatch, tmp_path)
+    return tmp_path
+
+
+def private_roots_env(monkeypatch, tmp_path):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
     monkeypatch.setenv("TENSEGRITY_GYM_CACHE", str(tmp_path / "cache"))
-    return tmp_path
 
 
 def test_round_trip_recovers_env_and_every_step():
@@ -110,7 +117,7 @@ def test_a_run_that_fails_at_start_up_stages_nothing():
 
 def test_a_second_run_on_the_same_id_exits_2_naming_the_holder(private_roots):
     config = GenerationConfig("tensegrity/test-lock-v0", episodes=1, seconds=0.05, **GAIT)
-    with datasets._exclusive(staging_dir(config.dataset_id)):
+    with datasets._exclusive(Path(f"{staging_dir(config.dataset_id)}.lock")):
         args = [sys.executable, "-m", "experts.datasets", "--dataset-id", config.dataset_id, "--expert", "gait",
                 "--episodes", "1", "--seconds", "0.05"]  # fmt: skip
         second = subprocess.run(args, env=dict(os.environ), capture_output=True, text=True, timeout=300)
@@ -129,8 +136,150 @@ def test_a_failed_build_leaves_no_partial_folder(private_roots, monkeypatch):
     with pytest.raises(OSError, match="disk full"):
         generate(config, progress=False)
     root = Path(os.environ["MINARI_DATASETS_PATH"])
-    assert not list(root.parent.glob(".partial-*")) and not (root / "tensegrity" / "test-partial-v0").exists()
+    assert not list(root.parent.glob(".partial-*")) and not list(root.glob(".partial-*"))
+    assert not (root / "tensegrity" / "test-partial-v0").exists()
     assert staging_dir(config.dataset_id).exists()  # the finished episodes are kept for --resume
+
+
+def test_a_full_disk_during_the_build_is_a_clean_error_that_keeps_the_episodes(private_roots, monkeypatch, capsys):
+    config = GenerationConfig("tensegrity/test-full-v0", episodes=2, seconds=0.05, **GAIT)
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(minari, "create_dataset_from_buffers", full)
+    root = Path(os.environ["MINARI_DATASETS_PATH"])
+    message = "no space left in the datasets folder " + re.escape(str(root))
+    with pytest.raises(datasets.DatasetBuildFailed, match=message) as exc:
+        generate(config, progress=False)
+    assert exc.value.errno == errno.ENOSPC and "--resume" in str(exc.value)
+    assert not list(root.glob(".partial-*")) and not (root / "tensegrity" / "test-full-v0").exists()
+    stage = staging_dir(config.dataset_id)
+    assert len(list(stage.glob("episode_*.npz"))) == 2  # kept for --resume
+    args = ["--dataset-id", config.dataset_id, "--expert", "gait", "--episodes", "2", "--seconds", "0.05", "--resume"]
+    assert datasets.main(args) == 1 and "no space left" in capsys.readouterr().err  # the CLI: a message, exit 1
+    monkeypatch.undo()
+    private_roots_env(monkeypatch, private_roots)
+    crashed = root / ".partial-tensegrity__test-full-v0-abc123" / "tensegrity"  # a build killed by the full disk
+    other = root / ".partial-tensegrity__test-other-v0-abc123"  # another id's build, maybe running
+    crashed.mkdir(parents=True)
+    other.mkdir()
+    report = generate(config, resume=True, progress=False)  # space freed: the resume finishes it
+    assert report["resumed_with"] == 2 and report["generated"] == 0 and minari.load_dataset(config.dataset_id)
+    assert not crashed.parent.exists() and other.exists()  # the crashed build's folder is gone, and only that
+
+
+def test_a_build_that_would_not_fit_is_refused_before_writing(monkeypatch):
+    config = GenerationConfig("tensegrity/test-tight-v0", episodes=1, seconds=0.05, **GAIT)
+    monkeypatch.setattr(datasets, "_free_bytes", lambda folder: 1 << 20)
+    with pytest.raises(datasets.DatasetBuildFailed, match="no space left .* 1 MiB free"):
+        generate(config, progress=False)
+    assert staging_dir(config.dataset_id).exists()
+    assert not list(Path(os.environ["MINARI_DATASETS_PATH"]).glob(".partial-*"))
+
+
+def test_datasets_on_their_own_file_system_build_and_resume(private_roots, monkeypatch):
+    root = Path(os.environ["MINARI_DATASETS_PATH"]).resolve()
+    real_rename, real_replace = os.rename, os.replace
+
+    def inside(path):
+        return Path(path).resolve().is_relative_to(root)
+
+    def one_mount(real):
+        def move(src, dst, *args, **kwargs):
+            if inside(src) != inside(dst):  # MINARI_DATASETS_PATH is a mount of its own
+                raise OSError(errno.EXDEV, "Invalid cross-device link", str(src))
+            return real(src, dst, *args, **kwargs)
+
+        return move
+
+    monkeypatch.setattr(os, "rename", one_mount(real_rename))
+    monkeypatch.setattr(os, "replace", one_mount(real_replace))
+    config = GenerationConfig("tensegrity/test-mount-v0", episodes=2, seconds=0.05, **GAIT)
+    assert generate(config, progress=False)["generated"] == 2
+    assert minari.load_dataset(config.dataset_id).total_episodes == 2
+    assert not list(root.glob(".partial-*")) and not list(root.parent.glob(".partial-*"))
+
+
+def test_a_lock_beside_the_dataset_excludes_a_run_with_another_cache(private_roots, monkeypatch):
+    from filelock import FileLock
+
+    config = GenerationConfig("tensegrity/test-twocache-v0", episodes=1, seconds=0.05, **GAIT)
+    lock = datasets.dataset_lock(config.dataset_id)
+    assert lock.parent == Path(os.environ["MINARI_DATASETS_PATH"])  # beside the dataset, not in the cache
+    with FileLock(str(lock)):
+        monkeypatch.setenv("TENSEGRITY_GYM_CACHE", str(private_roots / "other-cache"))
+        message = "another generation of this dataset is running .*" + re.escape(str(lock))
+        with pytest.raises(datasets.DatasetLocked, match=message):
+            generate(config, progress=False)
+        assert not staging_dir(config.dataset_id).exists()  # the refused run staged nothing
+    assert generate(config, progress=False)["generated"] == 1  # the lock is released
+
+
+def _stage_then_fail_the_build(config, monkeypatch):
+    """Stage every episode of ``config``, failing its build; returns the staging folder."""
+
+    def broken(*args, **kwargs):
+        raise OSError("interrupted")
+
+    with monkeypatch.context() as m:
+        m.setattr(minari, "create_dataset_from_buffers", broken)
+        with pytest.raises(OSError, match="interrupted"):
+            generate(config, progress=False)
+    return staging_dir(config.dataset_id)
+
+
+def test_a_truncated_staged_episode_is_named_and_recorded_again_on_resume(monkeypatch):
+    config = GenerationConfig("tensegrity/test-truncated-v0", episodes=3, seconds=0.05, **GAIT)
+    stage = _stage_then_fail_the_build(config, monkeypatch)
+    path = datasets.episode_path(stage, 1)
+    good = np.load(path)["actions"]
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    with pytest.warns(UserWarning, match=re.escape(f"staged episode {path} is unreadable") + ".*recorded again"):
+        report = generate(config, resume=True, progress=False)
+    assert report["re_recorded"] == [path.name] and report["resumed_with"] == 2 and report["generated"] == 1
+    ds = minari.load_dataset(config.dataset_id)
+    assert ds.total_episodes == 3
+    np.testing.assert_array_equal(next(ds.iterate_episodes([1])).actions, good)  # the same seed, the same episode
+
+
+STEP_KEYS = ("actions", "executed", "rewards", "terminations", "truncations")
+
+
+def _first_5_steps(ep):
+    return {k: v[:5] if k in STEP_KEYS else v[:6] if k.startswith(("obs/", "info/")) else v for k, v in ep.items()}
+
+
+def _a_nan_reward(ep):
+    return {**ep, "rewards": np.where(np.arange(len(ep["rewards"])) == 2, np.nan, ep["rewards"])}
+
+
+@pytest.mark.parametrize(
+    "tamper, problem",
+    [
+        (lambda ep: {**ep, "actions": np.full_like(ep["actions"], 7.0)}, "actions leave the action space"),
+        (_first_5_steps, "5 steps without terminating"),
+        (lambda ep: {**ep, "obs/state": ep["obs/state"][:, :-1]}, "obs/state has shape"),
+        (_a_nan_reward, "rewards holds non-finite values"),
+        (lambda ep: {k: v for k, v in ep.items() if k != "executed"}, "arrays missing: \\['executed'\\]"),
+        (lambda ep: {**ep, "seed": np.array(99)}, "seed"),
+    ],
+)
+def test_a_tampered_staged_episode_is_named_and_recorded_again(tamper, problem, monkeypatch):
+    config = GenerationConfig("tensegrity/test-tampered-v0", episodes=2, seconds=0.1, **GAIT)
+    stage = _stage_then_fail_the_build(config, monkeypatch)
+    path = datasets.episode_path(stage, 0)
+    good = datasets.load_episode(path)
+    np.savez_compressed(path, **tamper(good))
+    with pytest.raises(ValueError, match=re.escape(f"staged episode {path} is invalid: ") + problem):
+        datasets.build_dataset(config, stage)  # never built in
+    with pytest.warns(UserWarning, match=re.escape(f"staged episode {path} is invalid: ") + problem):
+        report = generate(config, resume=True, progress=False)
+    assert report["re_recorded"] == [path.name] and report["generated"] == 1
+    ep = next(minari.load_dataset(config.dataset_id).iterate_episodes([0]))
+    np.testing.assert_array_equal(ep.actions, good["actions"])
+    assert len(ep.actions) == 10 and np.all(np.abs(ep.actions) <= 1)
+
 
 
 def test_killed_run_resumes_without_losing_finished_episodes(private_roots):

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-pytest.importorskip("minari")
+minari = pytest.importorskip("minari")
 
 from experts import datasets  # noqa: E402
 from experts.datasets import (  # noqa: E402
@@ -176,3 +176,12 @@ def test_cli_takes_terrains_and_rejects_a_bad_spec(capsys):
         run(args, parser)
     assert exit_info.value.code == 2
     assert "terrain spec 'rough:9': rough_height must be in (0, 0.2] m" in capsys.readouterr().err
+
+
+def test_a_terrain_pool_dataset_passes_the_staged_episode_checks():
+    config = GenerationConfig("tensegrity/test-pool-v0", episodes=4, seconds=0.05, terrains=POOL, disturbance=0.1,
+                              obs_noise=True, env_kwargs={"sensor_velocities": True}, **GAIT)  # fmt: skip
+    report = datasets.generate(config, progress=False)  # every staged episode is checked before the build
+    assert report["generated"] == 4 and report["re_recorded"] == []
+    ep = next(minari.load_dataset(config.dataset_id).iterate_episodes([0]))
+    assert set(ep.infos["terrain"]) == {"index", "kind", "incline_deg", "height", "seed"}
