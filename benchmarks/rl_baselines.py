@@ -61,6 +61,31 @@ def plot_learning_curves(items: list[tuple[str, tuple[np.ndarray, np.ndarray]]],
     return path
 
 
+def evaluate_run(run: Path, seconds: float = 10.0) -> dict:
+    """A run folder's final policy on the three heading sets (24 episodes): speed (cm/s) and return on the
+    held-out set, passes per set and of 24, per-episode speeds of all 24, lowest CoM, budget."""
+    from training import load_policy
+    from training.evaluate import evaluate
+
+    info = json.loads((run / "env.json").read_text())
+    policy = load_policy(run)
+    results = {name: evaluate(policy, policy.env_id, policy.env_kwargs, headings_deg=headings, seed=seed,
+                              seconds=seconds, square=False, progress=True)
+               for name, (headings, seed) in HEADING_SETS.items()}  # fmt: skip
+    s = results["held-out"]["summary"]
+    command = info.get("command", [])
+    init = "BC" if "--init-from-bc" in command else "BC + residual" if "--residual-on" in command else "scratch"
+    return {"run": str(run), "algo": info["algo"], "env_id": info["env_id"],
+            "init": "-" if info["algo"] in ("bc", "dagger") else init,
+            "timesteps": info.get("timesteps"), "wall_time_min": (info.get("wall_time_s") or float("nan")) / 60,
+            "speed_cm_s": s["mean_speed_along_command_cm_s"], "return": s["mean_return"],
+            "pass": " · ".join(f"{round(r['summary']['pass_fraction'] * 8)}/8" for r in results.values()),
+            "passed_of_24": sum(round(r["summary"]["pass_fraction"] * 8) for r in results.values()),
+            "speeds_24_cm_s": [x["speed_along_command_cm_s"] for r in results.values() for x in r["runs"]],
+            "min_com_ratio": min(x["min_com_height_ratio"] for r in results.values() for x in r["runs"]),
+            "heading_error_deg": s["mean_abs_heading_error_deg"]}  # fmt: skip
+
+
 def _minutes(value: float) -> str:
     return "-" if not np.isfinite(value) else f"{value:.0f}"
 
@@ -76,7 +101,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--label", nargs="*", default=None, help="one label per run (default: the folder name)")
     args = p.parse_args(argv)
 
-    from training import load_policy
     from training.evaluate import evaluate
 
     out = Path(args.out)
@@ -87,21 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     rows, curves, experts = [], {}, {}
     for run, label in zip(map(Path, args.runs), labels):
         info = json.loads((run / "env.json").read_text())
-        policy = load_policy(run)
-        results = {name: evaluate(policy, policy.env_id, policy.env_kwargs, headings_deg=headings, seed=seed,
-                                  seconds=args.seconds, square=False, progress=True)
-                   for name, (headings, seed) in HEADING_SETS.items()}  # fmt: skip
-        s = results["held-out"]["summary"]
-        command = info.get("command", [])
-        init = "BC" if "--init-from-bc" in command else "BC + residual" if "--residual-on" in command else "scratch"
-        rows.append({"label": label, "run": str(run), "algo": info["algo"], "env_id": info["env_id"],
-                     "init": "-" if info["algo"] in ("bc", "dagger") else init,
-                     "timesteps": info.get("timesteps"), "wall_time_min": (info.get("wall_time_s") or float("nan")) / 60,
-                     "speed_cm_s": s["mean_speed_along_command_cm_s"], "return": s["mean_return"],
-                     "pass": " · ".join(f"{round(r['summary']['pass_fraction'] * 8)}/8" for r in results.values()),
-                     "passed_of_24": sum(round(r["summary"]["pass_fraction"] * 8) for r in results.values()),
-                     "min_com_ratio": min(x["min_com_height_ratio"] for r in results.values() for x in r["runs"]),
-                     "heading_error_deg": s["mean_abs_heading_error_deg"]})  # fmt: skip
+        rows.append({"label": label, **evaluate_run(run, args.seconds)})
         curve = learning_curve(run)
         if rows[-1]["timesteps"] is None and run.name == "best" and curve is not None:  # saved at its best evaluation
             rows[-1]["timesteps"] = int(curve[0][np.argmax(curve[1])])

@@ -63,7 +63,8 @@ def test_the_gate_refuses_an_outlier_and_keeps_the_prediction(name, cls, kwargs)
 def test_missing_readings_predict_and_the_monitor_flags_a_wrong_model(name, cls, kwargs):
     model, meas, q, r, rng = _stable_system(3)
     f = cls(model, meas, q, r, command_size=0, consistency_window=50, **kwargs)
-    xs, nis = _run(f, model, meas, q, r, rng, 300, corrupt=lambda t, z: np.full_like(z, np.nan) if 100 <= t < 120 else z)
+    gap = lambda t, z: np.full_like(z, np.nan) if 100 <= t < 120 else z  # noqa: E731
+    xs, nis = _run(f, model, meas, q, r, rng, 300, corrupt=gap)
     assert f.predicted_only == 20 and np.isnan(nis[100:120]).all() and np.isfinite(nis[120:]).all()
     assert np.abs(f.state - xs[-1]).max() < 3.0  # recovered after the gap
     assert f.consistent
