@@ -134,9 +134,9 @@ def connected(address: str | None, workers: int) -> Iterator[Any]:
             ray.init(address=address, log_to_driver=False, configure_logging=False)
         except (ConnectionError, RuntimeError) as exc:  # ray raises ConnectionError for a refused token too
             raise ValueError(f"cannot join the Ray cluster at {address!r}: {str(exc).strip().splitlines()[-1]}. "
-                             "Is it started (`ray start --head`)? A cluster with token authentication (Ray's "
-                             "default) also needs RAY_AUTH_MODE=token and its token (~/.ray/auth_token or "
-                             "RAY_AUTH_TOKEN) here") from exc  # fmt: skip
+                             "Is it started (`ray start --head`)? A cluster started with token authentication "
+                             "(RAY_AUTH_MODE=token; not Ray 2.60's default for `ray start`) also needs "
+                             "RAY_AUTH_MODE=token and its token (~/.ray/auth_token or RAY_AUTH_TOKEN) here") from exc  # fmt: skip
     try:
         yield ray
     finally:
