@@ -309,7 +309,8 @@ class TensegrityVectorEnv(VectorEnv):
             for k in REWARD_KEYS:
                 info[k][keep] = 0.0
         self._com = com
-        self._act_now[:] = g[:, lay["act"]]  # rows reset below are loaded from their envs
+        if self._tracking is not None:  # the act target tracking starts from next step (reset rows: loaded below)
+            self._act_now[:] = g[:, lay["act"]]
         self._obs, self._info = obs, info
 
         if not all_active:  # next-step autoreset: the action of these envs was ignored

@@ -672,15 +672,18 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
 
     # --- observation and info ---------------------------------------------------------------
     def _get_obs(self) -> np.ndarray | dict[str, np.ndarray]:
-        if self._obs_mode == "state":
-            return self._framed(self.state_observation(), "state")
-        if self._obs_mode == "sensors":
-            return self._framed(self._sensor_obs(), "sensors")
-        return {"state": self._framed(self.state_observation(), "state"),
-                "sensors": self._framed(self._sensor_obs(), "sensors")}  # fmt: skip
-
-    def _framed(self, obs: np.ndarray, mode: str) -> np.ndarray:
-        return obs if self._frames is None else self._frames[mode].apply(obs, self._command)
+        frames, mode = self._frames, self._obs_mode  # frames: obs_frame="command", the vectors turned in place
+        if mode == "state":
+            obs = self.state_observation()
+            return obs if frames is None else frames["state"].apply(obs, self._command)
+        if mode == "sensors":
+            obs = self._sensor_obs()
+            return obs if frames is None else frames["sensors"].apply(obs, self._command)
+        both = {"state": self.state_observation(), "sensors": self._sensor_obs()}
+        if frames is not None:
+            for key, value in both.items():
+                frames[key].apply(value, self._command)
+        return both
 
     def _sensor_obs(self) -> np.ndarray:
         obs = self._buffer.take(self._sensor_index, mode="clip")  # rod z axes, act, [node velocities], command
