@@ -51,7 +51,7 @@ from .policy_inputs import (  # noqa: F401  (VECTOR_PARTS: re-exported)
     vector_slices,
     without_command,
 )
-from .safe_files import load_legacy_torch, load_tensors, save_tensors
+from .safe_files import load_legacy_torch, load_network, save_network
 
 PRESETS: dict[str, dict[str, Any]] = {
     "thesis": {"hidden": (100, 100), "activation": "tanh"},  # thesis Fig. 6.1: 2 x 100, tanh
@@ -212,15 +212,12 @@ def save_policy(folder: Path, net: Any, mean: np.ndarray, std: np.ndarray, layou
     linear = [m for m in net if isinstance(m, torch.nn.Linear)]
     weights = [(m.weight.detach().cpu().numpy().T.copy(), m.bias.detach().cpu().numpy().copy()) for m in linear]
     meta = {
-        "format": 2, "algo": algo, "env_id": env_id, "env_kwargs": env_kwargs, "n_motors": n_motors,
+        "algo": algo, "env_id": env_id, "env_kwargs": env_kwargs, "n_motors": n_motors,
         "activation": config.act_fn, "action_mode": config.action_mode,
         "layout": {k: [s.start, s.stop] for k, s in layout.items()}, "history": config.history,
-        "layers": len(weights), "config": asdict(config),
+        "config": asdict(config),
     }  # fmt: skip
-    tensors = {"mean": np.asarray(mean, np.float64), "std": np.asarray(std, np.float64)}
-    for i, (w, b) in enumerate(weights):
-        tensors[f"layer{i}.weight"], tensors[f"layer{i}.bias"] = w, b
-    save_tensors(folder / name, tensors, meta)
+    save_network(folder / name, mean, std, weights, meta)
     from tensegrity_gym.versions import engine_versions
 
     info = {"env_id": env_id, "env_kwargs": env_kwargs, "algo": algo, "versions": engine_versions()}
@@ -237,9 +234,7 @@ def load_bc_policy(path: str | Path) -> BCPolicy:
         raise FileNotFoundError(f"no BC policy at {file}")
     try:
         if file.suffix == ".safetensors":
-            tensors, blob = load_tensors(file)
-            layers = [(tensors[f"layer{i}.weight"], tensors[f"layer{i}.bias"]) for i in range(blob["layers"])]
-            blob.update(mean=tensors["mean"], std=tensors["std"], weights=layers)
+            blob = load_network(file)
         else:  # torch.load(weights_only=True): tensors, numpy arrays and plain values only
             blob = load_legacy_torch(file)
         layout = {k: slice(a, b) for k, (a, b) in blob["layout"].items()}

@@ -291,8 +291,8 @@ def _load(path: Path, device: str, allow_pickle: bool = False) -> Any:
     if norm_json.is_file():
         vec_normalize = load_normalization(norm_json, model.observation_space, model.action_space)
     elif norm_file.is_file() and not allow_pickle:
-        raise ValueError(f"{norm_file} is a pickle; convert it with training.safe_files.save_normalization, or load "
-                         f"it {PICKLE_HINT}")  # fmt: skip
+        raise ValueError(f"{norm_file} is a pickle; convert the folder once with `python -m training.safe_files "
+                         f"{folder} --trust`, or load it {PICKLE_HINT}")  # fmt: skip
     elif norm_file.is_file():
         try:
             with norm_file.open("rb") as fh:

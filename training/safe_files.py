@@ -50,6 +50,23 @@ def load_tensors(file: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         return {k: f.get_tensor(k) for k in f.keys()}, meta
 
 
+def save_network(file: Path, mean: Any, std: Any, weights: list[tuple[Any, Any]], meta: dict[str, Any]) -> None:
+    """A BC / DAgger network as one safetensors file: the input standardisation ``mean`` / ``std`` (d,), the
+    layers' ``(weight (in, out), bias (out,))`` as ``layer{i}.weight`` / ``layer{i}.bias``, and ``meta``."""
+    tensors = {"mean": np.asarray(mean, np.float64), "std": np.asarray(std, np.float64)}
+    for i, (w, b) in enumerate(weights):
+        tensors[f"layer{i}.weight"], tensors[f"layer{i}.bias"] = np.asarray(w), np.asarray(b)
+    save_tensors(file, tensors, {**meta, "format": 2, "layers": len(weights)})
+
+
+def load_network(file: Path) -> dict[str, Any]:
+    """:func:`save_network`'s ``meta`` with ``mean``, ``std`` and ``weights`` put back."""
+    tensors, blob = load_tensors(file)
+    blob.update(mean=tensors["mean"], std=tensors["std"],
+                weights=[(tensors[f"layer{i}.weight"], tensors[f"layer{i}.bias"]) for i in range(blob["layers"])])
+    return blob
+
+
 def load_legacy_torch(file: Path) -> Any:
     """A legacy ``torch.save`` file of tensors, numpy arrays and plain Python values; nothing else unpickles."""
     import torch
@@ -227,12 +244,8 @@ def convert_folder(folder: Path) -> list[Path]:
     legacy = folder / "policy.pt"
     if legacy.is_file():
         blob = load_legacy_torch(legacy)
-        tensors = {"mean": np.asarray(blob["mean"], np.float64), "std": np.asarray(blob["std"], np.float64)}
-        for i, (w, b) in enumerate(blob["weights"]):
-            tensors[f"layer{i}.weight"], tensors[f"layer{i}.bias"] = np.asarray(w), np.asarray(b)
         meta = {k: v for k, v in blob.items() if k not in ("mean", "std", "weights")}
-        meta.update(format=2, layers=len(blob["weights"]))
-        save_tensors(folder / "policy.safetensors", tensors, meta)
+        save_network(folder / "policy.safetensors", blob["mean"], blob["std"], blob["weights"], meta)
         legacy.unlink()
         written.append(folder / "policy.safetensors")
     pkl = folder / "vecnormalize.pkl"
