@@ -37,7 +37,7 @@ PHASES = (("linearise the new knots (Jacobians)", ("_linearise",)), ("backward p
 # Parts of an update, by the file and function a profiled frame belongs to (first match wins).
 PARTS = (
     ("point-mass step + Jacobians (casadi)", ("point_mass.py", "casadi", "function.py")),
-    ("box-QP (input bounds)", ("box_qp", "_free_set", "_pd_inverse")),
+    ("box-QP (input bounds)", ("boxqp.py", "box_qp", "knot_policy", "_pd_inverse")),
     ("backward pass", ("_backward", "_knot_policy", "_step_policy", "_dynamics_stack")),
     ("cost (values, gradients, Hessians)", ("costs.py",)),
     ("line search + rollouts", ("_line_search", "_rollout", "_stage_value", "_terminal_value")),

@@ -61,13 +61,16 @@ The cost convention is ``l = 1/2 dx' Q dx + ...`` (the thesis writes ``x'Qx``; g
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass, field
 from typing import Any, Literal, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
+from .boxqp import knot_policy, solve_box_qp
 from .lqr import ArrayLike, input_box, weight_matrix
+
+# box_qp's defaults (max_iter, tol, armijo, step_dec, min_step), as the knots' QPs use them
+_BOX_QP_SETTINGS = (100, 1e-10, 0.1, 0.6, 1e-20)
 
 __all__ = [
     "StageCost",
@@ -230,11 +233,6 @@ def _may_keep(reuse: tuple[np.ndarray, ...]) -> bool:
     )  # fmt: skip
 
 
-def _free_set(x: np.ndarray, grad: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Inputs not clamped: a clamped one sits on a bound with the gradient pushing outward."""
-    return ~(((x <= lo) & (grad > 0)) | ((x >= hi) & (grad < 0)))
-
-
 @functools.lru_cache(maxsize=8)
 def _eye(m: int) -> np.ndarray:
     """The (m, m) identity, shared read-only."""
@@ -264,79 +262,26 @@ def box_qp(
     step_dec: float = 0.6,
     min_step: float = 1e-20,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, bool]:
-    """``min 1/2 x'Hx + g'x`` s.t. ``lo <= x <= hi`` by projected Newton (Tassa et al. 2014, Alg. 1).
-
-    Each iteration fixes the clamped set (on a bound with the gradient pushing outward), takes the
-    Newton step on the free set with a projected Armijo line search, and stops when the free gradient
-    or the relative improvement is below ``tol``, or when a full unclipped Newton step leaves the free
-    set unchanged (then x satisfies the KKT conditions).
+    """``min 1/2 x'Hx + g'x`` s.t. ``lo <= x <= hi`` by projected Newton (Tassa et al. 2014, Alg. 1;
+    compiled, :mod:`experts.boxqp`).
 
     Args:
         H: (m, m) symmetric; g: (m,); lo, hi: (m,) bounds (may be infinite); x0: warm start (m,).
 
     Returns:
         x (m,); the boolean free set (m,) at x; the inverse of ``H`` restricted to that free set
-        (None if it was not computed for exactly that set); and False if a free block of ``H`` was not
+        (None if it was not factored for exactly that set); and False if a free block of ``H`` was not
         positive definite (the caller should regularise ``H``).
     """
-    # np.clip(a, lo, hi) is np.minimum(np.maximum(a, lo), hi); the ufuncs skip its Python wrapper.
-    m = g.shape[0]
-    x = np.minimum(np.maximum(np.zeros(m) if x0 is None else x0, lo), hi)
-    f = None  # x @ g + 0.5 * x @ H @ x, once needed
-    grad = g + H @ x
-    free = _free_set(x, grad, lo, hi)
-    Hinv, factored = None, None  # inverse of H on the free set `factored`
-    for _ in range(max_iter):
-        all_free = free.all()
-        if not all_free:
-            if not free.any():
-                break
-            fi, ci = np.flatnonzero(free), np.flatnonzero(~free)
-            gf = grad[fi]
-        else:
-            gf = grad
-        if math.sqrt(gf.dot(gf)) < tol:  # np.linalg.norm(grad[free]) < tol
-            break
-        if factored is None or (free != factored).any():
-            Hinv = _pd_inverse(H if all_free else H[fi[:, None], fi])
-            if Hinv is None:
-                return x, free, None, False
-            factored = free
-        # Newton step to the minimiser over the free set, clamped inputs held where they are.
-        if all_free:
-            target = -Hinv @ g
-            search = target - x
-        else:
-            target = -Hinv @ (g[fi] + H[fi[:, None], ci] @ x[ci])
-            search = np.zeros(m)
-            search[fi] = target - x[fi]
-        sdotg = search @ grad
-        if sdotg >= 0.0:
-            break
-        if f is None:
-            f = x @ g + 0.5 * x @ H @ x
-        step = 1.0
-        while True:
-            xn = np.minimum(np.maximum(x + step * search, lo), hi)
-            fn = xn @ g + 0.5 * xn @ H @ xn
-            if (fn - f) / (step * sdotg) >= armijo:
-                break
-            step *= step_dec
-            if step < min_step:
-                xn, fn = x, f
-                break
-        exact = step == 1.0 and (xn == x + search).all()
-        improvement = f - fn
-        x, f = xn, fn
-        grad = g + H @ x
-        free_new = _free_set(x, grad, lo, hi)
-        done = improvement <= tol * (1.0 + abs(f)) or (exact and (free_new == free).all())
-        free = free_new
-        if done:
-            break
-    if factored is None or (free != factored).any():
-        Hinv = None
-    return x, free, Hinv, True
+    m = len(g)
+    arrays = [np.ascontiguousarray(a, dtype=float) for a in (H, g, lo, hi, np.zeros(m) if x0 is None else x0)]
+    x, free, L, n, ok = solve_box_qp(*arrays, int(max_iter), float(tol), float(armijo), float(step_dec),
+                                     float(min_step))  # fmt: skip
+    Hinv = None
+    if ok and n >= 0:
+        Linv = np.linalg.inv(L[:n, :n])
+        Hinv = Linv.T @ Linv
+    return x, free, Hinv, bool(ok)
 
 
 @dataclass
@@ -758,7 +703,6 @@ class ILQR:
     ) -> tuple[np.ndarray, np.ndarray] | None:
         """Feed-forward k (nu,) and feedback K (nu, nz) of one knot under ``dlo <= du <= dhi`` (eq. 4.10,
         sec. 4.7.4); None if ``Quu`` (regularised) is not positive definite on the free inputs."""
-        m = Qu.shape[0]
         if self.constraints == "clamp":
             Hinv = _pd_inverse(Quu)
             if Hinv is None:
@@ -767,18 +711,8 @@ class ILQR:
             k = np.clip(k_free, dlo, dhi)
             K[k != k_free] = 0.0  # thesis 4.7.4: zero the feedback rows of inputs sent to a bound
             return k, K
-        k, free, Hinv, ok = box_qp(Quu, Qu, dlo, dhi, x0=k_warm)
-        if not ok:
-            return None
-        K = np.zeros((m, Qux.shape[1]))
-        fi = np.flatnonzero(free)
-        if fi.size:
-            if Hinv is None:
-                Hinv = _pd_inverse(Quu[fi[:, None], fi])  # Quu[np.ix_(free, free)]
-                if Hinv is None:
-                    return None
-            K[fi] = -Hinv @ Qux[fi]
-        return k, K
+        k, K, ok = knot_policy(Quu, Qu, Qux, dlo, dhi, k_warm, *_BOX_QP_SETTINGS)
+        return (k, K) if ok else None
 
     def _line_search(
         self,

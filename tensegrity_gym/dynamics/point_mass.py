@@ -235,6 +235,7 @@ class PointMassModel:
             except RuntimeError as err:  # e.g. a library built elsewhere for another machine
                 warnings.warn(f"loading {lib} failed ({err}); using casadi's interpreter", stacklevel=2)
         self._buffers: dict[tuple[str, int], tuple[Any, Any, list[np.ndarray]]] = {}
+        self._step_buffer: tuple | None = None  # euler_step's evaluation buffer (_euler_step_one)
 
         w = np.kron(self.masses / self.total_mass, np.eye(3))  # (3, 3P)
         self._com_p = np.zeros((3, self.nx))
@@ -474,33 +475,27 @@ class PointMassModel:
         return x_next, d_next
 
     def _euler_step_one(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """:meth:`_advance` of one state (nx,) without tangents, semi-implicit Euler: the same
-        floating-point operations in the same order (bit-identical), less the per-substep array
-        handling; the receding-horizon experts' rollouts call it at every knot, ~20 times per plan."""
+        """:meth:`_advance` of one state (nx,) without tangents, semi-implicit Euler, bit-identical: the
+        compiled ``euler_step``; the receding-horizon experts' rollouts call it at every knot, ~70 times
+        per update."""
         x = np.asarray(x, dtype=float)
         us = np.atleast_2d(np.asarray(u, dtype=float))
         if x.shape != (self.nx,) or us.shape != (1, self.nu):
             raise ValueError(f"expected x ({self.nx},) and u ({self.nu},), got {x.shape} and {np.shape(u)}")
-        h, lo, hi = self.dt / self.substeps, self.rest_low, self.rest_high
-        if ("accel", 1) not in self._buffers:
-            self._call("accel", (x[None],))  # builds the evaluation buffers
-        _, run, (x_in, a_out) = self._buffers[("accel", 1)]
-        s = x_in[0]  # the compiled function's input: the substep state, updated in place
-        s[:] = x
-        p, v, r = s[self._p], s[self._v], x[self._r]
-        # np.clip(us, -1, 1) and the np.any of _advance, as ufunc calls and methods (same values)
-        rest_step = (h * np.minimum(np.maximum(us, -1.0), 1.0) @ self.rate_map.T)[0]  # (A,) m per substep
-        end, tol = r + self.substeps * rest_step, 1e-12
-        may_clip = bool((np.minimum(r, end) < lo + tol).any() or (np.maximum(r, end) > hi - tol).any())
-        a = a_out[0]
-        for _ in range(self.substeps):
-            target = r + rest_step
-            r = np.minimum(np.maximum(target, lo), hi) if may_clip else target
-            s[self._r] = r
-            run()  # a = accel(p, v, r1)
-            v += h * a  # v = v + h a(p, v, r1)
-            p += h * v  # p = p + h v
-        return s.copy()
+        if self._step_buffer is None:
+            f = self._functions["euler_step"]
+            buf, run = f.buffer()
+            x_in, d_in, x_out = np.zeros(self.nx), np.zeros(self.n_act), np.zeros(self.nx)
+            for i, arg in enumerate((x_in, d_in, self.cable_scale)):  # cable_scale: changed in place only
+                buf.set_arg(i, memoryview(arg))
+            buf.set_res(0, memoryview(x_out))
+            self._step_buffer = (buf, run, x_in, d_in, x_out)
+        _, run, x_in, d_in, x_out = self._step_buffer
+        x_in[:] = x
+        # the rest-length change per substep as _advance computes it (np.clip as ufunc calls: same values)
+        np.matmul(self.dt / self.substeps * np.minimum(np.maximum(us, -1.0), 1.0), self.rate_map.T, out=d_in[None])
+        run()
+        return x_out.copy()
 
     def _accel_and_tangent(self, p, v, r, tangent, scale: float = 1.0):
         """``scale`` times the accelerations (T, 3P) at the stage (p, v, r) and, given the
@@ -601,11 +596,30 @@ class PointMassModel:
             rod_length[int(rod)] = x[2 * m + len(self.actuated) + k]
         tensions, acc = self._forces_and_accel(p, v, rest, scale, rod_length)
         a = ca.reshape(acc, m, 1)
+        accel = ca.Function("accel", [x, scale], [a])
         return {
-            "accel": ca.Function("accel", [x, scale], [a]),
+            "accel": accel,
             "accel_jac": ca.Function("accel_jac", [x, scale], [a, ca.densify(ca.jacobian(a, x)).T]),
             "tensions": ca.Function("tensions", [x, scale], [tensions]),
+            "euler_step": self._euler_step_function(accel),
         }
+
+    def _euler_step_function(self, accel: ca.Function) -> ca.Function:
+        """euler_step(x, d, s) -> x_next: one control step of semi-implicit Euler in compiled code,
+        ``d`` (A,) the rest-length change per substep. The same floating-point operations as
+        :meth:`_advance` (bit-identical: the accelerations are the same compiled function, and without
+        ``-ffp-contract`` flags the C compiler fuses no multiply-add); a rollout's knot is then one call
+        instead of ``substeps`` calls and ~40 small numpy operations (~60 us in all)."""
+        x, d = ca.MX.sym("x", self.nx), ca.MX.sym("rest_step", self.n_act)
+        scale = ca.MX.sym("cable_scale", len(self.cable_ends))
+        m, h = 3 * self.n_points, self.dt / self.substeps
+        lo, hi = ca.DM(self.rest_low), ca.DM(self.rest_high)
+        p, v, r = x[:m], x[m : 2 * m], x[2 * m :]
+        for _ in range(self.substeps):
+            r = ca.fmin(ca.fmax(r + d, lo), hi)  # no-op unless a bound is met (_advance's may_clip)
+            v = v + h * accel(ca.vertcat(p, v, r), scale)
+            p = p + h * v
+        return ca.Function("euler_step", [x, d, scale], [ca.vertcat(p, v, r)])
 
     def _forces_and_accel(self, p: ca.SX, v: ca.SX, rest: ca.SX, scale: ca.SX,
                           rod_length: list | None = None) -> tuple[ca.SX, ca.SX]:  # fmt: skip
@@ -712,7 +726,7 @@ class PointMassModel:
             "contact": [self.contact_stiffness, self.contact_damping, self.friction_damping, self.smoothing,
                         self.constraint_bandwidth],
             "terrain": self.terrain.spec(),
-            "casadi": ca.__version__, "flags": COMPILE_FLAGS,
+            "casadi": ca.__version__, "flags": COMPILE_FLAGS, "step": [self.dt, self.substeps],
             "source": _SOURCE_HASH,
         }  # fmt: skip
         return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:24]
