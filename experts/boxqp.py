@@ -211,11 +211,18 @@ def knot_policy(Quu, Qu, Qux, dlo, dhi, warm, max_iter, tol, armijo, step_dec, m
         return k, K, True
     if n_factored < 0 and not _cholesky(Quu, idx, nf, L):
         return k, K, False
-    col = np.empty(nf)
-    for j in range(n):
-        for a in range(nf):
-            col[a] = -Qux[idx[a], j]
-        _solve(L, nf, col)
-        for a in range(nf):
-            K[idx[a], j] = col[a]
+    # K_f = -(L L')^-1 Qux_f, all columns at once (the inner loops run along rows of K: vectorised)
+    Kf = np.empty((nf, n))
+    for a in range(nf):
+        Kf[a] = -Qux[idx[a]]
+    for i in range(nf):
+        for c in range(i):
+            Kf[i] -= L[i, c] * Kf[c]
+        Kf[i] /= L[i, i]
+    for i in range(nf - 1, -1, -1):
+        for c in range(i + 1, nf):
+            Kf[i] -= L[c, i] * Kf[c]
+        Kf[i] /= L[i, i]
+    for a in range(nf):
+        K[idx[a]] = Kf[a]
     return k, K, True

@@ -10,6 +10,7 @@ The command line of :func:`training.evaluate.evaluate` (which says what is measu
     tensegrity-gym evaluate expert:ilqr --observer ukf --sensor-noise --no-square
     tensegrity-gym evaluate pretrained/SixBar-v0/terrain --terrain rough             # a saved policy on terrain
     tensegrity-gym evaluate expert:ilqr --env-kwargs '{"terrain": "incline", "incline_deg": 5}'
+    tensegrity-gym evaluate expert:ilqr --expert-kwargs '{"horizon": 20}' --no-square
     tensegrity-gym evaluate expert:mpc --workers 4                                  # 4 local processes
     tensegrity-gym evaluate expert:mpc --workers 16 --backend ray --address auto    # a Ray cluster
 
@@ -93,6 +94,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--env-kwargs", type=json_dict, default={}, metavar="JSON",
                    help="more env kwargs as a JSON object, e.g. '{\"terrain\": \"hills\", \"terrain_seed\": 3}'; "
                         "they override a saved policy's own env_kwargs, and --terrain / --incline-deg override them")
+    p.add_argument("--expert-kwargs", type=json_dict, default={}, metavar="JSON",
+                   help="more keyword arguments of an expert's constructor as a JSON object, e.g. "
+                        "'{\"horizon\": 20}' or '{\"weights\": {\"velocity\": 0.4}}' (experts.make; --model and "
+                        "--observer override them; default none)")
     p.add_argument("--sensor-noise", action="store_true",
                    help="Table 5.2 sensor noise on what the policy (or the observer) sees; a sensors pipeline "
                         "adds its estimator on top (default off)")
@@ -150,7 +155,9 @@ def _resolve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> tuple
             parser.error("--observer applies to expert:ilqr, expert:mpc and expert:minimax only (the gait reads no state)")
         if args.observer is not None and args.model == "mujoco":
             parser.error("--observer needs --model point_mass (the filters estimate the point-mass state)")
-        kw = {} if expert == "gait" else {"model": args.model or "point_mass"}
+        kw = dict(args.expert_kwargs)
+        if expert != "gait":
+            kw["model"] = args.model or kw.get("model", "point_mass")
         name = expert if expert == "gait" else f"{expert}_{kw['model']}"
         env_kwargs: dict[str, Any] = {}
         if args.observer is not None:
@@ -160,6 +167,8 @@ def _resolve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> tuple
         return args.policy, args.env or DEFAULT_ENV, {**env_kwargs, **_user_env_kwargs(args)}, kw, name
     if args.model is not None:
         parser.error("--model applies to expert:ilqr, expert:mpc and expert:minimax only, not to a saved policy")
+    if args.expert_kwargs:
+        parser.error("--expert-kwargs applies to expert:ilqr|mpc|minimax|gait only, not to a saved policy")
     if args.observer is not None:
         parser.error("--observer applies to expert:ilqr, expert:mpc and expert:minimax only (a sensors pipeline brings its own)")
     path = Path(args.policy)

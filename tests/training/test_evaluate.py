@@ -181,3 +181,28 @@ def test_bad_env_kwargs_exit_2_with_a_message(extra, message, capsys):
     assert e.value.code == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
+
+
+def test_expert_kwargs_reach_the_expert_and_the_config(tmp_path):
+    argv = ["evaluate", "expert:ilqr", "--headings", "0", "--seconds", "0.03", "--no-square", "--out", str(tmp_path),
+            "--no-progress-bar", "--expert-kwargs", '{"horizon": 3, "weights": {"velocity": 0.5}}']
+    assert main(argv) == 0
+    config = json.loads((tmp_path / "summary.json").read_text())["config"]
+    assert config["expert_kwargs"] == {"horizon": 3, "weights": {"velocity": 0.5}, "model": "point_mass"}
+
+
+@pytest.mark.parametrize(
+    "policy, extra, message",
+    [("expert:ilqr", ["--expert-kwargs", '{"horizonn": 3}'], "horizonn"),
+     ("expert:ilqr", ["--expert-kwargs", "[3]"], "must be a JSON object"),
+     ("SAVED", ["--expert-kwargs", '{"horizon": 3}'], "--expert-kwargs applies to")],
+)
+def test_bad_expert_kwargs_exit_2_with_a_message(policy, extra, message, tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(training, "load_policy", lambda path, **kw: _fake_policy("Tensegrity/SixBar-v0"))
+    policy = str(tmp_path) if policy == "SAVED" else policy
+    with pytest.raises(SystemExit) as e:
+        main(["evaluate", policy, "--headings", "0", "--seconds", "0.03", "--no-square", "--out", str(tmp_path / "o"),
+              "--no-progress-bar", *extra])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
