@@ -54,6 +54,12 @@ VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
 # rough ground at 20 knots, 8 held-out headings: 101.1 cm/s (flat 94.1), 8/8 within the rules
 # (benchmarks/terrain.md, MuJoCo 4.0.1).
 TERRAIN_HORIZON = 20
+# Line-search step sizes per update: 1, 1/2, ..., 1/16. With the shifted plan's Jacobians the step is
+# rejected at every size in ~9 % of updates (SixBar-v0, horizon 20, 600 updates); 10 sizes (down to
+# 1/512, the solver's default) made those updates 11 rollouts long, the p95 update 18 ms instead of 12,
+# and sizes below 1/16 were accepted in 2 % of updates, hardly moving the plan: 8 held-out headings,
+# 10 s, seeds 1000-1007: 94.4 cm/s with 10 sizes, 92.6 with 5, 8/8 within the rules both (MuJoCo 4.0.1).
+LINE_SEARCH_STEPS = 5
 # Cost while a cable is snapped (fault-aware experts): min CoM height as a fraction of the damaged
 # robot's own rest height, and the height weight. At the 8 held-out headings (SixBar-v0, one random
 # cable) the intact cost (0.9, 2000) kept 3 of 8 episodes above 0.75 x that rest height; this one
@@ -98,6 +104,8 @@ class ILQRExpert:
         observer_kwargs: for :func:`tensegrity_gym.estimation.make_estimator` (e.g. ``accel_std``).
         fault_aware: re-plan for the env's current faults (module docstring; ``self.fault_plan``
             holds what is modelled and ``fault_plan.rebuilds`` counts the changes); False: blind.
+        line_search_steps: step sizes the line search tries, 1, 1/2, ... (default :data:`LINE_SEARCH_STEPS`);
+            when none is accepted the update keeps the shifted plan.
         snapped_cost: while a cable is snapped, the minimum-height ratio (of the damaged robot's
             rest height) and the height weight, ``{"min_height_ratio": r, "height": w}``; default
             :data:`SNAPPED_COST`. The sagging robot tips over its broken face: without a stiffer
@@ -120,6 +128,7 @@ class ILQRExpert:
         observer_kwargs: dict[str, Any] | None = None,
         fault_aware: bool = True,
         snapped_cost: dict[str, float] | None = None,
+        line_search_steps: int = LINE_SEARCH_STEPS,
     ) -> None:
         u = env.unwrapped
         defaults = VARIANT_DEFAULTS.get(u.topology.name, {})
@@ -132,11 +141,14 @@ class ILQRExpert:
         min_height_ratio = defaults.get("min_height_ratio", 0.9) if min_height_ratio is None else min_height_ratio
         if horizon < 1 or iterations < 1:
             raise ValueError(f"horizon and iterations must be >= 1, got {horizon} and {iterations}")
+        if isinstance(line_search_steps, bool) or not isinstance(line_search_steps, int) or line_search_steps < 1:
+            raise ValueError(f"line_search_steps must be an integer >= 1, got {line_search_steps!r}")
         self.env = env
         self.model = make_model(model, env, **(model_kwargs or {}))
         neutral = u.rest.act  # neutral rest lengths of the actuated cables, then lengths of actuated rods
         self.cost = RollingCost(self.model, neutral, min_height_ratio * u.rest_com_height, weights)
-        self.solver = ILQR(self.model, self.cost, horizon, max_iter=iterations, input_change_weight=input_change_weight)
+        self.solver = ILQR(self.model, self.cost, horizon, max_iter=iterations, input_change_weight=input_change_weight,
+                           alphas=0.5 ** np.arange(line_search_steps))  # fmt: skip
         self.reuse_jacobians = reuse_jacobians
         self.source = StateSource(env, self.model, observer, observer_kwargs, who="ILQRExpert")
         self.snapped_cost = {**SNAPPED_COST, **(snapped_cost or {})}

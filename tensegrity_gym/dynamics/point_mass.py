@@ -200,6 +200,12 @@ class PointMassModel:
         self.rest_low, self.rest_high = act_bounds(topology, params)
         self.rate_map = motor_rate_map(topology, params)
         self._intact_rate_map = self.rate_map.copy()
+        # Each driven length has at most one motor (as limits.input_bounds assumes): its index and rate,
+        # the compiled control step's form of rate_map (its rate is a runtime input: faults scale it).
+        if (np.count_nonzero(self.rate_map, axis=1) > 1).any():
+            raise ValueError("every actuated cable or rod must be driven by at most one motor")
+        self._motor_of = np.argmax(self.rate_map != 0, axis=1)  # (A + R_a,) motor index (0 for none)
+        self._rate_of = self.rate_map[np.arange(len(self.rate_map)), self._motor_of].copy()  # (A + R_a,) m/s
         # (C,) tension scale of every cable, a runtime input of the compiled functions (set_faults);
         # the evaluation buffers point at this array, so it is only ever changed in place.
         self.cable_scale = np.ones(len(self.cable_ends))
@@ -289,6 +295,7 @@ class PointMassModel:
         cables[list(snapped)] = True
         self.motor_scale[:] = scale
         self.rate_map = self._intact_rate_map * scale
+        self._rate_of[:] = self.rate_map[np.arange(len(self.rate_map)), self._motor_of]  # in place: a buffer
         self.cable_scale[:] = np.where(cables, 0.0, 1.0)  # in place: the buffers point at it
 
     @property
@@ -485,15 +492,14 @@ class PointMassModel:
         if self._step_buffer is None:
             f = self._functions["euler_step"]
             buf, run = f.buffer()
-            x_in, d_in, x_out = np.zeros(self.nx), np.zeros(self.n_act), np.zeros(self.nx)
-            for i, arg in enumerate((x_in, d_in, self.cable_scale)):  # cable_scale: changed in place only
+            x_in, u_in, x_out = np.zeros(self.nx), np.zeros(self.nu), np.zeros(self.nx)
+            for i, arg in enumerate((x_in, u_in, self._rate_of, self.cable_scale)):  # the last two: changed in place
                 buf.set_arg(i, memoryview(arg))
             buf.set_res(0, memoryview(x_out))
-            self._step_buffer = (buf, run, x_in, d_in, x_out)
-        _, run, x_in, d_in, x_out = self._step_buffer
+            self._step_buffer = (buf, run, x_in, u_in, x_out)
+        _, run, x_in, u_in, x_out = self._step_buffer
         x_in[:] = x
-        # the rest-length change per substep as _advance computes it (np.clip as ufunc calls: same values)
-        np.matmul(self.dt / self.substeps * np.minimum(np.maximum(us, -1.0), 1.0), self.rate_map.T, out=d_in[None])
+        u_in[:] = us[0]
         run()
         return x_out.copy()
 
@@ -605,21 +611,24 @@ class PointMassModel:
         }
 
     def _euler_step_function(self, accel: ca.Function) -> ca.Function:
-        """euler_step(x, d, s) -> x_next: one control step of semi-implicit Euler in compiled code,
-        ``d`` (A,) the rest-length change per substep. The same floating-point operations as
-        :meth:`_advance` (bit-identical: the accelerations are the same compiled function, and without
-        ``-ffp-contract`` flags the C compiler fuses no multiply-add); a rollout's knot is then one call
-        instead of ``substeps`` calls and ~40 small numpy operations (~60 us in all)."""
-        x, d = ca.MX.sym("x", self.nx), ca.MX.sym("rest_step", self.n_act)
-        scale = ca.MX.sym("cable_scale", len(self.cable_ends))
+        """euler_step(x, u, rate, s) -> x_next: one control step of semi-implicit Euler in compiled code,
+        ``rate`` (A,) each driven length's motor rate (m/s, ``_rate_of``). The same floating-point
+        operations as :meth:`_advance` (bit-identical: the rest-length change ``(h clip(u_j)) rate_i``
+        is the only non-zero term of its ``@ rate_map.T``, the accelerations are the same compiled
+        function, and without ``-ffp-contract`` flags the C compiler fuses no multiply-add); a
+        rollout's knot is then one call instead of ``substeps`` calls and ~40 small numpy operations."""
+        x, u = ca.MX.sym("x", self.nx), ca.MX.sym("u", self.nu)
+        rate, scale = ca.MX.sym("rate", self.n_act), ca.MX.sym("cable_scale", len(self.cable_ends))
         m, h = 3 * self.n_points, self.dt / self.substeps
         lo, hi = ca.DM(self.rest_low), ca.DM(self.rest_high)
+        hu = h * ca.fmin(ca.fmax(u, -1.0), 1.0)
+        d = ca.vertcat(*[hu[int(j)] * rate[i] for i, j in enumerate(self._motor_of)])  # m per substep
         p, v, r = x[:m], x[m : 2 * m], x[2 * m :]
         for _ in range(self.substeps):
             r = ca.fmin(ca.fmax(r + d, lo), hi)  # no-op unless a bound is met (_advance's may_clip)
             v = v + h * accel(ca.vertcat(p, v, r), scale)
             p = p + h * v
-        return ca.Function("euler_step", [x, d, scale], [ca.vertcat(p, v, r)])
+        return ca.Function("euler_step", [x, u, rate, scale], [ca.vertcat(p, v, r)])
 
     def _forces_and_accel(self, p: ca.SX, v: ca.SX, rest: ca.SX, scale: ca.SX,
                           rod_length: list | None = None) -> tuple[ca.SX, ca.SX]:  # fmt: skip
@@ -727,6 +736,7 @@ class PointMassModel:
                         self.constraint_bandwidth],
             "terrain": self.terrain.spec(),
             "casadi": ca.__version__, "flags": COMPILE_FLAGS, "step": [self.dt, self.substeps],
+            "motor_of": self._motor_of.tolist(),
             "source": _SOURCE_HASH,
         }  # fmt: skip
         return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:24]

@@ -243,3 +243,38 @@ def test_timing(env, model):
         times[name] = (time.perf_counter() - t) / 200
     print({k: f"{v * 1e6:.0f} us" for k, v in times.items()})
     assert times["step+A,B"] < 1e-3
+
+
+@pytest.mark.parametrize("env_id", ["Tensegrity/SixBar-v0", "Tensegrity/SixBarPaired-v0", "Tensegrity/SixBarRodActuated-v0"])
+def test_compiled_control_step_is_bit_identical_to_the_numpy_one(env_id):
+    """The rollouts' one-call step (euler_step) equals _advance bit for bit: inside the bounds, with
+    rest lengths driven onto a bound within the step, with saturated inputs and with faults."""
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    m = PointMassModel.from_env(env)
+    rng = np.random.default_rng(1)
+    x_rest = m.state_from_env(env)
+    for trial in range(12):
+        x = x_rest.copy()
+        x[m._v] += rng.normal(0, 0.3, len(x[m._v]))
+        if trial % 3 == 1:  # some lengths a hair from their bounds: the step meets them
+            idx = rng.choice(m.n_act, 3, replace=False)
+            x[m._r][idx] = m.rest_low[idx] + 1e-5
+        u = rng.uniform(-1.5, 1.5, m.nu)
+        if trial == 6:
+            m.set_faults(stuck=[0], slow={1: 0.5}, snapped=[3])
+        assert np.array_equal(m.step(x, u), m._advance(x, u, jacobians=False)[0])
+    m.set_faults()
+    assert np.array_equal(m.step(x, u), m._advance(x, u, jacobians=False)[0])
+
+
+def test_a_cable_driven_by_two_motors_is_refused():
+    env = gym.make(SIXBAR)
+    u = env.unwrapped
+    topology = u.topology
+    actuation = topology.actuation.copy()
+    actuation[0, 1] = 1.0
+    from dataclasses import replace
+
+    with pytest.raises(ValueError, match="at most one motor"):
+        PointMassModel(replace(topology, actuation=actuation), u.params, compile=False)
