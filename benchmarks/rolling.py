@@ -10,6 +10,17 @@ plot of the centre-of-mass tracks (thesis Fig. 4.2 / 4.10 style) to ``--out``.
         --headings 17.2 108.9 200.5 297.9
     python benchmarks/rolling.py --experts mpc --workers 8 --backend ray --address auto
 
+Real time (``realtime.md``, issue 27): per variant, expert and horizon, the speed and the rules
+(CoM never below 0.75 x rest, penetration <= 5 mm, no termination) beside the median and p95 control
+update and the fraction of updates over the 10 ms control step; ``--horizons`` sweeps the iLQR /
+minimax knots (default: each expert's own). The committed sweep, on the 16 headings of
+benchmarks/rolling.md (one core each, 2 workers on the 2-core machine):
+
+    python benchmarks/rolling.py --experts ilqr --models point_mass --horizons 10 15 20 \
+        --variants SixBar SixBarPaired --headings 22.5 67.5 112.5 157.5 202.5 247.5 292.5 337.5 \
+        11.25 56.25 101.25 146.25 191.25 236.25 281.25 326.25 --seed 1000 --workers 2 \
+        --out benchmarks/results/realtime
+
 ``--workers N`` runs the episodes on N local processes (or Ray actors, ``--backend ray``); the
 numbers are those of one worker (solve and wall times aside).
 """
@@ -32,6 +43,7 @@ import tensegrity_gym  # noqa: F401
 from experts.distributed import add_arguments, check_backend, run_jobs
 from tensegrity_gym.episode import ENERGY_DEFINITIONS, run_episode
 from tensegrity_gym.versions import stamped
+from training.evaluate import MAX_PENETRATION_M, MIN_COM_HEIGHT_RATIO
 from training.evaluation_plots import pyplot
 
 VARIANTS = {
@@ -39,6 +51,7 @@ VARIANTS = {
     "SixBarPaired": "Tensegrity/SixBarPaired-v0",
     "SixBarUnderactuated": "Tensegrity/SixBarUnderactuated-v0",
     "CenterPayload": "Tensegrity/CenterPayload-v0",
+    "SixBarRodActuated": "Tensegrity/SixBarRodActuated-v0",
 }
 # Thesis Table 4.4 (MPC, preset 4.3, 10 s) and its costs of transport (65 % motor efficiency).
 THESIS = {
@@ -46,12 +59,15 @@ THESIS = {
     "SixBarPaired": {"speed_cm_s": 37.9, "cot": 30.7},
     "SixBarUnderactuated": {"speed_cm_s": 18.1, "cot": None},
     "CenterPayload": {"speed_cm_s": None, "cot": None},
+    "SixBarRodActuated": {"speed_cm_s": None, "cot": None},
 }
+BUDGET_MS = 10.0  # the real-time budget of one control update: the env's 10 ms control step
+HORIZON_EXPERTS = ("ilqr", "minimax")  # the experts --horizons applies to
 
 
 def run_one(
     variant: str, expert: str, model: str, heading_deg: float, seed: int, seconds: float, params: dict | None = None,
-    expert_kwargs: dict | None = None,
+    expert_kwargs: dict | None = None, horizon: int | None = None,
 ) -> dict:
     """One ``seconds``-long episode of ``expert`` on ``variant`` commanded along ``heading_deg`` (degrees).
 
@@ -64,6 +80,8 @@ def run_one(
         **({"params": params} if params else {}),
     )  # fmt: skip
     kwargs = ({} if expert == "gait" else {"model": model}) | (expert_kwargs or {})
+    if horizon is not None:
+        kwargs["horizon"] = horizon
     policy = experts.make(expert, env, **kwargs)
     start = time.perf_counter()
     record = run_episode(env, policy, seed=seed)
@@ -76,9 +94,14 @@ def run_one(
     for name, energy in (record.energy_by_definition(env) if record.actions else {}).items():
         s[f"cot_{name}"] = energy / (mass * path) if path > 1e-6 else float("nan")
     times = np.array(getattr(policy, "solve_times", [np.nan])) * 1000
+    solver = getattr(policy, "solver", None)
     s.update(
         variant=variant, expert=expert, model=model if expert != "gait" else "-", heading_deg=heading_deg, seed=seed,
-        solve_ms_median=float(np.median(times)), solve_ms_p95=float(np.percentile(times, 95)), wall_s=wall,
+        swept=horizon, horizon=getattr(solver, "horizon", getattr(policy, "horizon", "-")),
+        solve_ms_median=float(np.median(times)), solve_ms_p95=float(np.percentile(times, 95)),
+        solve_over_budget=float(np.mean(times > BUDGET_MS)), wall_s=wall,
+        within_rules=bool(s["min_com_height_ratio"] >= MIN_COM_HEIGHT_RATIO and s["peak_penetration_m"] <= MAX_PENETRATION_M
+                          and not record.terminated),
         track=np.array(record.com)[:, :2],
     )  # fmt: skip
     env.close()
@@ -93,7 +116,7 @@ def run_job(spec: dict) -> dict:
 def table(rows: list[dict]) -> str:
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
-        groups.setdefault((r["variant"], r["expert"], r["model"]), []).append(r)
+        groups.setdefault((r["variant"], _label(r), r["model"]), []).append(r)
     lines = [
         "| variant | expert | model | runs | speed along cmd (cm/s) | thesis (cm/s) | normalised | |heading err| (deg) | "
         "min CoM / rest | max rest dev (cm) | mean / peak total tension (N) | CoT (J/(m kg)) | CoT, tension model | "
@@ -118,13 +141,41 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _label(row: dict) -> str:
+    """The expert of a run, with its horizon when one was swept (``ilqr h20``)."""
+    return row["expert"] if row.get("swept") is None else f"{row['expert']} h{row['horizon']}"
+
+
+def realtime_table(rows: list[dict]) -> str:
+    """Speed and rules beside the control update's time, per (variant, expert, model, horizon): the
+    issue-27 report, with thesis Table 4.4's MPC speed for reference."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["variant"], r["expert"], r["model"], r["horizon"]), []).append(r)
+    lines = [
+        "| variant | expert | model | horizon | runs | speed along cmd (cm/s) | within the rules | lowest CoM / rest | "
+        f"peak penetration (mm) | update median / p95 (ms) | updates over {BUDGET_MS:g} ms | thesis MPC (cm/s) |",
+        "|" + "---|" * 12,
+    ]  # fmt: skip
+    for (variant, expert, model, horizon), rs in groups.items():
+        speeds = [r["speed_along_command_m_s"] * 100 for r in rs]
+        lines.append(
+            f"| {variant} | {expert} | {model} | {horizon} | {len(rs)} | {np.mean(speeds):.1f} ({min(speeds):.1f}-"
+            f"{max(speeds):.1f}) | {sum(bool(r['within_rules']) for r in rs)}/{len(rs)} | "
+            f"{min(r['min_com_height_ratio'] for r in rs):.2f} | {max(r['peak_penetration_m'] for r in rs) * 1000:.1f} | "
+            f"{np.median([r['solve_ms_median'] for r in rs]):.1f} / {np.median([r['solve_ms_p95'] for r in rs]):.1f} | "
+            f"{np.mean([r['solve_over_budget'] for r in rs]) * 100:.0f} % | {THESIS[variant]['speed_cm_s'] or '-'} |"
+        )  # fmt: skip
+    return "\n".join(lines)
+
+
 def cot_table(rows: list[dict]) -> str:
     """Cost of transport (J/(m kg), path length, 65 % efficiency) of the same runs under every motor-power
     model of ``ENERGY_DEFINITIONS``, beside the thesis's; the last rows divide 24-motor by 12-motor."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         if "cot_mechanical_abs" in r:
-            groups.setdefault((r["variant"], r["expert"], r["model"]), []).append(r)
+            groups.setdefault((r["variant"], _label(r), r["model"]), []).append(r)
     names = list(ENERGY_DEFINITIONS)
     lines = [
         "| variant | expert | runs | speed (cm/s) | " + " | ".join(names) + " | thesis |",
@@ -200,6 +251,9 @@ def main(argv: list[str] | None = None) -> None:
         help="one integer: that many evenly spaced headings from 0 deg (default 8); otherwise a list of angles "
         "in degrees, e.g. --headings 17.2 108.9 200.5 297.9 (a single angle needs a decimal point: 90.0)",
     )  # fmt: skip
+    p.add_argument("--horizons", type=int, nargs="+", default=[None], metavar="H",
+                   help="iLQR / minimax knots to sweep, each a row of realtime.md (default: each expert's own, "
+                        "per variant and terrain)")  # fmt: skip
     p.add_argument("--seconds", type=float, default=10.0, help="episode length (s)")
     p.add_argument("--seed", type=int, default=0, help="first seed; run i uses seed + i (initial face and yaw)")
     p.add_argument("--out", default="benchmarks/results/rolling", help="folder for runs.csv, table.md, tracks.png")
@@ -212,11 +266,14 @@ def main(argv: list[str] | None = None) -> None:
         p.error(str(e))
     if not (math.isfinite(args.seconds) and args.seconds > 0):
         p.error(f"--seconds must be a finite number > 0, got {args.seconds}")
+    if any(h is not None and h < 1 for h in args.horizons):
+        p.error(f"--horizons must be integers >= 1, got {args.horizons}")
     os.makedirs(args.out, exist_ok=True)
     jobs = [
-        {"variant": v, "expert": e, "model": m, "heading_deg": h, "seed": args.seed + i, "seconds": args.seconds}
+        {"variant": v, "expert": e, "model": m, "heading_deg": h, "seed": args.seed + i, "seconds": args.seconds,
+         "horizon": k}
         for v in args.variants for e in args.experts for m in (args.models if e != "gait" else ["-"])
-        for i, h in enumerate(headings)
+        for k in (args.horizons if e in HORIZON_EXPERTS else [None]) for i, h in enumerate(headings)
     ]  # fmt: skip
     rows = run_jobs(run_job, jobs, args.workers, args.backend, args.address, progress=True, desc="runs")
     out = Path(args.out)
@@ -230,9 +287,13 @@ def main(argv: list[str] | None = None) -> None:
     cot = cot_table(rows)
     (out / "cot_definitions.md").write_text(stamped(cot))
     md += "\n\nCost of transport by motor-power model (J/(m kg)):\n\n" + cot
+    realtime = realtime_table(rows)
+    (out / "realtime.md").write_text(stamped(realtime))
+    md += "\n\nReal time (one control update per 10 ms step):\n\n" + realtime
     plot(rows, out / "tracks.png")
     print(md)
-    print(f"\nwrote {out / 'runs.csv'}, {out / 'table.md'}, {out / 'cot_definitions.md'}, {out / 'tracks.png'}")
+    print(f"\nwrote {out / 'runs.csv'}, {out / 'table.md'}, {out / 'cot_definitions.md'}, {out / 'realtime.md'}, "
+          f"{out / 'tracks.png'}")
 
 
 if __name__ == "__main__":

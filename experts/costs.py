@@ -131,15 +131,18 @@ class RollingCost:
         key = (w.shape, w.height, Jz is not None)
         cached = self._hessian_cache
         if (
-            cached is not None and cached[0] == key and np.array_equal(cached[1], Jr)
-            and (Jz is None or np.array_equal(cached[2], Jz))
-        ):  # fmt: skip
+            cached is not None and cached[0] == key and (cached[4] is Jr or np.array_equal(cached[1], Jr))
+            and (Jz is None or cached[5] is Jz or np.array_equal(cached[2], Jz))
+        ):  # fmt: skip  (a model's constant Jacobian is the same array every call: no comparison needed)
             return cached[3]
         H = 2 * w.shape * (Jr.T @ Jr)
         if Jz is not None:
             H = H + 2 * w.height * np.outer(Jz, Jz)
         H.flags.writeable = False  # shared by every knot that hits the cache
-        self._hessian_cache = (key, Jr.copy(), None if Jz is None else Jz.copy(), H)
+        # the copies to compare with, and the arrays themselves (a read-only constant Jacobian is the same
+        # object next time; a writeable one may have changed in place, so only its copy counts)
+        self._hessian_cache = (key, Jr.copy(), None if Jz is None else Jz.copy(), H,
+                               None if Jr.flags.writeable else Jr, None if Jz is None or Jz.flags.writeable else Jz)  # fmt: skip
         return H
 
     def _speed_cap(self, v_xy: np.ndarray, Jv_xy: np.ndarray, l: float, g: np.ndarray, H: np.ndarray

@@ -250,6 +250,8 @@ class PointMassModel:
         self._com_v[:, self._v] = w
         self._rest_jac = np.zeros((self.n_act, self.nx))
         self._rest_jac[:, self._r] = np.eye(self.n_act)
+        for jac in (self._com_p, self._com_v, self._rest_jac):  # constant feature Jacobians, shared read-only
+            jac.flags.writeable = False
         self._eye_pv = np.eye(2 * m)
 
     # --- construction from an env ---------------------------------------------------------

@@ -56,3 +56,23 @@ def test_two_workers_write_the_serial_runs(rolling, tmp_path):
     keep = [i for i, k in enumerate(header) if k not in timings]
     assert len(a) == len(b) == 4 and a[0] == b[0]
     assert [[r.split(",")[i] for i in keep] for r in a[1:]] == [[r.split(",")[i] for i in keep] for r in b[1:]]
+
+
+def test_horizon_sweep_writes_the_real_time_report(rolling, tmp_path):
+    rolling.main(["--variants", "SixBar", "--experts", "ilqr", "gait", "--models", "point_mass", "--horizons", "2", "3",
+                  "--headings", "22.5", "--seconds", "0.05", "--out", str(tmp_path)])  # fmt: skip
+    lines = (tmp_path / "runs.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    rows = [dict(zip(header, line.split(","))) for line in lines[1:]]
+    assert [(r["expert"], r["horizon"]) for r in rows] == [("ilqr", "2"), ("ilqr", "3"), ("gait", "-")]
+    assert all(0.0 <= float(r["solve_over_budget"]) <= 1.0 for r in rows[:2])
+    realtime = (tmp_path / "realtime.md").read_text()
+    assert "| SixBar | ilqr | point_mass | 2 | 1 |" in realtime and "| SixBar | ilqr | point_mass | 3 | 1 |" in realtime
+    assert "updates over 10 ms" in realtime and "Measured on mujoco" in realtime
+    assert "| SixBar | ilqr h2 | point_mass | 1 |" in (tmp_path / "table.md").read_text()
+
+
+def test_bad_horizons_are_argparse_errors(rolling, capsys):
+    with pytest.raises(SystemExit) as e:
+        rolling.main(["--horizons", "0", "--out", "/nonexistent/never-written"])
+    assert e.value.code == 2 and "--horizons must be integers >= 1" in capsys.readouterr().err
