@@ -42,6 +42,8 @@ from pathlib import Path
 from typing import Any
 
 MAX_WORKER_FAILURES = 3  # worker deaths a run survives (each re-runs the jobs it had not finished)
+# Seconds to reach a cluster's address before joining it: ray.init retries a dead address for minutes.
+CONNECT_TIMEOUT_S = 10.0
 INSTALL_HINT = "the ray backend needs Ray: pip install 'tensegrity-gym[cluster]'"
 BACKENDS = ("process", "ray")
 _ADDRESS = re.compile(r"(?:ray://)?(?:[A-Za-z0-9_.-]+|\[[0-9A-Fa-f:.]+\]):(\d{1,5})")
@@ -130,6 +132,7 @@ def connected(address: str | None, workers: int) -> Iterator[Any]:
     if address is None:
         ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, configure_logging=False)
     else:
+        reachable(address)
         try:
             ray.init(address=address, log_to_driver=False, configure_logging=False)
         except (ConnectionError, RuntimeError) as exc:  # ray raises ConnectionError for a refused token too
@@ -141,6 +144,26 @@ def connected(address: str | None, workers: int) -> Iterator[Any]:
         yield ray
     finally:
         ray.shutdown()
+
+
+def reachable(address: str, timeout: float = CONNECT_TIMEOUT_S) -> None:
+    """``ValueError`` unless something accepts a TCP connection at the cluster ``address`` within ``timeout``
+    seconds. A dead ``HOST:PORT`` would otherwise keep ``ray.init`` retrying for minutes. ``"auto"`` is
+    checked when it names an address (``RAY_ADDRESS``, or the one ``ray start`` left in
+    ``/tmp/ray/ray_current_cluster``); with neither, ``ray.init`` says at once that no cluster runs."""
+    import socket
+
+    if address == "auto":
+        current = Path(os.environ.get("RAY_TMPDIR", "/tmp")) / "ray" / "ray_current_cluster"
+        address = os.environ.get("RAY_ADDRESS") or (current.read_text().strip() if current.is_file() else "")
+        if not address or address == "auto":
+            return
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"cannot reach the Ray cluster at {address!r} within {timeout:g} s ({exc}). Is it started "
+                         "(`ray start --head`), and is the address (--address) right?") from None  # fmt: skip
 
 
 # --- the worker side -----------------------------------------------------------------------------

@@ -178,3 +178,47 @@ def test_kept_builds_once_per_key_and_closes_the_previous_object():
     distributed.release_kept()
     distributed.release_kept()  # nothing kept: nothing to close
     assert closed == [["a"], ["b"]]
+
+
+def _closed_port() -> int:
+    import socket
+
+    with socket.socket() as s:  # bound, then closed: nothing listens there
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("scheme", ["", "ray://"])
+def test_a_dead_cluster_address_fails_fast_with_a_clear_error(scheme, monkeypatch):
+    import time
+
+    from experts.distributed import reachable
+
+    address = f"{scheme}127.0.0.1:{_closed_port()}"
+    start = time.perf_counter()
+    with pytest.raises(ValueError, match=r"cannot reach the Ray cluster at .*Is it started"):
+        reachable(address)
+    assert time.perf_counter() - start < 30
+    monkeypatch.setenv("RAY_ADDRESS", address.removeprefix("ray://"))  # "auto" follows RAY_ADDRESS
+    with pytest.raises(ValueError, match="cannot reach the Ray cluster"):
+        reachable("auto")
+
+
+def test_a_listening_address_is_reachable(monkeypatch, tmp_path):
+    import socket
+
+    from experts.distributed import reachable
+
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        reachable(f"127.0.0.1:{server.getsockname()[1]}")
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    monkeypatch.setenv("RAY_TMPDIR", str(tmp_path))  # no cluster file: ray.init itself says no cluster runs
+    reachable("auto")
+
+
+def test_run_jobs_on_a_dead_address_is_a_value_error():
+    pytest.importorskip("ray")
+    with pytest.raises(ValueError, match="cannot reach the Ray cluster"):
+        run_jobs(abs, [1, 2], workers=2, backend="ray", address=f"127.0.0.1:{_closed_port()}")
