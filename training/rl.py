@@ -10,7 +10,8 @@ held-out-heading eval env -> callbacks (eval, checkpoints) -> ``learn`` -> save 
     OUT/vecnormalize.json  observation/reward statistics (only with ``normalize``; JSON, not a pickle)
     OUT/env.json           env_id, env_kwargs, algo, hyper-parameters and the command line
     OUT/best/              the same three files for the best evaluation so far
-    OUT/checkpoints/       periodic checkpoints; OUT/eval/evaluations.npz; OUT/tb/ TensorBoard logs
+    OUT/checkpoints/STEPS/ periodic checkpoints, each a run folder (training.checkpoints: --resume continues
+                           a killed run from the latest); OUT/eval/evaluations.npz; OUT/tb/ TensorBoard logs
 
 ``training.policies.load_policy(OUT)`` loads a run folder back as a policy.
 """
@@ -31,7 +32,7 @@ import gymnasium as gym
 
 from tensegrity_gym.versions import engine_versions
 
-from . import run_folder
+from . import checkpoints, run_folder
 from .safe_files import NORMALIZATION_FILE, save_normalization
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
@@ -253,6 +254,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                                                "holds files is refused without --overwrite")
     p.add_argument("--overwrite", action="store_true",
                    help="replace an --out that already holds a run: its files are deleted first (default: refuse)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out from its latest checkpoint (a killed run; the same arguments "
+                        "as the run's own; see training.checkpoints) to its n_timesteps (default: a new run)")
     p.add_argument("--eval-freq", type=int, default=50_000,
                    help="evaluate every this many timesteps, 0 or less to disable (default 50000)")
     p.add_argument("--eval-episodes", type=_positive_int, default=len(EVAL_HEADINGS),
@@ -261,7 +265,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--eval-max-steps", type=_positive_int, default=None,
                    help="cut evaluation episodes to this many 10 ms steps (default the env's time limit)")
     p.add_argument("--checkpoint-freq", type=int, default=100_000,
-                   help="checkpoint every this many timesteps, 0 or less to disable (default 100000)")
+                   help="checkpoint every this many timesteps into OUT/checkpoints/STEPS/ (each loads with "
+                        "load_policy; --resume continues from the latest), 0 or less to disable (default 100000)")
     p.add_argument("--device", default="auto",
                    help="torch device: auto, cpu, cuda or cuda:N (default auto: cuda if available)")
     p.add_argument("--no-progress-bar", action="store_true",
@@ -318,21 +323,20 @@ def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
 def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> Path:
     """Build the envs, the model and the callbacks from ``hp``; learn; save the run folder."""
     from stable_baselines3 import PPO, SAC
-    from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from .vec import make_train_env
 
     out = run_dir(args)
-    run_folder.claim(out, args.overwrite)  # (run() checked it first: a used --out is an argparse error)
     env_kwargs = dict(hp.get("env_kwargs", {}))
     n_envs = int(hp["n_envs"])
     residual = None if args.residual_on is None else (str(args.residual_on), args.residual_scale)
     build = functools.partial(make_env, args.env, residual)
 
     # Training envs draw a random heading every episode; the eval env cycles through held-out ones.
-    vec = args.vec or ("native" if residual is None else "subproc" if n_envs > 1 else "dummy")
+    vec = run_info(args, hp)["vec"]
     env = make_train_env(args.env, n_envs, args.seed, vec, env_kwargs, make_env=build)
     eval_kwargs = {**env_kwargs, **({"max_episode_steps": args.eval_max_steps} if args.eval_max_steps else {})}
     eval_env = make_vec_env(build, n_envs=1, seed=args.seed + 10_000,
@@ -345,12 +349,17 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
         env = VecNormalize(env, **norm)
         eval_env = VecNormalize(eval_env, **{**norm, "training": False, "norm_reward": False})
 
-    info = {"env_id": args.env, "env_kwargs": env_kwargs, "algo": args.algo, "seed": args.seed,
-            "hyperparams": hp, "command": command, "vec": vec, "versions": engine_versions()}  # fmt: skip
-    if residual is not None:
-        from .residual import BASE_FOLDER
-
-        info["residual"] = {"base": BASE_FOLDER, "scale": args.residual_scale, "source": str(args.residual_on)}
+    info = {**run_info(args, hp), "command": command, "versions": engine_versions()}
+    checkpoint = None
+    if args.resume:  # (run() checked that the folder has a checkpoint and records this same run)
+        checkpoint = checkpoints.latest_checkpoint(out)
+        info["command"] = json.loads((out / "env.json").read_text()).get("command", command)
+        info["resumed"] = [*json.loads((out / "env.json").read_text()).get("resumed", []),
+                           {"from_timesteps": checkpoints.checkpoint_steps(checkpoint), "command": command}]  # fmt: skip
+        run_folder.begin(out)
+    else:
+        run_folder.claim(out, args.overwrite)  # (run() checked it first: a used --out is an argparse error)
+    (out / "env.json").write_text(json.dumps(info, indent=2, default=str))  # --resume compares with it
 
     def save_run(folder: Path, model: Any) -> None:
         folder.mkdir(parents=True, exist_ok=True)
@@ -375,6 +384,8 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
                      device=args.device, **algo_kwargs(hp, args.algo))  # fmt: skip
     if args.init_from_bc is not None:
         copy_bc_weights(model, args.init_from_bc)
+    if checkpoint is not None:
+        checkpoints.restore(model, checkpoint, env)
 
     # Frequencies are in timesteps; SB3 callbacks count vectorised steps (n_envs timesteps each).
     callbacks: list[BaseCallback] = []
@@ -382,6 +393,8 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
         eval_freq = max(args.eval_freq // n_envs, 1)
         evaluate = EvalCallback(eval_env, n_eval_episodes=args.eval_episodes, eval_freq=eval_freq,
                                 log_path=str(out / "eval"), callback_on_new_best=SaveBest(), verbose=args.verbose)
+        if checkpoint is not None:
+            checkpoints.restore_evaluations(evaluate, out / "eval" / "evaluations.npz", model.num_timesteps)
         callbacks.append(evaluate)
     if args.critic_warmup > 0:
         from .callbacks import CriticWarmup
@@ -389,14 +402,17 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
         callbacks.append(CriticWarmup(args.critic_warmup))
     if args.checkpoint_freq > 0:
         save_freq = max(args.checkpoint_freq // n_envs, 1)
-        callbacks.append(CheckpointCallback(save_freq, str(out / "checkpoints"), "model", save_vecnormalize=True))
+        callbacks.append(checkpoints.checkpoint_callback(save_freq, out, save_run))
 
     progress_bar = not args.no_progress_bar and _progress_bar_available()
     if not args.no_progress_bar and not progress_bar:
         print("progress bar off: it needs tqdm and rich (pip install rich)", file=sys.stderr)
     start = time.perf_counter()
     try:
-        model.learn(hp["n_timesteps"], callback=callbacks, progress_bar=progress_bar, tb_log_name=args.algo)
+        remaining = int(hp["n_timesteps"]) - (model.num_timesteps if checkpoint is not None else 0)
+        if remaining > 0:
+            model.learn(remaining, callback=callbacks, progress_bar=progress_bar, tb_log_name=args.algo,
+                        reset_num_timesteps=checkpoint is None)  # fmt: skip
     except KeyboardInterrupt:  # Ctrl-C: keep what was learned (the run folder says it was interrupted)
         info["interrupted"] = True
         print(f"interrupted at {model.num_timesteps} timesteps; saving the run folder", file=sys.stderr)
@@ -521,6 +537,28 @@ def copy_bc_weights(model: Any, path: str) -> None:
             layer.bias.copy_(torch.as_tensor(b))
 
 
+def check_resumable(args: argparse.Namespace, hp: dict[str, Any]) -> None:
+    """``ValueError`` unless ``--out`` holds a checkpoint of a run with these same arguments."""
+    out = run_dir(args)
+    if checkpoints.latest_checkpoint(out) is None:
+        raise ValueError(f"--resume: {out} holds no checkpoint to continue from ({out / checkpoints.CHECKPOINTS}/"
+                         "STEPS/, written every --checkpoint-freq timesteps)")  # fmt: skip
+    checkpoints.check_same_run(out / "env.json", run_info(args, hp))
+
+
+def run_info(args: argparse.Namespace, hp: dict[str, Any]) -> dict[str, Any]:
+    """What defines a run (env.json, and what --resume compares): env, algorithm, seed, hyper-parameters,
+    the kind of training envs and, with --residual-on, the residual's base."""
+    info = {"env_id": args.env, "env_kwargs": dict(hp.get("env_kwargs", {})), "algo": args.algo, "seed": args.seed,
+            "hyperparams": hp}  # fmt: skip
+    info["vec"] = args.vec or ("native" if args.residual_on is None else "subproc" if int(hp["n_envs"]) > 1 else "dummy")
+    if args.residual_on is not None:
+        from .residual import BASE_FOLDER
+
+        info["residual"] = {"base": BASE_FOLDER, "scale": args.residual_scale, "source": str(args.residual_on)}
+    return info
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m training.rl`` and ``tensegrity-gym train-rl``."""
     parser = build_parser()
@@ -541,7 +579,12 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: list[st
         if args.init_from_bc is not None:
             hp = init_from_bc_hyperparams(hp, args)
         make_env(args.env, **hp.get("env_kwargs", {})).close()  # bad env kwargs fail here, not mid-run
-        run_folder.check_unused(run_dir(args), args.overwrite)
+        if args.resume and args.overwrite:
+            raise ValueError("--resume continues the run in --out, --overwrite replaces it: give one of them")
+        if args.resume:
+            check_resumable(args, hp)
+        else:
+            run_folder.check_unused(run_dir(args), args.overwrite)
     except (ValueError, TypeError, FileNotFoundError) as exc:
         parser.error(str(exc))
     if argv is None:  # as typed: "python -m training.rl ..." or "tensegrity-gym train-rl ..."

@@ -1,7 +1,8 @@
 """Run folders that never mix two runs, and that say when a run did not finish.
 
-``train-bc`` and ``train-rl`` refuse an ``--out`` that already holds files unless ``--overwrite``: a
-second run into the same folder used to leave the new weights beside the first run's config.
+``train-bc`` and ``train-rl`` refuse an ``--out`` that already holds files unless ``--overwrite`` (or,
+``train-rl``, ``--resume``: continue that run, :mod:`training.checkpoints`): a second run into the same
+folder used to leave the new weights beside the first run's config.
 While a run writes its folder, a marker file ``.incomplete`` sits in it, removed when the run ends;
 :func:`training.load_policy` refuses a folder that still has it (a run killed mid-way, whose
 ``policy.safetensors`` may be a mid-training checkpoint), and DAgger re-trains such a round.

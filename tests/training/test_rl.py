@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -66,8 +67,8 @@ def _episode(policy, steps: int = 40) -> int:
 
 def test_ppo_smoke(ppo_run: Path) -> None:
     for name in ("model.zip", "vecnormalize.json", "env.json", "best/model.zip", "best/vecnormalize.json",
-                 "eval/evaluations.npz", "checkpoints/model_1024_steps.zip",
-                 "checkpoints/model_2048_steps.zip"):  # fmt: skip
+                 "eval/evaluations.npz", "checkpoints/000000001024/model.zip",
+                 "checkpoints/000000002048/vecnormalize.json"):  # fmt: skip
         assert (ppo_run / name).is_file(), name
     assert any((ppo_run / "tb").rglob("events.out.tfevents.*"))
     info = json.loads((ppo_run / "env.json").read_text())
@@ -79,6 +80,7 @@ def test_ppo_smoke(ppo_run: Path) -> None:
     assert policy.algo == "ppo" and policy.vec_normalize is not None
     assert _episode(policy) > 0
     assert _episode(load_policy(ppo_run / "best")) > 0
+    assert _episode(load_policy(ppo_run / "checkpoints" / "000000001024")) > 0  # a checkpoint is a policy too
 
 
 def test_sac_smoke(sac_run: Path) -> None:
@@ -330,3 +332,79 @@ def test_critic_warmup_freezes_only_the_actor(warmup: int, actor_moves: bool) ->
 def test_overrides_parse_scientific_notation_and_keep_strings() -> None:
     hp = rl.parse_overrides(["learning_rate:3e-6", "n_steps:64", "clip_range:lin_0.2", "normalize:true"])
     assert hp == {"learning_rate": 3e-6, "n_steps": 64, "clip_range": "lin_0.2", "normalize": True}
+
+
+# --- --resume: a killed run continues from its latest checkpoint -------------------------------------
+
+PPO_ARGS = ["--algo", "ppo", "--env", ENV, "-n", "2048", "--n-envs", "2", "--eval-freq", "1024", "--eval-episodes",
+            "1", "--eval-max-steps", "10", "--checkpoint-freq", "1024", "-params", "n_steps:256", "batch_size:128",
+            "n_epochs:1", *TINY]  # fmt: skip
+
+
+def _killed_after_first_checkpoint(out: Path) -> None:
+    """Make a finished run look killed between its checkpoints at 1024 and 2048 timesteps."""
+    import shutil
+
+    from training import run_folder
+
+    shutil.rmtree(out / "checkpoints" / "000000002048")
+    (out / "model.zip").unlink()
+    run_folder.begin(out)
+
+
+def test_resume_continues_a_killed_run_from_its_latest_checkpoint(tmp_path):
+    out = tmp_path / "run"
+    assert _run([*PPO_ARGS, "--out", str(out)]) == 0
+    _killed_after_first_checkpoint(out)
+    with pytest.raises(ValueError, match="did not finish"):
+        load_policy(out)
+    assert _run([*PPO_ARGS, "--out", str(out), "--resume"]) == 0
+    info = json.loads((out / "env.json").read_text())
+    assert info["timesteps"] == 2048 and [r["from_timesteps"] for r in info["resumed"]] == [1024]
+    assert "--resume" not in info["command"] and "--resume" in info["resumed"][0]["command"]
+    evals = np.load(out / "eval" / "evaluations.npz")
+    assert evals["timesteps"].tolist() == [1024, 2048]  # the evaluation before the kill is kept
+    assert (out / "checkpoints" / "000000002048" / "model.zip").is_file()
+    assert _episode(load_policy(out)) > 0
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [(["-params", "n_steps:256", "batch_size:128", "n_epochs:2"], "differs from the run .* in hyperparams"),
+     (["--seed", "3"], "in seed"),
+     (["--overwrite"], "give one of them")],
+)
+def test_resume_refuses_another_run(tmp_path, change, message, capsys):
+    out = tmp_path / "run"
+    assert _run([*PPO_ARGS, "-n", "1024", "--out", str(out)]) == 0
+    with pytest.raises(SystemExit) as e:
+        _run([*PPO_ARGS, "-n", "1024", "--out", str(out), "--resume", *change])
+    assert e.value.code == 2
+    assert re.search(message, capsys.readouterr().err)
+
+
+def test_resume_without_a_checkpoint_is_an_argparse_error(tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        _run([*PPO_ARGS, "--out", str(tmp_path / "none"), "--resume"])
+    assert e.value.code == 2 and "holds no checkpoint" in capsys.readouterr().err
+
+
+def test_sac_checkpoint_keeps_and_restores_the_replay_buffer(tmp_path):
+    from stable_baselines3 import SAC
+
+    from training import checkpoints
+
+    out = tmp_path / "sac"
+    argv = ["--algo", "sac", "--env", ENV, "--out", str(out), "-n", "600", "--eval-freq", "0", "--checkpoint-freq",
+            "300", "-params", "learning_starts:100", "batch_size:32", "buffer_size:1000", *TINY]  # fmt: skip
+    assert _run(argv) == 0
+    ckpt = out / "checkpoints" / "000000000300"
+    with np.load(ckpt / checkpoints.REPLAY_BUFFER) as data:
+        # SB3 stores a step's transition after the callbacks ran: the checkpoint at 300 holds 299
+        assert int(data["pos"]) == 299 and data["actions"].shape == (1000, 1, 24)
+        saved = data["observations"][:299].copy()
+    hp = json.loads((out / "env.json").read_text())["hyperparams"]  # the run's own model, built afresh
+    model = SAC(hp["policy"], rl.make_env(ENV), **rl.algo_kwargs(hp, "sac"))
+    checkpoints.restore(model, ckpt, model.get_env())
+    assert model.num_timesteps == 300 and model.replay_buffer.pos == 299
+    np.testing.assert_array_equal(model.replay_buffer.observations[:299], saved)
