@@ -91,7 +91,8 @@ def run_one(
     com = np.array(record.com)[:, :2]
     s["path_m"] = path = float(np.linalg.norm(np.diff(com, axis=0), axis=1).sum())
     mass = float(env.unwrapped.physics.total_mass)
-    for name, energy in (record.energy_by_definition(env) if record.actions else {}).items():
+    cable_motors = env.unwrapped.topology.n_cable_motors > 0  # (the energy models are of cable motors)
+    for name, energy in (record.energy_by_definition(env) if record.actions and cable_motors else {}).items():
         s[f"cot_{name}"] = energy / (mass * path) if path > 1e-6 else float("nan")
     times = np.array(getattr(policy, "solve_times", [np.nan])) * 1000
     solver = getattr(policy, "solver", None)
@@ -277,11 +278,11 @@ def main(argv: list[str] | None = None) -> None:
     ]  # fmt: skip
     rows = run_jobs(run_job, jobs, args.workers, args.backend, args.address, progress=True, desc="runs")
     out = Path(args.out)
-    keys = [k for k in rows[0] if k != "track"]
+    keys = [k for k in dict.fromkeys(k for r in rows for k in r) if k != "track"]  # (the rod robot has no CoT)
     with open(out / "runs.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys)
         w.writeheader()
-        w.writerows({k: r[k] for k in keys} for r in rows)
+        w.writerows({k: r.get(k, "") for k in keys} for r in rows)
     md = table(rows)
     (out / "table.md").write_text(stamped(md))
     cot = cot_table(rows)

@@ -36,20 +36,21 @@ TOL = 1e-8  # max |action difference| (fraction of full motor speed)
 # (the same algorithm, its sums in another order) moved that case's plans by 9e-7, the others by <= 3e-14.
 CASE_TOL = {"mujoco_model": 1e-5}
 
-# name: (env id, env kwargs, wrapper, expert name, expert kwargs)
+# name: (env id, env kwargs, wrapper, expert name, expert kwargs); horizons are given where the default
+# was 10 when the cases were recorded (it is 20 since issue 27): the cases pin the solver, not the defaults
 CASES: dict[str, tuple[str, dict[str, Any], str | None, str, dict[str, Any]]] = {
-    "six_bar": ("Tensegrity/SixBar-v0", {}, None, "ilqr", {}),
+    "six_bar": ("Tensegrity/SixBar-v0", {}, None, "ilqr", {"horizon": 10}),
     "six_bar_h20": ("Tensegrity/SixBar-v0", {}, None, "ilqr", {"horizon": 20}),
-    "paired": ("Tensegrity/SixBarPaired-v0", {}, None, "ilqr", {}),
+    "paired": ("Tensegrity/SixBarPaired-v0", {}, None, "ilqr", {"horizon": 10}),
     "underactuated": ("Tensegrity/SixBarUnderactuated-v0", {}, None, "ilqr", {}),
     "center_payload": ("Tensegrity/CenterPayload-v0", {}, None, "ilqr", {}),
     "rod_actuated": ("Tensegrity/SixBarRodActuated-v0", {}, None, "ilqr", {}),
     "minimax": ("Tensegrity/SixBar-v0", {}, None, "minimax", {"horizon": 10}),
-    "faults": ("Tensegrity/SixBar-v0", {"terminate_when_unhealthy": False}, "faults", "ilqr", {}),
+    "faults": ("Tensegrity/SixBar-v0", {"terminate_when_unhealthy": False}, "faults", "ilqr", {"horizon": 10}),
     "rough": ("Tensegrity/SixBar-v0", {"terrain": "rough", "terrain_seed": 0}, None, "ilqr", {}),
     "ekf": ("Tensegrity/SixBar-v0", {"obs_mode": "sensors", "sensor_velocities": True}, None, "ilqr",
-            {"observer": "ekf"}),
-    "input_change": ("Tensegrity/SixBar-v0", {}, None, "ilqr", {"input_change_weight": 0.05}),
+            {"observer": "ekf", "horizon": 10}),
+    "input_change": ("Tensegrity/SixBar-v0", {}, None, "ilqr", {"input_change_weight": 0.05, "horizon": 10}),
     "clamp": ("Tensegrity/SixBar-v0", {}, None, "ilqr", {"horizon": 20}),
     "mujoco_model": ("Tensegrity/SixBar-v0", {}, None, "ilqr", {"model": "mujoco", "horizon": 4}),
 }  # fmt: skip

@@ -131,7 +131,8 @@ def test_mpc_with_observer_gives_finite_actions():
 
 @pytest.mark.parametrize(
     "env_id, terrain, horizon",
-    [("Tensegrity/SixBar-v0", "flat", 10), ("Tensegrity/SixBar-v0", "incline", 20),
+    [("Tensegrity/SixBar-v0", "flat", 20), ("Tensegrity/CenterPayload-v0", "flat", 10),
+     ("Tensegrity/CenterPayload-v0", "rough", 20), ("Tensegrity/SixBar-v0", "incline", 20),
      ("Tensegrity/SixBar-v0", "rough", 20), ("Tensegrity/SixBar-v0", "hills", 20),
      ("Tensegrity/SixBarPaired-v0", "incline", 20), ("Tensegrity/SixBarUnderactuated-v0", "flat", 20)],
 )
