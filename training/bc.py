@@ -30,6 +30,7 @@ import json
 import math
 import sys
 import time
+import zlib
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -283,10 +284,14 @@ def train_bc(
     env_kwargs: dict[str, Any] | None = None,
     algo: str = "bc",
     progress: bool = True,
+    resume: bool = False,
 ) -> dict[str, Any]:
     """Train on per-episode (obs (T, d), expert actions (T, M)); write the run folder; return a report.
 
     Validation is a held-out set of whole episodes (no augmentation); early stopping on its loss.
+    After every epoch the training state goes to ``out/resume.safetensors`` (:data:`RESUME_FILE`);
+    ``resume=True`` continues a killed run from its last finished epoch, on the same data and config
+    (``ValueError`` naming what differs), and ends as the uninterrupted run would have.
     """
     import gymnasium as gym
     import torch
@@ -366,7 +371,14 @@ def train_bc(
     gen = torch.Generator().manual_seed(config.seed)
     start = time.perf_counter()
     save_args = (mean, std, layout, config, n_motors, env_id, env_kwargs, algo)
-    bar = tqdm(range(config.epochs), desc="BC epochs", unit="epoch", disable=not progress)
+    data_crc = f"{zlib.crc32(obs_tr.tobytes())}-{zlib.crc32(act_tr.tobytes())}-{len(train_idx)}"
+    first = 0
+    if resume:
+        first, best, best_epoch, stale, seconds = _load_resume(out, net, opt, gen, config, data_crc)
+        rows = _read_csv(log_path)[:first]
+        start -= seconds
+    bar = tqdm(range(first, config.epochs), desc="BC epochs", unit="epoch", disable=not progress,
+               initial=first, total=config.epochs)  # fmt: skip
     for epoch in bar:
         net.train()
         order = torch.randperm(len(obs_t), generator=gen)
@@ -407,6 +419,9 @@ def train_bc(
             save_policy(out, net, *save_args)
         else:
             stale += 1
+        _save_resume(out, net, opt, gen, config, data_crc,
+                     {"epoch": epoch + 1, "best": best, "best_epoch": best_epoch, "stale": stale,
+                      "seconds": time.perf_counter() - start})  # fmt: skip
         if stale >= config.patience:
             break
         if config.max_minutes is not None and time.perf_counter() - start > 60 * config.max_minutes:
@@ -420,6 +435,65 @@ def train_bc(
     (out / "config.json").write_text(json.dumps({"config": asdict(config), "report": report}, indent=2, default=str))
     run_folder.finish(out)
     return report
+
+
+RESUME_FILE = "resume.safetensors"  # a BC run's training state after its last finished epoch
+
+
+def _save_resume(out: Path, net: Any, opt: Any, gen: Any, config: BCConfig, data_crc: str,
+                 progress: dict[str, Any]) -> None:  # fmt: skip
+    """Weights, Adam moments, the batch generator's state and the epoch counters, atomically."""
+    from safetensors.torch import save_file
+
+    tensors = {f"net.{k}": v.detach().contiguous() for k, v in net.state_dict().items()}
+    for i, state in opt.state_dict()["state"].items():
+        tensors.update({f"opt.{i}.{k}": v.detach().contiguous().reshape(-1) if v.dim() == 0 else v.contiguous()
+                        for k, v in state.items()})  # fmt: skip
+    tensors["rng"] = gen.get_state()
+    meta = {"progress": json.dumps(progress), "config": json.dumps(asdict(config), default=str), "data": data_crc}
+    tmp = out / f".{RESUME_FILE}.tmp"
+    save_file(tensors, str(tmp), metadata=meta)
+    tmp.replace(out / RESUME_FILE)
+
+
+def _load_resume(out: Path, net: Any, opt: Any, gen: Any, config: BCConfig, data_crc: str
+                 ) -> tuple[int, float, int, int, float]:  # fmt: skip
+    """Restore :func:`_save_resume`'s state into ``net``, ``opt`` and ``gen``; returns (epochs done, best
+    validation loss, its epoch, epochs without improvement, seconds spent). ``ValueError`` when the file
+    is missing or the run's config or data differ."""
+    from safetensors import safe_open
+
+    file = out / RESUME_FILE
+    if not file.is_file():
+        raise ValueError(f"--resume: {file} is missing (no finished epoch to continue from)")
+    with safe_open(str(file), framework="pt") as f:
+        meta = f.metadata()
+        tensors = {k: f.get_tensor(k) for k in f.keys()}
+    old = json.loads(meta["config"])
+    changed = [k for k, v in json.loads(json.dumps(asdict(config), default=str)).items() if old.get(k) != v]
+    if changed:
+        raise ValueError(f"--resume: the run in {out} was trained with other {', '.join(changed)}: resume with its "
+                         "own arguments, or start a new run")  # fmt: skip
+    if meta["data"] != data_crc:
+        raise ValueError(f"--resume: the run in {out} was trained on other data (--data, --episodes)")
+    net.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("net.")})
+    state = opt.state_dict()
+    for i in state["state"] or range(len(state["param_groups"][0]["params"])):
+        keys = [k.split(".", 2)[2] for k in tensors if k.startswith(f"opt.{i}.")]
+        state["state"][i] = {k: tensors[f"opt.{i}.{k}"].reshape(()) if k == "step" else tensors[f"opt.{i}.{k}"]
+                             for k in keys}  # fmt: skip
+    opt.load_state_dict(state)
+    gen.set_state(tensors["rng"])
+    p = json.loads(meta["progress"])
+    return int(p["epoch"]), float(p["best"]), int(p["best_epoch"]), int(p["stale"]), float(p["seconds"])
+
+
+def _read_csv(path: Path) -> list[dict[str, float]]:
+    """The rows of :func:`_write_csv`'s file (numbers), none if it is missing."""
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        return [{k: (int(v) if k == "epoch" else float(v)) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
 def _tensorboard(folder: Path) -> Any:

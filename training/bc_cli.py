@@ -23,8 +23,9 @@ if TYPE_CHECKING:
     from .bc import BCConfig
 
 
-def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    """The ``train-bc`` arguments (pass a subparser to add them to another CLI; DAgger adds its own)."""
+def build_parser(parser: argparse.ArgumentParser | None = None, resume: bool = True) -> argparse.ArgumentParser:
+    """The ``train-bc`` arguments (pass a subparser to add them to another CLI; DAgger adds its own, and
+    ``resume=False`` leaves out ``--resume``: DAgger resumes its rounds by itself)."""
     from .bc import ACTION_MODES, PRESETS
 
     p = parser or argparse.ArgumentParser(prog="python -m training.bc", description=__doc__.split("\n")[0])
@@ -37,6 +38,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--overwrite", action="store_true",
                    help="replace an --out that already holds a run: its files are deleted first (default: train-bc "
                         "refuses such a folder, dagger resumes the rounds in it)")
+    if resume:
+        p.add_argument("--resume", action="store_true",
+                       help="continue the killed run in --out from its last finished epoch (its resume.safetensors), "
+                            "with the same data and arguments (default: a new run)")
     p.add_argument("--env", default=None,
                    help="env id; must equal the env the data was recorded on (default: taken from the first --data)")
     p.add_argument("--episodes", type=int, default=None, help="use only the first N episodes of --data (default all)")
@@ -96,18 +101,28 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from experts.datasets import load_transitions
 
     from . import run_folder
-    from .bc import train_bc
+    from .bc import RESUME_FILE, train_bc
 
     try:
         config = config_from_args(args)
         env_id, env_kwargs = dataset_env(args.data)
         if args.env is not None and args.env != env_id:
             parser.error(f"--env {args.env} differs from the dataset's env {env_id}")
+        if args.resume and args.overwrite:
+            raise ValueError("--resume continues the run in --out, --overwrite replaces it: give one of them")
+        if args.resume and not (Path(args.out) / RESUME_FILE).is_file():
+            raise ValueError(f"--resume: {Path(args.out) / RESUME_FILE} is missing (no finished epoch to continue from)")
         obs, act = load_transitions(args.data, obs_key=config.obs_mode, limit=args.episodes)
-        run_folder.claim(Path(args.out), args.overwrite)
+        if not args.resume:
+            run_folder.claim(Path(args.out), args.overwrite)
     except (ValueError, FileNotFoundError) as exc:
         parser.error(str(exc))
-    report = train_bc(obs, act, env_id, args.out, config, env_kwargs=env_kwargs)
+    try:
+        report = train_bc(obs, act, env_id, args.out, config, env_kwargs=env_kwargs, resume=args.resume)
+    except ValueError as exc:  # a resume of another run (its config or data differ): nothing was written
+        if not args.resume:
+            raise
+        parser.error(str(exc))
     print(json.dumps(report, indent=2))
     print(f"wrote {args.out}/policy.safetensors (load with training.load_policy({str(args.out)!r}))")
     return 0

@@ -191,7 +191,8 @@ def _write_rows(path: Path, rows: list[dict[str, Any]]) -> None:
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    p = bc_parser(parser or argparse.ArgumentParser(prog="python -m training.dagger", description=__doc__.split("\n")[0]))
+    p = bc_parser(parser or argparse.ArgumentParser(prog="python -m training.dagger", description=__doc__.split("\n")[0]),
+                  resume=False)
     p.add_argument("--rounds", type=int, default=3, help="DAgger rounds after the initial BC (default 3)")
     p.add_argument("--episodes-per-round", type=int, default=25,
                    help="learner episodes rolled and labelled by the expert in each round (default 25)")

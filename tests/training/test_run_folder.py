@@ -77,3 +77,65 @@ def test_dagger_retrains_a_round_killed_mid_training(tmp_path):
     assert dagger._finished(tmp_path / "round_1")
     run_folder.begin(tmp_path / "round_1")
     assert not dagger._finished(tmp_path / "round_1")  # its policy file may be a mid-training checkpoint
+
+
+def _tiny_data(n_episodes: int = 4):
+    rng = np.random.default_rng(0)
+    obs = [rng.normal(size=(30, 44)) for _ in range(n_episodes)]
+    for o in obs:
+        o[:, -2:] = [1.0, 0.0]
+    return obs, [rng.uniform(-1, 1, (30, 24)) for _ in range(n_episodes)]
+
+
+def test_train_bc_resume_ends_as_the_uninterrupted_run(tmp_path):
+    import json
+
+    obs, act = _tiny_data()
+    config = BCConfig(hidden=(8,), epochs=6, patience=100, batch_size=16)
+    train_bc(obs, act, ENV, tmp_path / "whole", config, progress=False)
+    # the same run "killed" after 3 epochs: its folder as the 3rd epoch left it, then resumed
+    train_bc(obs, act, ENV, tmp_path / "killed", BCConfig(hidden=(8,), epochs=3, patience=100, batch_size=16),
+             progress=False)  # fmt: skip
+    run_folder.begin(tmp_path / "killed")
+    state = tmp_path / "killed" / bc.RESUME_FILE
+    from safetensors import safe_open
+
+    with safe_open(str(state), framework="pt") as f:  # make its recorded config the 6-epoch one
+        tensors, meta = {k: f.get_tensor(k) for k in f.keys()}, f.metadata()
+    from dataclasses import asdict
+
+    from safetensors.torch import save_file
+
+    meta["config"] = json.dumps(asdict(config), default=str)
+    save_file(tensors, str(state), metadata=meta)
+    train_bc(obs, act, ENV, tmp_path / "killed", config, progress=False, resume=True)
+    whole, resumed = (load_policy(tmp_path / d) for d in ("whole", "killed"))
+    for (w1, b1), (w2, b2) in zip(whole.weights, resumed.weights):
+        np.testing.assert_array_equal(w1, w2)
+        np.testing.assert_array_equal(b1, b2)
+    log = (tmp_path / "killed" / "train_log.csv").read_text().splitlines()
+    assert [line.split(",")[0] for line in log[1:]] == [str(e) for e in range(1, 7)]  # each epoch once
+
+
+def test_train_bc_resume_refuses_another_run(tmp_path):
+    obs, act = _tiny_data()
+    train_bc(obs, act, ENV, tmp_path / "a", BCConfig(hidden=(8,), epochs=2), progress=False)
+    with pytest.raises(ValueError, match="other hidden"):
+        train_bc(obs, act, ENV, tmp_path / "a", BCConfig(hidden=(16,), epochs=2), progress=False, resume=True)
+    with pytest.raises(ValueError, match="other data"):
+        train_bc(obs[:3] + [obs[3] + 1.0], act, ENV, tmp_path / "a", BCConfig(hidden=(8,), epochs=2), progress=False,
+                 resume=True)  # fmt: skip
+    with pytest.raises(ValueError, match="is missing"):
+        train_bc(obs, act, ENV, tmp_path / "none", BCConfig(hidden=(8,), epochs=2), progress=False, resume=True)
+
+
+def test_train_bc_cli_resume_errors(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr("experts.datasets.load_transitions", lambda *a, **k: _tiny_data())
+    monkeypatch.setattr("training.bc_cli.dataset_env", lambda data: (ENV, {}))
+    for extra, message in ((["--resume", "--overwrite"], "give one of them"), (["--resume"], "is missing")):
+        with pytest.raises(SystemExit) as exc:
+            bc.main(["--data", "d", "--out", str(tmp_path / "none"), *extra])
+        assert exc.value.code == 2 and message in capsys.readouterr().err
+    from training import dagger
+
+    assert "--resume" not in dagger.build_parser().format_help()  # DAgger resumes its rounds by itself
