@@ -433,6 +433,7 @@ def train_bc(
               "val_samples": int(len(xv)) if has_val else 0, "train_episodes": len(train_idx),
               "wall_time_s": time.perf_counter() - start, **{k: v for k, v in rows[best_epoch - 1].items() if k.startswith("val_")}}  # fmt: skip
     (out / "config.json").write_text(json.dumps({"config": asdict(config), "report": report}, indent=2, default=str))
+    (out / RESUME_FILE).unlink(missing_ok=True)  # a finished run has nothing to resume
     run_folder.finish(out)
     return report
 

@@ -87,28 +87,30 @@ def _tiny_data(n_episodes: int = 4):
     return obs, [rng.uniform(-1, 1, (30, 24)) for _ in range(n_episodes)]
 
 
-def test_train_bc_resume_ends_as_the_uninterrupted_run(tmp_path):
-    import json
+def _killed_bc_run(out: Path, obs, act, config: BCConfig, monkeypatch, after: int = 3) -> None:
+    """``train_bc`` killed right after epoch ``after`` wrote its resume state."""
+    save, calls = bc._save_resume, []
 
+    def killed(*args, **kwargs):
+        save(*args, **kwargs)
+        calls.append(1)
+        if len(calls) == after:
+            raise KeyboardInterrupt  # the process dies here, that epoch's state on disk
+
+    monkeypatch.setattr(bc, "_save_resume", killed)
+    with pytest.raises(KeyboardInterrupt):
+        train_bc(obs, act, ENV, out, config, progress=False)
+    monkeypatch.setattr(bc, "_save_resume", save)
+    assert not run_folder.is_complete(out)
+
+
+def test_train_bc_resume_ends_as_the_uninterrupted_run(tmp_path, monkeypatch):
     obs, act = _tiny_data()
     config = BCConfig(hidden=(8,), epochs=6, patience=100, batch_size=16)
     train_bc(obs, act, ENV, tmp_path / "whole", config, progress=False)
-    # the same run "killed" after 3 epochs: its folder as the 3rd epoch left it, then resumed
-    train_bc(obs, act, ENV, tmp_path / "killed", BCConfig(hidden=(8,), epochs=3, patience=100, batch_size=16),
-             progress=False)  # fmt: skip
-    run_folder.begin(tmp_path / "killed")
-    state = tmp_path / "killed" / bc.RESUME_FILE
-    from safetensors import safe_open
-
-    with safe_open(str(state), framework="pt") as f:  # make its recorded config the 6-epoch one
-        tensors, meta = {k: f.get_tensor(k) for k in f.keys()}, f.metadata()
-    from dataclasses import asdict
-
-    from safetensors.torch import save_file
-
-    meta["config"] = json.dumps(asdict(config), default=str)
-    save_file(tensors, str(state), metadata=meta)
+    _killed_bc_run(tmp_path / "killed", obs, act, config, monkeypatch)
     train_bc(obs, act, ENV, tmp_path / "killed", config, progress=False, resume=True)
+    assert not (tmp_path / "killed" / bc.RESUME_FILE).exists()  # a finished run has nothing to resume
     whole, resumed = (load_policy(tmp_path / d) for d in ("whole", "killed"))
     for (w1, b1), (w2, b2) in zip(whole.weights, resumed.weights):
         np.testing.assert_array_equal(w1, w2)
@@ -117,13 +119,13 @@ def test_train_bc_resume_ends_as_the_uninterrupted_run(tmp_path):
     assert [line.split(",")[0] for line in log[1:]] == [str(e) for e in range(1, 7)]  # each epoch once
 
 
-def test_train_bc_resume_refuses_another_run(tmp_path):
+def test_train_bc_resume_refuses_another_run(tmp_path, monkeypatch):
     obs, act = _tiny_data()
-    train_bc(obs, act, ENV, tmp_path / "a", BCConfig(hidden=(8,), epochs=2), progress=False)
+    _killed_bc_run(tmp_path / "a", obs, act, BCConfig(hidden=(8,), epochs=4), monkeypatch, after=2)
     with pytest.raises(ValueError, match="other hidden"):
-        train_bc(obs, act, ENV, tmp_path / "a", BCConfig(hidden=(16,), epochs=2), progress=False, resume=True)
+        train_bc(obs, act, ENV, tmp_path / "a", BCConfig(hidden=(16,), epochs=4), progress=False, resume=True)
     with pytest.raises(ValueError, match="other data"):
-        train_bc(obs[:3] + [obs[3] + 1.0], act, ENV, tmp_path / "a", BCConfig(hidden=(8,), epochs=2), progress=False,
+        train_bc(obs[:3] + [obs[3] + 1.0], act, ENV, tmp_path / "a", BCConfig(hidden=(8,), epochs=4), progress=False,
                  resume=True)  # fmt: skip
     with pytest.raises(ValueError, match="is missing"):
         train_bc(obs, act, ENV, tmp_path / "none", BCConfig(hidden=(8,), epochs=2), progress=False, resume=True)
