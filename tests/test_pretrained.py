@@ -18,7 +18,7 @@ from tensegrity_gym.episode import run_episode  # noqa: E402
 from training import load_policy  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1] / "pretrained" / "SixBar-v0"
-SHIPPED = ["bc", "dagger_state", "ppo"]
+SHIPPED = ["bc", "dagger_state", "ppo", "fast"]
 PIPELINES = ["sensors", "robust"]  # estimator + a shipped policy (pipeline.json), built by make_env
 
 
@@ -99,7 +99,9 @@ def test_shipped_policy_rolls_along_a_commanded_heading(policy):
 # Measured on the 8 held-out headings (README, benchmarks/rl_baselines.md): the sensor BC policy 6/8
 # episodes within the rules; the state DAgger policy and the PPO run fine-tuned from it 8/8 (the RL
 # issue's bar: every episode, centre of mass never below 0.75 x rest).
-MIN_PASS = {"bc": 0.5, "dagger_state": 1.0, "ppo": 1.0}
+# The distilled horizon-20 expert (fast): 87.5 cm/s, 8/8 on the held-out headings (its README).
+MIN_PASS = {"bc": 0.5, "dagger_state": 1.0, "ppo": 1.0, "fast": 1.0}
+MIN_SPEED_CM_S = {"fast": 80.0}
 
 
 @pytest.mark.slow
@@ -107,6 +109,6 @@ def test_shipped_policy_meets_the_acceptance_rules_on_held_out_headings(policy):
     from training.evaluate import evaluate
 
     s = evaluate(policy, policy.env_id, policy.env_kwargs, square=False)["summary"]
-    assert s["mean_speed_along_command_cm_s"] >= 10.0
+    assert s["mean_speed_along_command_cm_s"] >= MIN_SPEED_CM_S.get(policy.shipped_as, 10.0)
     assert s["pass_fraction"] >= MIN_PASS[policy.shipped_as]
     assert np.isfinite(s["inference_us_median"])
