@@ -353,8 +353,9 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
     checkpoint = None
     if args.resume:  # (run() checked that the folder has a checkpoint and records this same run)
         checkpoint = checkpoints.latest_checkpoint(out)
-        info["command"] = json.loads((out / "env.json").read_text()).get("command", command)
-        info["resumed"] = [*json.loads((out / "env.json").read_text()).get("resumed", []),
+        old = json.loads((out / "env.json").read_text())
+        info["command"] = old.get("command", command)  # the run's own; each resume is listed after it
+        info["resumed"] = [*old.get("resumed", []),
                            {"from_timesteps": checkpoints.checkpoint_steps(checkpoint), "command": command}]  # fmt: skip
         run_folder.begin(out)
     else:
