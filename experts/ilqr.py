@@ -61,6 +61,7 @@ The cost convention is ``l = 1/2 dx' Q dx + ...`` (the thesis writes ``x'Qx``; g
 from __future__ import annotations
 
 import functools
+import inspect
 import math
 from dataclasses import dataclass, field
 from typing import Any, Literal, NamedTuple, Protocol, runtime_checkable
@@ -69,9 +70,6 @@ import numpy as np
 
 from .boxqp import knot_policy, solve_box_qp
 from .lqr import ArrayLike, input_box, weight_matrix
-
-# box_qp's defaults (max_iter, tol, armijo, step_dec, min_step), as the knots' QPs use them
-_BOX_QP_SETTINGS = (100, 1e-10, 0.1, 0.6, 1e-20)
 
 __all__ = [
     "StageCost",
@@ -283,6 +281,11 @@ def box_qp(
         Linv = np.linalg.inv(L[:n, :n])
         Hinv = Linv.T @ Linv
     return x, free, Hinv, bool(ok)
+
+
+# box_qp's defaults (max_iter, tol, armijo, step_dec, min_step), as the knots' QPs use them
+_BOX_QP_SETTINGS = tuple(inspect.signature(box_qp).parameters[k].default
+                         for k in ("max_iter", "tol", "armijo", "step_dec", "min_step"))  # fmt: skip
 
 
 @dataclass
