@@ -103,6 +103,8 @@ class BCConfig:
             raise ValueError(f"val_fraction must be in (0, 1), got {self.val_fraction!r}")
         if not (self.noise >= 0 and self.lr > 0):
             raise ValueError(f"noise must be >= 0 and lr > 0, got {self.noise!r} and {self.lr!r}")
+        if not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
+            raise ValueError(f"weight_decay must be a finite number >= 0, got {self.weight_decay!r}")
 
     @property
     def layers(self) -> tuple[int, ...]:

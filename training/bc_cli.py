@@ -50,6 +50,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None, resume: bool = T
                         "(default: default)")  # fmt: skip
     p.add_argument("--hidden", type=int, nargs="+", default=None,
                    help="hidden layer widths, e.g. 128 128 (overrides the preset's; default the preset's)")
+    p.add_argument("--activation", default=None, choices=["tanh", "relu"],
+                   help="hidden-layer activation (overrides the preset's; default the preset's)")
     p.add_argument("--action-mode", default="continuous", choices=ACTION_MODES,
                    help="policy output: continuous = one tanh action per motor in [-1, 1] (MSE loss); discrete = "
                         "{-1, 0, +1} per motor (3 logits, cross-entropy; expert actions rounded at +-1/3) "
@@ -70,6 +72,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None, resume: bool = T
                    help="early stopping: stop after this many epochs without a lower validation loss (default 10)")
     p.add_argument("--batch-size", type=int, default=1024, help="samples per gradient step (default 1024)")
     p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate, > 0 (default 1e-3)")
+    p.add_argument("--weight-decay", type=float, default=0.0, help="Adam weight decay, >= 0 (default 0)")
+    p.add_argument("--val-fraction", type=float, default=0.1,
+                   help="fraction of the episodes held out for validation and early stopping, in (0, 1) "
+                        "(default 0.1)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the network init, train/validation episode split, batch order, augmentation and "
                         "noise (default 0)")  # fmt: skip
@@ -82,10 +88,11 @@ def config_from_args(args: argparse.Namespace) -> BCConfig:
     """The :class:`~training.bc.BCConfig` the arguments of :func:`build_parser` ask for."""
     from .bc import BCConfig
 
-    return BCConfig(preset=args.preset, hidden=tuple(args.hidden) if args.hidden else None,
+    return BCConfig(preset=args.preset, hidden=tuple(args.hidden) if args.hidden else None, activation=args.activation,
                     action_mode=args.action_mode, obs_mode=args.obs_mode, symmetry=not args.no_symmetry, history=args.history,
                     noise=args.noise, epochs=args.epochs, patience=args.patience, batch_size=args.batch_size,
-                    lr=args.lr, seed=args.seed, max_minutes=args.max_minutes)  # fmt: skip
+                    lr=args.lr, weight_decay=args.weight_decay, val_fraction=args.val_fraction, seed=args.seed,
+                    max_minutes=args.max_minutes)  # fmt: skip
 
 
 def dataset_env(sources: Sequence[str]) -> tuple[str, dict[str, Any]]:

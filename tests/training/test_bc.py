@@ -182,3 +182,16 @@ def test_history_stacks_previous_frames_consistently(tmp_path):
     np.testing.assert_allclose(one_by_one, policy.predict(stacked)[0], atol=1e-6)
     with pytest.raises(ValueError, match="one observation at a time"):
         policy.predict(obs[:3])
+
+
+def test_cli_sets_every_training_setting_of_the_config():
+    from training.bc_cli import build_parser, config_from_args
+
+    args = build_parser().parse_args(["--data", "d", "--out", "x", "--activation", "tanh", "--weight-decay", "1e-4",
+                                      "--val-fraction", "0.2", "--hidden", "64", "64"])  # fmt: skip
+    config = config_from_args(args)
+    assert (config.activation, config.weight_decay, config.val_fraction, config.layers) == ("tanh", 1e-4, 0.2, (64, 64))
+    with pytest.raises(ValueError, match="weight_decay must be a finite number >= 0"):
+        config_from_args(build_parser().parse_args(["--data", "d", "--out", "x", "--weight-decay", "-1"]))
+    with pytest.raises(ValueError, match="val_fraction must be in"):
+        config_from_args(build_parser().parse_args(["--data", "d", "--out", "x", "--val-fraction", "1.5"]))
