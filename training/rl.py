@@ -335,9 +335,9 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
     residual = None if args.residual_on is None else (str(args.residual_on), args.residual_scale)
     build = functools.partial(make_env, args.env, residual)
 
+    info = {**run_info(args, hp), "command": command, "versions": engine_versions()}
     # Training envs draw a random heading every episode; the eval env cycles through held-out ones.
-    vec = run_info(args, hp)["vec"]
-    env = make_train_env(args.env, n_envs, args.seed, vec, env_kwargs, make_env=build)
+    env = make_train_env(args.env, n_envs, args.seed, info["vec"], env_kwargs, make_env=build)
     eval_kwargs = {**env_kwargs, **({"max_episode_steps": args.eval_max_steps} if args.eval_max_steps else {})}
     eval_env = make_vec_env(build, n_envs=1, seed=args.seed + 10_000,
                             env_kwargs=eval_kwargs, wrapper_class=HeadingCycle)  # fmt: skip
@@ -349,7 +349,6 @@ def train(args: argparse.Namespace, hp: dict[str, Any], command: list[str]) -> P
         env = VecNormalize(env, **norm)
         eval_env = VecNormalize(eval_env, **{**norm, "training": False, "norm_reward": False})
 
-    info = {**run_info(args, hp), "command": command, "versions": engine_versions()}
     checkpoint = None
     if args.resume:  # (run() checked that the folder has a checkpoint and records this same run)
         checkpoint = checkpoints.latest_checkpoint(out)
