@@ -55,7 +55,7 @@ class Symmetry:
         rod_perm: (R,) new index of rod k; rod_sign: (R,) +1/-1, -1 if the renamed rod's first
             node is the old rod's second node.
         cable_perm: (C,) new index of cable c, all cables (outer then inner).
-        motor_perm: (M,) new index of motor m; motor_sign: (M,) +1/-1.
+        motor_perm: (M,) new index of motor m (cable motors, then rod motors); motor_sign: (M,) +1/-1.
     """
 
     rotation: np.ndarray
@@ -182,7 +182,15 @@ def _symmetry(topology: Topology, rot: np.ndarray, p: np.ndarray) -> Symmetry | 
     motors = _motor_map(topology.actuation, cable_perm)
     if motors is None:
         return None
-    return Symmetry(rot, node_perm, rods[0], rods[1], cable_perm, motors[0], motors[1])
+    # Rod motors (telescoping rods) follow the cable motors in the action: renamed with their rods.
+    rod_slot = {r: i for i, r in enumerate(topology.actuated_rods)}
+    if any(int(rods[0][r]) not in rod_slot for r in topology.actuated_rods):
+        return None
+    n_cable_motors = len(motors[0])
+    rod_motors = [n_cable_motors + rod_slot[int(rods[0][r])] for r in topology.actuated_rods]
+    motor_perm = np.concatenate([motors[0], np.array(rod_motors, dtype=int)]).astype(int)
+    motor_sign = np.concatenate([motors[1], np.ones(len(rod_motors))])
+    return Symmetry(rot, node_perm, rods[0], rods[1], cable_perm, motor_perm, motor_sign)
 
 
 _CACHE: dict[Any, tuple[Symmetry, ...]] = {}
@@ -253,6 +261,10 @@ def observation_permutation(
             part_sign = np.repeat(sym.rod_sign[rod_inv], 3)
         elif name in ("rest_lengths", "rest_deviation"):
             part, part_sign = act_inv, np.ones(n)
+        elif name in ("rod_lengths", "rod_length_deviation"):
+            rod_slot = np.full(topology.n_rods, -1)
+            rod_slot[list(topology.actuated_rods)] = np.arange(len(topology.actuated_rods))
+            part, part_sign = _inverse(rod_slot[sym.rod_perm[list(topology.actuated_rods)]]), np.ones(n)
         elif name in ("command", "payload_position", "payload_velocity"):
             part, part_sign = np.arange(n), np.ones(n)
         else:

@@ -130,8 +130,8 @@ class TensegrityVectorEnv(VectorEnv):
         self._terminate_when_unhealthy = e0._terminate_when_unhealthy
         self._ctrl_map_t = e0._ctrl_map.T.copy()  # (n_motors, A): motor @ map_t = ctrl of the actuated cables
         self._neutral_rest = e0._neutral_rest
-        # action_mode="target" and obs_frame="command": the single env's own transforms, applied to the batch.
-        self._tracking, self._frames = e0._tracking, e0._frames
+        # action_mode="target" and obs_frame "command" / "canonical": the single env's own transforms, on the batch.
+        self._tracking, self._frames, self._canonical = e0._tracking, e0._frames, e0._canonical
         self._act_now = np.zeros((self.num_envs, e0.data.act.size))  # each env's act before its next step
         # ctrl indices of the integrator actuators (act order), and the actuated cables among all cables
         self._ctrl_index, self._actuated, self._all_actuated = e0._actuated, ph.actuated, ph._all_actuated
@@ -146,6 +146,7 @@ class TensegrityVectorEnv(VectorEnv):
         self._bad_count = np.zeros(n, dtype=np.int64)
         self._command = np.zeros((n, 2))
         self._com = np.zeros((n, 3))
+        self._naming = np.full(n, -1)  # obs_frame="canonical": each env's naming (TensegrityEnv._naming)
         self._all_true = np.ones(n, dtype=bool)  # never written
         self._actions_shape = (n, *self.single_action_space.shape)
         # Per row of the reward terms (see step): the divisors and the min of forward and low, the weights
@@ -205,6 +206,8 @@ class TensegrityVectorEnv(VectorEnv):
         active = self._all_true if all_active else ~resetting
 
         # Controls: the same arithmetic as TensegrityEnv.step, over the batch.
+        if self._canonical is not None:
+            a = self._canonical.motor_actions(a, self._naming)
         _clip(a, -1.0, 1.0, out=a)
         if self._tracking is not None:
             a = self._tracking.rates(a, self._act_now)
@@ -288,7 +291,7 @@ class TensegrityVectorEnv(VectorEnv):
             terminated = np.where(diverged, True, terminated & active)
             reward = np.where(ok, reward, 0.0)
 
-        obs = self._observe(g, com, command)
+        obs, naming = self._observe(g, com, command)
         rest = self._rest_lengths(g[:, lay["act"]])
         info = {
             "com_position": com.copy(), "com_velocity": g[:, lay["com_velocity"]].copy(),
@@ -308,7 +311,8 @@ class TensegrityVectorEnv(VectorEnv):
                     value[keep] = self._info[k][keep]
             for k in REWARD_KEYS:
                 info[k][keep] = 0.0
-        self._com = com
+            naming[keep] = self._naming[keep]
+        self._com, self._naming = com, naming
         if self._tracking is not None:  # the act target tracking starts from next step (reset rows: loaded below)
             self._act_now[:] = g[:, lay["act"]]
         self._obs, self._info = obs, info
@@ -392,6 +396,7 @@ class TensegrityVectorEnv(VectorEnv):
         if self._reset_done:
             for i in rows:
                 self.envs[i]._command = self._command[i].copy()
+                self.envs[i]._naming = int(self._naming[i])
 
     # --- internals --------------------------------------------------------------------------
     def _check_open(self) -> None:
@@ -442,6 +447,7 @@ class TensegrityVectorEnv(VectorEnv):
                 env = self.envs[i]
                 self._command[i] = env._command
                 self._com[i] = env.data.subtree_com[0]
+                self._naming[i] = env._naming
             self._load_states(rest)
         return tuple(out)
 
@@ -573,9 +579,10 @@ class TensegrityVectorEnv(VectorEnv):
         self._stale[ids] = False
         self._bad_count[ids] = _add_reduce(self._warnings[ids], axis=1)
 
-    def _observe(self, g: np.ndarray, com: np.ndarray, command: np.ndarray) -> Any:
+    def _observe(self, g: np.ndarray, com: np.ndarray, command: np.ndarray) -> tuple[Any, np.ndarray]:
         """This step's observations as column ranges of the gather buffer ``g`` (finished in place, with the
-        single env's arithmetic: node and payload positions minus the CoM, act minus the neutral rest)."""
+        single env's arithmetic: node and payload positions minus the CoM, act minus the neutral rest), and the
+        canonical naming of each row (obs_frame="canonical"; else the current one)."""
         e0, out = self.envs[0], {}
         if "state" in self._layout:
             state = g[:, self._layout["state"]]
@@ -595,7 +602,12 @@ class TensegrityVectorEnv(VectorEnv):
             if self._frames is not None:
                 self._frames["sensors"].apply(sensors, command)
             out["sensors"] = sensors
-        return out if self._obs_mode == "both" else out[self._obs_mode]
+        naming = self._naming.copy()
+        if self._canonical is not None:
+            names = self._canonical
+            naming = names.choose(out[names.key_mode], naming)
+            out = {k: names.rename(v, k, naming) for k, v in out.items()}
+        return (out if self._obs_mode == "both" else out[self._obs_mode]), naming
 
     def _rest_lengths(self, act: np.ndarray) -> np.ndarray:
         if self._all_actuated:
@@ -623,6 +635,7 @@ class TensegrityVectorEnv(VectorEnv):
             env = self.envs[i]
             self._command[i] = env._command
             self._com[i] = env.data.subtree_com[0]
+            self._naming[i] = env._naming
             self._elapsed[i] = 0
         self._load_states(rows)
 

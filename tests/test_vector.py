@@ -77,9 +77,14 @@ def run_both(native, sync, steps: int, seed: int = 0, hook=None) -> tuple[int, i
                                         "sensor_velocities": True}),
         ("Tensegrity/SixBarRodActuated-v0", {"action_mode": "target", "target_scale": 0.1, "obs_frame": "command",
                                              "task": "waypoints", "healthy_com_height_range": (0.999, 1.0005)}),
+        (SIXBAR, {"action_mode": "target", "obs_frame": "canonical"}),
+        ("Tensegrity/CenterPayload-v0", {"obs_frame": "canonical", "obs_mode": "both", "reset_noise_scale": 0.01}),
+        ("Tensegrity/SixBarRodActuated-v0", {"obs_frame": "canonical", "obs_mode": "sensors", "action_mode": "target",
+                                             "target_scale": 0.1, "healthy_com_height_range": (0.998, 1.001)}),
     ],
     ids=["sixbar", "paired-sensors-correction", "payload-both-noise", "underactuated-waypoints-rough", "incline",
-         "paired-target-command-frame", "rod-target-command-frame-waypoints"],
+         "paired-target-command-frame", "rod-target-command-frame-waypoints", "sixbar-target-canonical",
+         "payload-both-canonical", "rod-sensors-canonical"],
 )
 def test_same_trajectories_as_single_envs(env_id, kwargs):
     native, sync = make_pair(env_id, 3, **{**FAST, **kwargs})
@@ -108,8 +113,9 @@ def test_other_autoreset_modes(mode):
     assert ended > 0
 
 
-def test_divergence_faults_and_disturbance_as_single_envs():
-    native, sync = make_pair(SIXBAR, 3, max_episode_steps=200)
+@pytest.mark.parametrize("obs_frame", ["world", "canonical"])
+def test_divergence_faults_and_disturbance_as_single_envs(obs_frame):
+    native, sync = make_pair(SIXBAR, 3, max_episode_steps=200, obs_frame=obs_frame)
 
     def hook(t):
         if t == 5:  # cable 0 snaps, motor 2 sticks, every motor gets a disturbance

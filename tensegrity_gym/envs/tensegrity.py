@@ -49,7 +49,10 @@ demonstration datasets store, so a policy can be trained on either).
 
 ``obs_frame="command"`` (:mod:`tensegrity_gym.frames`): the same layout in the command's frame
 (vectors turned about z so the command is +x, the state's rest lengths as deviations from neutral,
-the command slot (1, 0)); the default ``"world"`` is the above.
+the command slot (1, 0)); the default ``"world"`` is the above. ``obs_frame="canonical"``: the command
+frame with the robot's parts renamed by one of its symmetries, the one that brings its pose nearest to
+resting on face 0 at yaw 0 (so the base face is always face 0 and the command in one sector of it), with
+hysteresis; actions are read in the same names (``canonical_naming`` is the naming in use).
 
 ## Rewards
 ``reward = healthy_reward + forward_reward - shape_cost - ctrl_cost - low_com_cost`` with
@@ -98,7 +101,7 @@ from gymnasium.envs.mujoco import MujocoEnv
 
 from ..actions import ACTION_MODES, TargetTracking
 from ..equilibrium import rest_states, transform_free_bodies
-from ..frames import OBS_FRAMES, CommandFrame
+from ..frames import OBS_FRAMES, CanonicalNames, CommandFrame
 from ..mjcf import build_mjcf, motor_rate_map
 from ..params import DEFAULT_PRESET, Params, get_preset
 from ..rendering import prepare_rendering
@@ -276,7 +279,9 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self._tracking = (TargetTracking(self._ctrl_map, self._neutral_rest, target_scale, self._dt)
                           if action_mode == "target" else None)  # fmt: skip
         self._frames = {m: CommandFrame(self.obs_layout(m), self._neutral_rest) for m in ("state", "sensors")
-                        } if obs_frame == "command" else None  # fmt: skip
+                        } if obs_frame != "world" else None  # fmt: skip
+        self._canonical: CanonicalNames | None = None  # obs_frame="canonical": set below, from the rest pose
+        self._naming = -1  # the canonical naming in use (an index into self._canonical.group), -1: none yet
         # Views into MjData (MuJoCo updates them in place; cached to keep step() lean).
         d = self.data
         self._com, self._act = d.subtree_com[0], d.act
@@ -296,6 +301,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self._bad_count = 0
         self._set_physics_state(0, 0.0)
         self._command = self.task.command(np.zeros(2))
+        if obs_frame == "canonical":
+            self._canonical = self._canonical_names()
         self._last_obs = self._get_obs()
         if obs_mode == "both":
             self.observation_space = spaces.Dict(
@@ -323,6 +330,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         self.task.reset(self.np_random, options)
         self._bad_count = 0
         self._command = self.task.command(self.physics.com()[:2])
+        self._naming = -1
         self._last_obs = self._get_obs()
         return self._last_obs
 
@@ -583,6 +591,8 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
             raise ValueError(f"action must have shape {self._action_shape}, got {a.shape}")
         if not a.dot(self._zero_action) == 0.0:  # element-wise: 1e307 is finite (and clipped), a sum of them is not
             raise ValueError(f"action must be finite, got {a}")
+        if self._canonical is not None:  # canonical names -> the motors'
+            a = self._canonical.motor_actions(a[None], np.array([self._naming]))[0]
         a = _clip(a, -1.0, 1.0, out=self._action)
         if self._tracking is not None:  # targets -> the motor rates that reach them (at full speed while far)
             a = self._tracking.rates(a, self._act)
@@ -672,18 +682,44 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
 
     # --- observation and info ---------------------------------------------------------------
     def _get_obs(self) -> np.ndarray | dict[str, np.ndarray]:
-        frames, mode = self._frames, self._obs_mode  # frames: obs_frame="command", the vectors turned in place
+        frames, mode = self._frames, self._obs_mode  # frames: obs_frame "command" / "canonical", turned in place
         if mode == "state":
             obs = self.state_observation()
-            return obs if frames is None else frames["state"].apply(obs, self._command)
-        if mode == "sensors":
+            obs = obs if frames is None else frames["state"].apply(obs, self._command)
+        elif mode == "sensors":
             obs = self._sensor_obs()
-            return obs if frames is None else frames["sensors"].apply(obs, self._command)
-        both = {"state": self.state_observation(), "sensors": self._sensor_obs()}
-        if frames is not None:
-            for key, value in both.items():
-                frames[key].apply(value, self._command)
-        return both
+            obs = obs if frames is None else frames["sensors"].apply(obs, self._command)
+        else:
+            obs = {"state": self.state_observation(), "sensors": self._sensor_obs()}
+            if frames is not None:
+                for key, value in obs.items():
+                    frames[key].apply(value, self._command)
+        return obs if self._canonical is None else self._canonical_obs(obs)
+
+    def _canonical_names(self) -> CanonicalNames:
+        """obs_frame="canonical": the namings, their reference the current (rest, face 0, yaw 0) pose."""
+        modes = ("state", "sensors") if self._obs_mode == "both" else (self._obs_mode,)
+        key = ("state", "node_positions") if "state" in modes else ("sensors", "rod_vectors")
+        # The world frame is the command frame of the command (1, 0).
+        pose = self.state_observation() if key[0] == "state" else self._sensor_obs()
+        layouts = {m: self.obs_layout(m) for m in modes}
+        return CanonicalNames(self.topology, layouts, key, pose[layouts[key[0]][key[1]]])
+
+    def _canonical_obs(self, obs: np.ndarray | dict[str, np.ndarray]) -> np.ndarray | dict[str, np.ndarray]:
+        """``obs`` (command frame) renamed by the naming its pose calls for (which becomes the current one)."""
+        names = self._canonical
+        key = obs[names.key_mode] if isinstance(obs, dict) else obs
+        naming = names.choose(key[None], np.array([self._naming]))
+        self._naming = int(naming[0])
+        if isinstance(obs, dict):
+            return {k: names.rename(v[None], k, naming)[0] for k, v in obs.items()}
+        return names.rename(obs[None], self._obs_mode, naming)[0]
+
+    @property
+    def canonical_naming(self) -> int | None:
+        """``obs_frame="canonical"``: the naming of the last observation (an index into ``symmetry_group(topology,
+        proper_only=False)``, identity 0), else None."""
+        return self._naming if self._canonical is not None else None
 
     def _sensor_obs(self) -> np.ndarray:
         obs = self._buffer.take(self._sensor_index, mode="clip")  # rod z axes, act, [node velocities], command
