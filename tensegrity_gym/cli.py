@@ -155,6 +155,7 @@ SUBCOMMANDS = (  # (name, module, help) of the commands that live in their own m
     ("train-bc", "training.bc", "behaviour-clone a dataset into a policy (training/bc.py)"),
     ("dagger", "training.dagger", "DAgger: roll the learner, label with the expert, retrain (training/dagger.py)"),
     ("evaluate", "training.evaluate", "evaluate a policy or an expert on held-out headings and the square route"),
+    ("export", "training.export", "export a policy's network for deployment: ONNX or safetensors + JSON (training/export.py)"),
 )
 
 

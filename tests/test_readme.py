@@ -117,7 +117,7 @@ def test_every_readme_command_is_checked():
     covered = ("tensegrity-gym demo", "python -m pytest", "tensegrity-gym generate", "tensegrity-gym train-bc",
                "tensegrity-gym dagger", "tensegrity-gym evaluate", "tensegrity-gym train-rl",
                "python -m rl_zoo3.train", "python -m rl_zoo3.enjoy", "MUJOCO_GL=egl tensegrity-gym demo",
-               CPU_INSTALL)  # fmt: skip
+               "tensegrity-gym export", CPU_INSTALL)  # fmt: skip
     for command in readme_commands():
         assert INSTALL.sub("", command).startswith(covered), f"README command not covered by tests/test_readme.py: {command}"
 
@@ -154,6 +154,14 @@ def test_rl_commands(tmp_path):
     for command in _commands("python -m rl_zoo3.train") + _commands("python -m rl_zoo3.enjoy"):
         proc = _run(_cheap(command, tmp_path), tmp_path)
     assert "Tensegrity-SixBar-v0.zip" in proc.stdout  # enjoy loaded the agent rl_zoo3.train saved, and played it
+
+
+def test_export_commands(tmp_path):
+    pytest.importorskip("onnxruntime")
+    outputs = [_run(_cheap(command, tmp_path), tmp_path).stdout for command in _commands("tensegrity-gym export")]
+    assert "parity on 1000 recorded observations" in outputs[0]
+    assert (tmp_path / "outputs" / "export" / "dagger_state.onnx").is_file()
+    assert (tmp_path / "outputs" / "export" / "ppo" / "actor.safetensors").is_file()
 
 
 def _robot_fraction(frame) -> float:

@@ -1,4 +1,5 @@
-"""Load a saved policy: an SB3 run folder (``training.rl``), a BC / DAgger folder, or a sensors pipeline.
+"""Load a saved policy: an SB3 run folder (``training.rl``), a BC / DAgger folder, a sensors pipeline, or an
+exported actor (``tensegrity-gym export --format safetensors``, :func:`training.export.load_actor`).
 
     from training.policies import load_policy
     p = load_policy("outputs/rl/ppo_SixBar-v0_seed0")
@@ -211,7 +212,7 @@ def load_policy(path: str | Path, device: str = "cpu", allow_pickle: bool = Fals
 def recorded_versions(path: Path) -> dict[str, str]:
     """The engine versions a policy folder (or its ``model.zip`` / ``policy.pt``) records ({} if none)."""
     folder = path if path.is_dir() else path.parent
-    for name in (PIPELINE_FILE, "env.json"):
+    for name in (PIPELINE_FILE, "env.json", "actor.json"):  # actor.json: training.export's spec
         if (folder / name).is_file():
             try:
                 versions = json.loads((folder / name).read_text()).get("versions")
@@ -250,6 +251,12 @@ def _with_env_makers(policy: Any) -> Any:
 
 def _load(path: Path, device: str, allow_pickle: bool = False) -> Any:
     check_complete(path if path.is_dir() else path.parent)  # not a killed run's mid-training files
+    from .export import ACTOR_FILE, load_actor
+
+    if path.name == ACTOR_FILE or (path / ACTOR_FILE).is_file():  # `tensegrity-gym export --format safetensors`
+        actor = load_actor(path)
+        _check_env_id(actor.env_id, path)
+        return actor
     if path.name in BC_FILES or any((path / name).is_file() for name in BC_FILES):
         from .bc import load_bc_policy
 
