@@ -26,7 +26,7 @@ for _id, _kwargs in ENV_IDS.items():
         register(
             id=_id,
             entry_point="tensegrity_gym.envs.tensegrity:TensegrityEnv",
-            vector_entry_point="tensegrity_gym.vector:TensegrityVectorEnv",
+            vector_entry_point="tensegrity_gym.vector_backends:make_vector_env",
             max_episode_steps=1000,
             kwargs=_kwargs,
         )

@@ -21,8 +21,9 @@ Keywords: ``num_envs``; ``max_episode_steps`` (truncation, as ``TimeLimit``; ``g
 registered 1000; ``None``: never); ``num_threads`` (default: the CPUs this process may use, at most
 ``num_envs``); ``autoreset_mode`` (``AutoresetMode.NEXT_STEP`` by default, as Gymnasium's own vector envs;
 ``SAME_STEP`` puts ``final_obs`` / ``final_info`` in the info; ``DISABLED`` expects
-``reset(options={"reset_mask": ...})``); ``backend`` (``"c"``, this class, or ``"warp"``: MuJoCo Warp worlds on a
-GPU, :mod:`tensegrity_gym.warp_backend`); every other keyword goes to ``TensegrityEnv`` unchanged.
+``reset(options={"reset_mask": ...})``); every other keyword goes to ``TensegrityEnv`` unchanged. ``gym.make_vec``
+reaches this class through :func:`tensegrity_gym.vector_backends.make_vector_env` (``backend="c"``, the default;
+``"warp"``: MuJoCo Warp worlds on a GPU, :mod:`tensegrity_gym.warp_backend`).
 
 Info: the single env's keys batched as Gymnasium's vector envs do (``info["com_height"]`` is an (N,)
 float64 array, ``info["_com_height"]`` its mask, all True). Actions: an (N, n_motors) array of real
@@ -70,17 +71,6 @@ class TensegrityVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array", "depth_array", "rgbd_tuple"]}
 
-    def __new__(cls, *args: Any, backend: str = "c", **kwargs: Any):
-        """``backend="c"`` (default): this class; ``backend="warp"``: a
-        :class:`~tensegrity_gym.warp_backend.WarpTensegrityVectorEnv` (MuJoCo Warp worlds, torch on device)."""
-        if backend == "warp":
-            from .warp_backend import WarpTensegrityVectorEnv
-
-            return WarpTensegrityVectorEnv(*args, **kwargs)
-        if backend != "c":
-            raise ValueError(f'backend must be "c" or "warp", got {backend!r}')
-        return super().__new__(cls)
-
     def __init__(
         self,
         num_envs: int = 1,
@@ -88,7 +78,6 @@ class TensegrityVectorEnv(VectorEnv):
         num_threads: int | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         render_mode: str | None = None,
-        backend: str = "c",
         **env_kwargs: Any,
     ) -> None:
         check_batch_arguments(num_envs, max_episode_steps)

@@ -1,7 +1,8 @@
 """GPU backend of the vector env: N tensegrity worlds in MuJoCo Warp, tasks, rewards and resets in torch on device.
 
 ``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point", backend="warp")`` (or
-``TensegrityVectorEnv(num_envs=N, backend="warp", ...)``) returns a :class:`WarpTensegrityVectorEnv`:
+``make_vector_env(num_envs=N, backend="warp", ...)`` of :mod:`tensegrity_gym.vector_backends`) returns a
+:class:`WarpTensegrityVectorEnv`:
 
 - the env's own ``MjModel`` (built exactly as ``TensegrityEnv`` builds it) goes on the device with
   ``mujoco_warp.put_model``, with one ``mujoco_warp.Data`` of N worlds;

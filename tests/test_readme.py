@@ -56,7 +56,7 @@ def _cheap(command: str, tmp: Path) -> list[str]:
         argv[0] = sys.executable
         argv[argv.index("-f") + 1] = str(tmp / "logs")
     if argv[0] == "tensegrity-gym":
-        argv = [sys.executable, "-m", "tensegrity_gym", *argv[1:]]
+        argv = [sys.executable, "-m", "training", *argv[1:]]
     if "demo" in argv:
         argv += ["--out", str(tmp / "demo")]
     return argv
@@ -174,7 +174,7 @@ def test_demo_video_shows_the_robot_in_every_frame(tmp_path):
     """The README's video command as written (10 s of iLQR, ~6 m): the robot is in every frame."""
     imageio = pytest.importorskip("imageio.v2")
     (command,) = _commands("MUJOCO_GL=egl tensegrity-gym demo --video")
-    argv = [sys.executable, "-m", "tensegrity_gym", *shlex.split(command)[2:], "--out", str(tmp_path)]
+    argv = [sys.executable, "-m", "training", *shlex.split(command)[2:], "--out", str(tmp_path)]
     _run(argv, tmp_path)
     videos = list(tmp_path.glob("SixBar-v0.*"))
     frames = imageio.mimread(videos[0], memtest=False)

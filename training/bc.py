@@ -28,7 +28,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import sys
 import time
 import zlib
 from collections.abc import Sequence
@@ -40,9 +39,6 @@ import numpy as np
 
 from . import run_folder
 
-# Re-exported: tensegrity-gym train-bc and python -m training.bc run the command line through this module,
-# training.dagger extends its parser (training.bc_cli imports this one only inside its functions).
-from .bc_cli import build_parser, config_from_args, dataset_env, main, run  # noqa: F401
 from .policy_inputs import (  # noqa: F401  (VECTOR_PARTS: re-exported)
     VECTOR_PARTS,
     command_frame,
@@ -513,6 +509,3 @@ def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
         w.writeheader()
         w.writerows(rows)
 
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -2,13 +2,11 @@
 
 The command line of :func:`training.bc.train_bc` (which says what is trained and written):
 
-    python -m training.bc --data tensegrity/sixbar-ilqr-v0 --out outputs/bc/sixbar
+    python -m training.bc_cli --data tensegrity/sixbar-ilqr-v0 --out outputs/bc/sixbar
     tensegrity-gym train-bc --data tensegrity/sixbar-ilqr-v0 --preset thesis --action-mode discrete
 
-``training.bc`` re-exports :func:`build_parser`, :func:`config_from_args`, :func:`dataset_env`,
-:func:`run` and :func:`main` (``tensegrity-gym train-bc`` and ``python -m training.bc`` run that
-module; :mod:`training.dagger` extends this parser); this module imports it only inside the
-functions, so either can be imported first.
+``tensegrity-gym train-bc`` and ``python -m training.bc_cli`` run this module; :mod:`training.dagger`
+extends its parser. It imports :mod:`training.bc`, never the other way round (``lint-imports``).
 """
 
 from __future__ import annotations
@@ -28,7 +26,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None, resume: bool = T
     ``resume=False`` leaves out ``--resume``: DAgger resumes its rounds by itself)."""
     from .bc import ACTION_MODES, PRESETS
 
-    p = parser or argparse.ArgumentParser(prog="python -m training.bc", description=__doc__.split("\n")[0])
+    p = parser or argparse.ArgumentParser(prog="python -m training.bc_cli", description=__doc__.split("\n")[0])
     p.add_argument("--data", nargs="+", required=True,
                    help="one or more Minari dataset ids (e.g. tensegrity/sixbar-ilqr-v0) and/or folders of "
                         "episode_*.npz files (DAgger rounds, generator staging); required")  # fmt: skip
@@ -136,7 +134,10 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m training.bc``: parse ``argv`` (default ``sys.argv``) and :func:`run`."""
-    from tensegrity_gym.cli import module_main
+    """``python -m training.bc_cli``: parse ``argv`` (default ``sys.argv``) and :func:`run`."""
+    parser = build_parser()
+    return run(parser.parse_args(argv), parser)
 
-    return module_main("training.bc_cli", argv)
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -43,8 +43,9 @@ from typing import Any
 import numpy as np
 
 from . import run_folder
-from .bc import BCConfig, config_from_args, train_bc
-from .bc import build_parser as bc_parser
+from .bc import BCConfig, train_bc
+from .bc_cli import build_parser as bc_parser
+from .bc_cli import config_from_args
 from .policies import load_policy
 
 ROUND_SEED_STRIDE = 100_000  # round k's episodes use seeds dataset_seed + k * stride + i
@@ -236,9 +237,8 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from tensegrity_gym.cli import module_main
-
-    return module_main('training.dagger', argv)
+    parser = build_parser()
+    return run(parser.parse_args(argv), parser)
 
 
 if __name__ == "__main__":

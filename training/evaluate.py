@@ -1,8 +1,7 @@
 """Evaluate a policy or an expert on held-out headings and on the square waypoint route.
 
-The command line (``tensegrity-gym evaluate``, ``python -m training.evaluate``) is
-:mod:`training.evaluate_cli`, re-exported here (``build_parser``, ``run``, ``main``); the figures
-are drawn by :mod:`training.evaluation_plots`.
+The command line (``tensegrity-gym evaluate``, ``python -m training.evaluate_cli``) is
+:mod:`training.evaluate_cli`; the figures are drawn by :mod:`training.evaluation_plots`.
 
 Heading episodes (thesis Figs. 6.2/6.3): one episode per commanded heading (default the 8 held-out
 headings 22.5 + 45 k degrees), episode ``i`` seeded ``seed + i`` (the env seeds the start face
@@ -39,7 +38,6 @@ import csv
 import functools
 import json
 import math
-import sys
 import time
 import uuid
 from collections.abc import Callable, Sequence
@@ -51,9 +49,6 @@ import numpy as np
 
 from tensegrity_gym.versions import engine_versions
 
-# The command line, re-exported: tensegrity-gym evaluate and python -m training.evaluate run it through
-# this module (training.evaluate_cli imports this one only inside its functions).
-from .evaluate_cli import build_parser, main, run  # noqa: F401
 from .evaluation_plots import plot_rest_lengths, plot_square, plot_tracks
 
 DEFAULT_ENV = "Tensegrity/SixBar-v0"
@@ -433,6 +428,3 @@ def _write_csv(runs: list[dict], path: Path) -> Path:
         for r in runs:
             w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
     return path
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -5,7 +5,7 @@ The command line of :func:`training.evaluate.evaluate` (which says what is measu
     tensegrity-gym evaluate outputs/rl/ppo_SixBar-v0_seed0
     tensegrity-gym evaluate expert:gait --seconds 10
     tensegrity-gym evaluate expert:ilqr --model mujoco --headings 0 90 --no-square
-    python -m training.evaluate expert:mpc --json mpc.json
+    python -m training.evaluate_cli expert:mpc --json mpc.json
     tensegrity-gym evaluate pretrained/SixBar-v0/sensors --sensor-noise --no-square
     tensegrity-gym evaluate expert:ilqr --observer ukf --sensor-noise --no-square
     tensegrity-gym evaluate pretrained/SixBar-v0/terrain --terrain rough             # a saved policy on terrain
@@ -14,9 +14,8 @@ The command line of :func:`training.evaluate.evaluate` (which says what is measu
     tensegrity-gym evaluate expert:mpc --workers 4                                  # 4 local processes
     tensegrity-gym evaluate expert:mpc --workers 16 --backend ray --address auto    # a Ray cluster
 
-``training.evaluate`` re-exports :func:`build_parser`, :func:`run` and :func:`main` (the module
-``tensegrity-gym evaluate`` and ``python -m training.evaluate`` run); this module imports it only
-inside the functions, so either can be imported first.
+``tensegrity-gym evaluate`` and ``python -m training.evaluate_cli`` run this module. It imports
+:mod:`training.evaluate`, never the other way round (``lint-imports``).
 """
 
 from __future__ import annotations
@@ -77,7 +76,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
     from .evaluate import DEFAULT_ENV, DEFAULT_HEADINGS_DEG
 
-    p = parser or argparse.ArgumentParser(prog="python -m training.evaluate", description=__doc__.split("\n")[0])
+    p = parser or argparse.ArgumentParser(prog="python -m training.evaluate_cli", description=__doc__.split("\n")[0])
     p.add_argument("policy", metavar="POLICY",
                    help="a saved policy folder (anything training.load_policy loads), or expert:ilqr|mpc|minimax|gait")
     p.add_argument("--env", default=None,
@@ -251,8 +250,10 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m training.evaluate``: parse ``argv`` (default ``sys.argv``) and :func:`run`."""
-    from tensegrity_gym.cli import module_main
+    """``python -m training.evaluate_cli``: parse ``argv`` (default ``sys.argv``) and :func:`run`."""
+    parser = build_parser()
+    return run(parser.parse_args(argv), parser)
 
-    return module_main("training.evaluate_cli", argv)
 
+if __name__ == "__main__":
+    raise SystemExit(main())

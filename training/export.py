@@ -36,92 +36,12 @@ from typing import Any
 
 import numpy as np
 
+from .actor_graph import ACTOR_FILE, SPEC_FILE, SPEC_VERSION, ActorGraph, ExportedActor, check_spec, load_actor
+
+__all__ = ["ACTOR_FILE", "SPEC_FILE", "ActorGraph", "ExportedActor", "actor_spec", "export", "load_actor", "parity"]
+
 FORMATS = ("onnx", "safetensors")
-SPEC_VERSION = 1
-ACTOR_FILE, SPEC_FILE = "actor.safetensors", "actor.json"
-HEADS = ("tanh", "identity", "ternary")
-OUTPUTS = ("none", "unscale", "clip")
-ACTIVATIONS = ("relu", "tanh")
 PARITY_TOLERANCE = 1e-5
-
-
-# --- the actor graph ------------------------------------------------------------------------------
-
-
-def _torch_module_class() -> type:
-    """:class:`ActorGraph`'s base built lazily so importing this module needs no torch."""
-    import torch
-
-    from .features import CommandFrame
-
-    class _ActorGraph(torch.nn.Module):
-        def __init__(self, spec: dict[str, Any], tensors: dict[str, np.ndarray]) -> None:
-            super().__init__()
-            self.spec = spec
-
-            def buffer(name: str) -> torch.Tensor:
-                return torch.as_tensor(np.asarray(tensors[name], np.float32))
-
-            self.normalize = spec.get("obs_normalization") is not None
-            if self.normalize:
-                self.register_buffer("obs_mean", buffer("obs_mean"))
-                self.register_buffer("obs_scale", buffer("obs_scale"))  # 1 / sqrt(var + eps)
-                self.clip_obs = float(spec["obs_normalization"]["clip"])
-            frame = spec.get("command_frame")
-            self.frame = None if frame is None else CommandFrame(frame["layout"], tensors["frame_mean"],
-                                                                  tensors["frame_std"])  # fmt: skip
-            self.layers = torch.nn.ModuleList()
-            for i in range(spec["layers"]):
-                w = np.asarray(tensors[f"layer{i}.weight"], np.float32)  # (out, in), torch's convention
-                lin = torch.nn.Linear(w.shape[1], w.shape[0])
-                with torch.no_grad():
-                    lin.weight.copy_(torch.as_tensor(w))
-                    lin.bias.copy_(buffer(f"layer{i}.bias"))
-                self.layers.append(lin)
-            self.act = torch.tanh if spec["activation"] == "tanh" else torch.relu
-            if spec["output"] != "none":
-                self.register_buffer("low", buffer("action_low"))
-                self.register_buffer("high", buffer("action_high"))
-
-        def forward(self, obs: torch.Tensor) -> torch.Tensor:
-            x = obs
-            if self.normalize:
-                x = torch.clamp((x - self.obs_mean) * self.obs_scale, -self.clip_obs, self.clip_obs)
-            if self.frame is not None:
-                x = self.frame(x)
-            for lin in self.layers[:-1]:
-                x = self.act(lin(x))
-            x = self.layers[-1](x)
-            head = self.spec["head"]
-            if head == "tanh":
-                x = torch.tanh(x)
-            elif head == "ternary":
-                x = x.reshape(x.shape[0], -1, 3).argmax(dim=-1).to(torch.float32) - 1.0
-            if self.spec["output"] == "unscale":
-                x = self.low + 0.5 * (x + 1.0) * (self.high - self.low)
-            elif self.spec["output"] == "clip":
-                x = torch.maximum(torch.minimum(x, self.high), self.low)
-            return x
-
-    return _ActorGraph
-
-
-def ActorGraph(spec: dict[str, Any], tensors: dict[str, np.ndarray]) -> Any:  # noqa: N802 - a class, built lazily
-    """The torch module of ``spec`` and ``tensors`` (see the module docstring): (B, d) -> (B, m)."""
-    check_spec(spec)
-    return _torch_module_class()(spec, tensors)
-
-
-def check_spec(spec: dict[str, Any]) -> None:
-    """``ValueError`` naming the key when ``spec`` is not an actor spec this version reads."""
-    if spec.get("format") != "tensegrity-gym-actor" or spec.get("version") != SPEC_VERSION:
-        raise ValueError(f"not a tensegrity-gym actor spec of version {SPEC_VERSION}: format={spec.get('format')!r}, "
-                         f"version={spec.get('version')!r}")  # fmt: skip
-    for key, allowed in (("head", HEADS), ("output", OUTPUTS), ("activation", ACTIVATIONS)):
-        if spec.get(key) not in allowed:
-            raise ValueError(f"actor spec: {key} must be one of {allowed}, got {spec.get(key)!r}")
-    if not isinstance(spec.get("layers"), int) or spec["layers"] < 1:
-        raise ValueError(f"actor spec: layers must be an int >= 1, got {spec.get('layers')!r}")
 
 
 # --- from a loaded policy -------------------------------------------------------------------------
@@ -304,52 +224,6 @@ def write_onnx(spec: dict[str, Any], tensors: dict[str, np.ndarray], file: Path)
     tmp.replace(file)
 
 
-class ExportedActor:
-    """An exported actor loaded back: ``predict`` like the policy it came from (stacked input for
-    ``history > 1``), ``make_env`` for its env, ``spec`` the JSON description."""
-
-    def __init__(self, spec: dict[str, Any], tensors: dict[str, np.ndarray]) -> None:
-        import torch
-
-        self.spec, self.env_id, self.env_kwargs = spec, spec["env_id"], dict(spec["env_kwargs"])
-        self.module, self._torch = ActorGraph(spec, tensors).eval(), torch
-
-    def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, None]:  # fmt: skip
-        """``(action, None)`` for one observation (d,) or a batch (B, d), float32."""
-        obs = np.asarray(obs, np.float32)
-        if obs.shape[-1] != self.spec["obs_dim"] or obs.ndim not in (1, 2):
-            raise ValueError(f"obs must have shape ({self.spec['obs_dim']},) or (B, {self.spec['obs_dim']}), "
-                             f"got {obs.shape}")  # fmt: skip
-        with self._torch.no_grad():
-            out = self.module(self._torch.as_tensor(obs.reshape(-1, obs.shape[-1]))).numpy()
-        return (out[0] if obs.ndim == 1 else out), None
-
-    def make_env(self, sensor_noise: bool | dict[str, float] = True, **env_kwargs: Any) -> Any:
-        """The env this actor was trained on (see :func:`training.policies.make_env`)."""
-        from .policies import make_env
-
-        return make_env(self, sensor_noise, **env_kwargs)
-
-    def __repr__(self) -> str:
-        return f"ExportedActor({self.spec['algo']} on {self.env_id}, env_kwargs={self.env_kwargs})"
-
-
-def load_actor(path: str | Path) -> ExportedActor:
-    """An ``--format safetensors`` export (its folder or its ``actor.safetensors``), read without pickles."""
-    from .safe_files import load_tensors
-
-    path = Path(path)
-    file = path / ACTOR_FILE if path.is_dir() else path
-    if not file.is_file():
-        raise FileNotFoundError(f"no exported actor at {file}")
-    try:
-        tensors, spec = load_tensors(file)
-    except Exception as exc:  # noqa: BLE001 - safetensors and JSON errors alike: name the file
-        raise ValueError(f"{file} is not a readable safetensors file: {type(exc).__name__}: {exc}") from exc
-    return ExportedActor(spec, tensors)
-
-
 # --- checking -------------------------------------------------------------------------------------
 
 
@@ -453,9 +327,8 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m training.export``: parse ``argv`` (default ``sys.argv``) and :func:`run`."""
-    from tensegrity_gym.cli import module_main
-
-    return module_main("training.export", argv)
+    parser = build_parser()
+    return run(parser.parse_args(argv), parser)
 
 
 if __name__ == "__main__":

@@ -212,7 +212,7 @@ def load_policy(path: str | Path, device: str = "cpu", allow_pickle: bool = Fals
 def recorded_versions(path: Path) -> dict[str, str]:
     """The engine versions a policy folder (or its ``model.zip`` / ``policy.pt``) records ({} if none)."""
     folder = path if path.is_dir() else path.parent
-    for name in (PIPELINE_FILE, "env.json", "actor.json"):  # actor.json: training.export's spec
+    for name in (PIPELINE_FILE, "env.json", "actor.json"):  # actor.json: an export's spec
         if (folder / name).is_file():
             try:
                 versions = json.loads((folder / name).read_text()).get("versions")
@@ -251,7 +251,7 @@ def _with_env_makers(policy: Any) -> Any:
 
 def _load(path: Path, device: str, allow_pickle: bool = False) -> Any:
     check_complete(path if path.is_dir() else path.parent)  # not a killed run's mid-training files
-    from .export import ACTOR_FILE, load_actor
+    from .actor_graph import ACTOR_FILE, load_actor
 
     if path.name == ACTOR_FILE or (path / ACTOR_FILE).is_file():  # `tensegrity-gym export --format safetensors`
         actor = load_actor(path)

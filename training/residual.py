@@ -38,17 +38,13 @@ def _base_action(base: Any, obs: Any) -> np.ndarray:
 class ResidualAction(gym.Wrapper):
     """The env acts ``clip(base(obs) + scale * action, -1, 1)``; ``action`` is in the env's box.
 
-    ``base``: a policy with ``predict`` (and optionally ``reset``), or a path for
-    :func:`training.load_policy` (a path keeps the wrapper picklable for subprocess envs).
+    ``base``: a policy with ``predict`` (and optionally ``reset``); :func:`training.rl.make_env` loads
+    one from a path inside each subprocess (this module never imports the loader: no import circle).
     ``info["base_action"]`` holds the base policy's action of the step, (n_motors,).
     """
 
     def __init__(self, env: gym.Env, base: Any, scale: float = 0.3) -> None:
         super().__init__(env)
-        if isinstance(base, str | Path):
-            from .policies import load_policy
-
-            base = load_policy(base)
         box = env.action_space
         if not (isinstance(box, gym.spaces.Box) and np.all(box.low == -1) and np.all(box.high == 1)):
             raise ValueError(f"ResidualAction needs a Box(-1, 1) action space, got {box}")

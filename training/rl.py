@@ -35,6 +35,8 @@ from tensegrity_gym.versions import engine_versions
 from . import checkpoints, run_folder
 from .safe_files import NORMALIZATION_FILE, save_normalization
 
+VEC_KINDS = ("native", "subproc", "dummy")  # --vec: training.vec.make_train_env (native, or its VEC_ENV_CLASSES)
+
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 ALGOS = ("ppo", "sac")
 
@@ -45,7 +47,6 @@ EVAL_HEADINGS = (math.pi / 4, 3 * math.pi / 4, -3 * math.pi / 4, -math.pi / 4)
 # --- hyper-parameters --------------------------------------------------------------------------
 
 # Keys that this script handles itself (same meaning as in rl-zoo3) ...
-VEC_KINDS = ("native", "subproc", "dummy")  # --vec: training envs built by training.vec.make_train_env
 ZOO_KEYS = {"n_timesteps", "policy", "n_envs", "normalize", "policy_kwargs", "env_kwargs"}
 # ... and keys passed on to the algorithm's constructor.
 ALGO_KEYS = {
@@ -164,14 +165,17 @@ def normalize_kwargs(hp: dict[str, Any]) -> dict[str, Any] | None:
 
 def make_env(env_id: str, residual: tuple[str, float] | None = None, **kwargs: Any) -> gym.Env:
     """``gym.make`` after registering the envs (a module-level function: picklable for subprocesses);
-    ``residual=(base policy path, scale)`` wraps it in :class:`training.residual.ResidualAction`."""
+    ``residual=(base policy path, scale)`` wraps it in :class:`training.residual.ResidualAction`, the
+    base loaded here (a path keeps the factory picklable)."""
     import tensegrity_gym  # noqa: F401
 
     env = gym.make(env_id, **kwargs)
     if residual is not None:
+        from .policies import load_policy
         from .residual import ResidualAction
 
-        env = ResidualAction(env, *residual)
+        base, scale = residual
+        env = ResidualAction(env, load_policy(base), scale)
     return env
 
 

@@ -21,7 +21,9 @@ from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
-from .rl import VEC_KINDS
+# train-rl --vec beside "native" (training.rl.VEC_KINDS names all three without importing SB3)
+VEC_ENV_CLASSES = {"subproc": SubprocVecEnv, "dummy": DummyVecEnv}
+
 
 
 class NativeVecEnv(VecEnv):
@@ -121,8 +123,8 @@ def make_train_env(env_id: str, n_envs: int, seed: int, vec: str = "native", env
     ``SubprocVecEnv`` (``"subproc"``) or ``DummyVecEnv`` (``"dummy"``)."""
     from stable_baselines3.common.env_util import make_vec_env
 
-    if vec not in VEC_KINDS:
-        raise ValueError(f"vec must be one of {list(VEC_KINDS)}, got {vec!r}")
+    if vec != "native" and vec not in VEC_ENV_CLASSES:
+        raise ValueError(f"vec must be one of {['native', *VEC_ENV_CLASSES]}, got {vec!r}")
     env_kwargs = dict(env_kwargs or {})
     if vec == "native":
         import torch
@@ -135,5 +137,4 @@ def make_train_env(env_id: str, n_envs: int, seed: int, vec: str = "native", env
         env.seed(seed)
         return env
     build = make_env if make_env is not None else functools.partial(gym_make, env_id)
-    cls = SubprocVecEnv if vec == "subproc" else DummyVecEnv
-    return make_vec_env(build, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=cls)
+    return make_vec_env(build, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=VEC_ENV_CLASSES[vec])

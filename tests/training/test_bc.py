@@ -11,7 +11,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from tensegrity_gym.versions import engine_versions  # noqa: E402
-from training import bc, load_policy  # noqa: E402
+from training import bc, bc_cli, load_policy  # noqa: E402
 from training.bc import BCConfig, BCPolicy, command_frame, train_bc  # noqa: E402
 from training.safe_files import load_tensors  # noqa: E402
 
@@ -134,7 +134,7 @@ def test_cli_errors(argv, message, tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
     argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
     with pytest.raises(SystemExit) as exc:
-        bc.main(argv)
+        bc_cli.main(argv)
     assert exc.value.code == 2 and message in capsys.readouterr().err
 
 

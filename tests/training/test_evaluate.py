@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import training
-from tensegrity_gym.cli import main
+from training.cli import main
 from training import evaluate as ev
 from training import evaluate_cli as ev_cli
 
@@ -62,7 +62,7 @@ def test_evaluate_function_with_a_policy_object_and_the_module_entry_point(tmp_p
     (row,) = r["runs"]
     assert row["passed"] and row["heading_deg"] == 45 and abs(row["speed_along_command_cm_s"]) < 5
     assert r["summary"]["inference_calls"] == 20
-    assert ev.main(["expert:gait", "--headings", "10", "--seconds", "0.1", "--no-square", "--out", str(tmp_path),
+    assert ev_cli.main(["expert:gait", "--headings", "10", "--seconds", "0.1", "--no-square", "--out", str(tmp_path),
                     "--no-progress-bar"]) == 0  # fmt: skip
     assert (tmp_path / "tracks.png").is_file() and not (tmp_path / "square.png").exists()
 
@@ -124,7 +124,7 @@ def _fake_policy(env_id):
 def test_env_mismatch_with_a_saved_policy_is_an_error(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(training, "load_policy", lambda path, **kw: _fake_policy("Tensegrity/SixBar-v0"))
     with pytest.raises(SystemExit) as e:
-        ev.main([str(tmp_path), "--env", "Tensegrity/SixBarPaired-v0"])
+        ev_cli.main([str(tmp_path), "--env", "Tensegrity/SixBarPaired-v0"])
     assert e.value.code == 2
     err = capsys.readouterr().err
     assert "does not match" in err and "Tensegrity/SixBar-v0" in err and str(tmp_path) in err
@@ -142,7 +142,7 @@ def test_saved_policy_runs_on_its_own_env(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(training, "load_policy", lambda path, **kw: _fake_policy("Tensegrity/SixBar-v0"))
     argv = [str(tmp_path), "--headings", "0", "--seconds", "0.1", "--square-seconds", "0.1",
             "--out", str(tmp_path / "o"), "--no-progress-bar"]  # fmt: skip
-    assert ev.main(argv) == 0
+    assert ev_cli.main(argv) == 0
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())["summary"]
     assert summary["env_id"] == "Tensegrity/SixBar-v0" and summary["name"] == f"{tmp_path.parent.name}_{tmp_path.name}"
 
@@ -162,7 +162,7 @@ def test_env_kwargs_and_terrain_reach_a_saved_policys_env(tmp_path, monkeypatch)
     monkeypatch.setattr(training, "load_policy", lambda path, **kw: policy)
     argv = [str(tmp_path), "--headings", "0", "--seconds", "0.05", "--no-square", "--out", str(tmp_path / "o"),
             "--no-progress-bar", "--env-kwargs", '{"terrain": "incline", "terrain_seed": 2}', "--terrain", "rough"]
-    assert ev.main(argv) == 0
+    assert ev_cli.main(argv) == 0
     config = json.loads((tmp_path / "o" / "summary.json").read_text())["config"]
     assert config["env_kwargs"] == {"obs_mode": "state", "terrain_seed": 2, "terrain": "rough"}  # flags win
     assert config["versions"]["mujoco"]  # every result names its engine

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from tensegrity_gym.cli import main
+from training.cli import main
 from training.evaluate import evaluate
 
 TIMINGS = ("inference_us_median", "inference_us_p95")

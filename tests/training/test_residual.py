@@ -48,7 +48,7 @@ def test_a_zero_correction_replays_the_base_policy_exactly():
     from training import load_policy
 
     base = load_policy("pretrained/SixBar-v0/bc")
-    env = ResidualAction(gym.make(ENV, obs_mode="sensors"), "pretrained/SixBar-v0/bc", 0.3)
+    env = ResidualAction(gym.make(ENV, obs_mode="sensors"), load_policy("pretrained/SixBar-v0/bc"), 0.3)
     ref = gym.make(ENV, obs_mode="sensors")
     obs, ref_obs = env.reset(seed=3)[0], ref.reset(seed=3)[0]
     for _ in range(30):

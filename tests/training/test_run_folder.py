@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("torch")
 
-from training import bc, load_policy, run_folder  # noqa: E402
+from training import bc, bc_cli, load_policy, run_folder  # noqa: E402
 from training.bc import BCConfig, train_bc  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2] / "pretrained" / "SixBar-v0"
@@ -42,7 +42,7 @@ def test_train_bc_cli_refuses_a_used_out_unless_overwrite(tmp_path, monkeypatch,
     monkeypatch.setattr("experts.datasets.load_transitions", lambda *a, **k: ([], []))
     monkeypatch.setattr("training.bc_cli.dataset_env", lambda data: (ENV, {}))
     with pytest.raises(SystemExit) as exc:
-        bc.main(["--data", "d", "--out", str(used), "--hidden", "32", "32"])
+        bc_cli.main(["--data", "d", "--out", str(used), "--hidden", "32", "32"])
     assert exc.value.code == 2 and "already holds a run" in capsys.readouterr().err
     assert load_policy(used).weights[0][0].shape[1] == 8  # the first run, untouched
 
@@ -136,7 +136,7 @@ def test_train_bc_cli_resume_errors(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr("training.bc_cli.dataset_env", lambda data: (ENV, {}))
     for extra, message in ((["--resume", "--overwrite"], "give one of them"), (["--resume"], "is missing")):
         with pytest.raises(SystemExit) as exc:
-            bc.main(["--data", "d", "--out", str(tmp_path / "none"), *extra])
+            bc_cli.main(["--data", "d", "--out", str(tmp_path / "none"), *extra])
         assert exc.value.code == 2 and message in capsys.readouterr().err
     from training import dagger
 

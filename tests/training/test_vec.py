@@ -33,3 +33,11 @@ def test_infos_have_the_single_env_types_and_sb3_keys():
             assert not np.array_equal(obs_n[0], infos_n[0]["terminal_observation"])  # obs: the next episode's
     assert ends == 1  # the 12-step episodes of both envs end on step 12, truncated
     native.close(), dummy.close()
+
+
+def test_train_rl_vec_choices_are_the_vec_kinds_make_train_env_builds():
+    from training import rl, vec
+
+    assert rl.VEC_KINDS == ("native", *vec.VEC_ENV_CLASSES)
+    with pytest.raises(ValueError, match="vec must be one of"):
+        vec.make_train_env("Tensegrity/SixBar-v0", 1, 0, vec="ray")

@@ -1,5 +1,9 @@
-"""Command line: ``tensegrity-gym demo | rollout | envs | train-rl | generate | train-bc | dagger | evaluate``
-(``--help`` on each)."""
+"""Command line: ``tensegrity-gym demo | rollout | envs | train-rl | generate | train-bc | dagger | evaluate | export``
+(``--help`` on each; ``python -m training`` is the same command).
+
+It sits on the top floor (DESIGN.md §1: tensegrity_gym -> experts -> training -> CLI), since its commands
+drive experts and learners; ``lint-imports`` checks that nothing below imports it.
+"""
 
 from __future__ import annotations
 
@@ -152,22 +156,15 @@ def envs(args: argparse.Namespace) -> int:
 SUBCOMMANDS = (  # (name, module, help) of the commands that live in their own modules
     ("train-rl", "training.rl", "train a PPO or SAC baseline with Stable-Baselines3 (training/rl.py)"),
     ("generate", "experts.datasets", "record expert demonstrations into a Minari dataset (experts/datasets.py)"),
-    ("train-bc", "training.bc", "behaviour-clone a dataset into a policy (training/bc.py)"),
+    ("train-bc", "training.bc_cli", "behaviour-clone a dataset into a policy (training/bc.py)"),
     ("dagger", "training.dagger", "DAgger: roll the learner, label with the expert, retrain (training/dagger.py)"),
-    ("evaluate", "training.evaluate", "evaluate a policy or an expert on held-out headings and the square route"),
+    ("evaluate", "training.evaluate_cli", "evaluate a policy or an expert on held-out headings and the square route"),
     ("export", "training.export", "export a policy's network for deployment: ONNX or safetensors + JSON (training/export.py)"),
 )
 
 
 def _run_module(module, parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     return module.run(args, parser)
-
-
-def module_main(module_name: str, argv: list[str] | None = None) -> int:
-    """``python -m <module>`` for the modules of :data:`SUBCOMMANDS`: parse, then ``run(args, parser)``."""
-    module = importlib.import_module(module_name)
-    parser = module.build_parser()
-    return module.run(parser.parse_args(argv), parser)
 
 
 def build_parser() -> argparse.ArgumentParser:

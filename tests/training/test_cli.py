@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from tensegrity_gym.cli import main
+from training.cli import main
 
 
 def test_help_lists_commands(capsys):
@@ -63,7 +63,7 @@ def test_every_option_of_every_subcommand_has_a_help_text():
     import argparse
     import re
 
-    from tensegrity_gym.cli import SUBCOMMANDS, build_parser
+    from training.cli import SUBCOMMANDS, build_parser
 
     commands = {path: p for path, p in _subparsers(build_parser())}
     assert {(name,) for name, *_ in SUBCOMMANDS} | {("demo",), ("rollout",), ("envs",)} <= set(commands)
