@@ -1057,9 +1057,8 @@ def run(args: Any, parser: Any) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from tensegrity_gym.cli import module_main
-
-    return module_main('experts.datasets', argv)
+    parser = build_parser()
+    return run(parser.parse_args(argv), parser)
 
 
 if __name__ == "__main__":
