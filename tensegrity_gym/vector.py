@@ -49,11 +49,11 @@ from mujoco.batch import Batch
 from .envs.tensegrity import MAX_SPEED, TensegrityEnv
 from .physics import BUFFER_FIELDS, PlaneContacts, cable_tensions
 from .physics import clip_ufunc as _clip
+from .rewards import REWARD_KEYS, BatchReward
 from .tasks import HeadingTask
 
 # What .sum() / .max() / .any() call, without their Python wrappers (numpy's per-call cost dominates these sizes).
 _add_reduce, _max_reduce, _or_reduce = np.add.reduce, np.maximum.reduce, np.logical_or.reduce
-REWARD_KEYS = ("reward_forward", "reward_shape", "reward_ctrl", "reward_survive", "reward_low_com")
 
 
 def check_batch_arguments(num_envs: Any, max_episode_steps: Any) -> None:
@@ -113,9 +113,7 @@ class TensegrityVectorEnv(VectorEnv):
         # Constants shared by all envs (same kwargs -> same model, rest state and reward weights).
         ph = e0.physics
         self._dt, self._obs_mode, self._sensor_velocities = e0._dt, e0._obs_mode, e0._sensor_velocities
-        self._weights = (e0._forward_reward_weight, e0._forward_speed_cap, e0._shape_cost_weight,
-                         e0._ctrl_cost_weight, e0._healthy_reward, e0._low_com_cost_weight)  # fmt: skip
-        self._healthy_height, self._low_com, self._flat = e0._healthy_height, e0._low_com, e0._flat
+        self._flat = e0._flat
         self._terminate_when_unhealthy = e0._terminate_when_unhealthy
         self._ctrl_map_t = e0._ctrl_map.T.copy()  # (n_motors, A): motor @ map_t = ctrl of the actuated cables
         self._neutral_rest = e0._neutral_rest
@@ -138,13 +136,8 @@ class TensegrityVectorEnv(VectorEnv):
         self._naming = np.full(n, -1)  # obs_frame="canonical": each env's naming (TensegrityEnv._naming)
         self._all_true = np.ones(n, dtype=bool)  # never written
         self._actions_shape = (n, *self.single_action_space.shape)
-        # Per row of the reward terms (see step): the divisors and the min of forward and low, the weights
-        # (survive: 1), and the sizes shape and ctrl are averaged over.
-        w_fwd, cap, w_shape, w_ctrl, _, w_low = self._weights
-        self._term_scales = np.array([[self._dt], [self._low_com[1]]])
-        self._term_caps = np.array([[cap], [1.0]])
-        self._term_weights = np.array([[w_fwd], [1.0], [w_shape], [w_ctrl], [w_low]])
-        self._term_sizes = np.array([[self._neutral_rest.size], [self.single_action_space.shape[0]]], dtype=float)
+        self._reward = BatchReward(e0.reward_weights, self._dt, self._neutral_rest.size,
+                                   self.single_action_space.shape[0])  # fmt: skip
         self._obs: Any = None
         self._info: dict[str, Any] = {}
         self._reset_done = False
@@ -221,39 +214,13 @@ class TensegrityVectorEnv(VectorEnv):
             diverged, all_ok = np.zeros(n, dtype=bool), all_active
         self._bad_count = bad  # rows that did not step kept their count
 
-        # Rewards: the single env's float arithmetic, element-wise in the same order (the same bits), in the rows
-        # of one array so that the steps the terms share are one call each: forward = w min(v / dt, cap),
-        # survive, shape = w sum|dev| / A, ctrl = w a.a / M, low = w min(max(top - h, 0) / band, 1).
-        _, _, _, _, healthy_reward, _ = self._weights
-        terms = np.empty((5, n))  # forward, survive, shape, ctrl, low: the last three negated below
+        # Rewards: tensegrity_gym.rewards, the single env's float arithmetic on the rows (the same bits).
         command = self._command
-        dxy = com[:, :2] - xy0
-        dxy *= command
-        np.add(dxy[:, 0], dxy[:, 1], out=terms[0])
-        dev = g[:, lay["act"]] - self._neutral_rest
-        _add_reduce(np.abs(dev, out=dev), axis=1, out=terms[2])  # row sums: the single env's add.reduce
-        # Per row a @ a: a stacked (1, M) @ (M, 1) matmul calls the same dot routine as the single env.
-        np.matmul(a[:, None, :], a[:, :, None], out=terms[3].reshape(n, 1, 1))
         height = com[:, 2].copy()
         if not self._flat:
             height -= [self.envs[0].terrain.height_at(x, y) for x, y in com[:, :2].tolist()]
-        top, _ = self._low_com
-        np.subtract(top, height, out=terms[4])
-        np.maximum(terms[4], 0.0, out=terms[4])
-        ends = terms[::4]  # forward and low: / dt and / band, min with the cap and with 1
-        ends /= self._term_scales
-        np.minimum(ends, self._term_caps, out=ends)
-        terms *= self._term_weights  # survive's weight is 1: the same bits
-        terms[2:4] /= self._term_sizes
-        lo, hi = self._healthy_height
-        healthy = lo <= height
-        healthy &= height <= hi
-        np.multiply(healthy, healthy_reward, out=terms[1])  # healthy_reward or 0.0
-        if healthy_reward < 0:
-            terms[1] += 0.0  # False * a negative reward is -0.0; the single env's is 0.0
-        np.negative(terms[2:], out=terms[2:])  # reward_shape, reward_ctrl, reward_low_com
-        # forward + survive - shape - ctrl - low, left to right: accumulate adds the rows in order.
-        reward = np.add.accumulate(terms, axis=0)[4]
+        reward, terms, healthy = self._reward(com[:, :2] - xy0, command, g[:, lay["act"]] - self._neutral_rest, a,
+                                              height)  # fmt: skip
         survive = terms[1]
 
         ok = active if all_ok else active & ~diverged

@@ -44,6 +44,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .envs.tensegrity import MAX_SPEED, TensegrityEnv
+from .rewards import REWARD_KEYS, torch_reward
 from .tasks import HeadingTask
 from .vector import check_batch_arguments
 
@@ -54,7 +55,6 @@ wp: Any = None
 
 # Env kwargs whose non-default values this backend does not implement, with what they must be.
 _UNSUPPORTED = {"heading_correction": None, "render_mode": None, "action_mode": "velocity", "obs_frame": "world"}
-REWARD_KEYS = ("reward_forward", "reward_shape", "reward_ctrl", "reward_survive", "reward_low_com")
 
 
 def available() -> bool:
@@ -166,9 +166,7 @@ class WarpTensegrityVectorEnv(VectorEnv):
         self._stiffness, self._damping, self._max_tension = T(ph.stiffness), T(ph.damping), T(ph.max_tension)
         self._passive_rest, self._all_actuated = T(ph.passive_rest), ph._all_actuated
         self._dt = host._dt
-        self._weights = (host._forward_reward_weight, host._forward_speed_cap, host._shape_cost_weight,
-                         host._ctrl_cost_weight, host._healthy_reward, host._low_com_cost_weight)  # fmt: skip
-        self._healthy_height, self._low_com = host._healthy_height, host._low_com
+        self._reward_weights = host.reward_weights
         self._terminate_when_unhealthy = host._terminate_when_unhealthy
         self._incline = math.tan(math.radians(host.terrain.incline_deg)) if host.terrain.kind == "incline" else None
         self._reset_noise_scale = host._reset_noise_scale
@@ -251,20 +249,9 @@ class WarpTensegrityVectorEnv(VectorEnv):
         finite = torch.isfinite(t["qpos"]).all(dim=1) & torch.isfinite(qvel).all(dim=1)
         diverged = ~(finite & (lin <= MAX_SPEED)) & active
 
-        w_fwd, cap, w_shape, w_ctrl, healthy_reward, w_low = self._weights
-        command = self._command
-        v = ((com[:, :2] - com0) * command).sum(dim=1) / self._dt
-        forward = w_fwd * torch.clamp(v, max=cap)
-        act = t["act"]
-        shape = w_shape * (act - self._neutral_rest).abs().mean(dim=1)
-        ctrl_cost = w_ctrl * (a * a).mean(dim=1)
         height = self._height(com)
-        lo, hi = self._healthy_height
-        healthy = (lo <= height) & (height <= hi)
-        survive = healthy.to(torch.float32) * healthy_reward
-        top, band = self._low_com
-        low = w_low * torch.clamp((top - height).clamp(min=0.0) / band, max=1.0)
-        reward = forward + survive - shape - ctrl_cost - low
+        reward, forward, survive, shape, ctrl_cost, low, healthy = torch_reward(
+            self._reward_weights, com[:, :2] - com0, self._command, self._dt, t["act"] - self._neutral_rest, a, height)
 
         ok = active & ~diverged
         done = self._update_task(com[:, :2], ok)
@@ -485,10 +472,10 @@ class WarpTensegrityVectorEnv(VectorEnv):
         com = t["subtree_com"][:, 0]
         self._refresh_command(com[:, :2], mask)
         height = self._height(com)
-        lo, hi = self._healthy_height
+        lo, hi = self._reward_weights.healthy_height
         healthy = (lo <= height) & (height <= hi)
         zero = torch.zeros_like(height)
-        survive = healthy.to(torch.float32) * self._weights[4]
+        survive = healthy.to(torch.float32) * self._reward_weights.healthy_reward
         info = self._read_info(height, healthy, torch.zeros_like(healthy), (zero, zero, zero, survive, zero))
         return self._observations(), info
 

@@ -116,7 +116,7 @@ def test_trajectories_match_c_mujoco_within_float32_tolerances(default_run):
 def test_same_terminations_and_autoreset_on_device():
     warp, c = make_pair(healthy_com_height_range=(0.99, 1.004), max_episode_steps=40)
     steps = run_pair(warp, c)
-    lo, hi = c.envs[0]._healthy_height
+    lo, hi = c.envs[0].reward_weights.healthy_height
     alive = np.ones(N, dtype=bool)  # rows not yet ended in either: after a reset the draws differ by design
     ended = 0
     for t, (w, cc) in enumerate(steps[1:], 1):

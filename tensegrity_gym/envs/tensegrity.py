@@ -105,6 +105,7 @@ from ..frames import OBS_FRAMES, CanonicalNames, CommandFrame
 from ..mjcf import build_mjcf, motor_rate_map
 from ..params import DEFAULT_PRESET, Params, get_preset
 from ..rendering import prepare_rendering
+from ..rewards import RewardWeights, step_reward
 from ..physics import TensegrityPhysics, cable_tensions
 from ..physics import clip_ufunc as _clip
 from ..tasks import SQUARE_ROUTE, TASKS, HeadingTask, WaypointTask
@@ -119,7 +120,7 @@ MAX_SPEED = 50.0  # m/s: a body with a linear velocity component above this is t
 # Width of the band above the lower health limit in which low_com_cost_weight ramps from 0 to full,
 # as a fraction of the settled rest height (0.75 -> 0.85 x rest by default).
 LOW_COM_BAND = 0.10
-_add_reduce, _max_reduce = np.add.reduce, np.maximum.reduce  # what .sum() / .max() call, without the wrappers
+_max_reduce = np.maximum.reduce  # what .max() calls, without its Python wrapper
 RESET_CLEARANCE = 1e-3  # m: the deepest a rough-terrain reset may start inside the ground
 
 
@@ -222,17 +223,17 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
             raise ValueError(f"sensor_velocities must be True or False, got {sensor_velocities!r}")
         self._sensor_velocities = bool(sensor_velocities)
         self._flat = terrain == "flat"
-        self._forward_reward_weight = forward_reward_weight
-        self._forward_speed_cap = math.inf if forward_speed_cap is None else float(forward_speed_cap)
-        self._shape_cost_weight = shape_cost_weight
-        self._ctrl_cost_weight = ctrl_cost_weight
-        self._healthy_reward = healthy_reward
         self._terminate_when_unhealthy = terminate_when_unhealthy
         rest_height = float(self.rest.com_height.mean())
-        self._healthy_height = (lo * rest_height, hi * rest_height)  # Python floats: bool comparisons
-        self._low_com_cost_weight = low_com_cost_weight
         band = LOW_COM_BAND * rest_height
-        self._low_com = (self._healthy_height[0] + band, band)  # (top of the band, its width), m
+        self.reward_weights = RewardWeights(  # public: the vector envs compute the same reward from it
+            forward_reward_weight=forward_reward_weight,
+            forward_speed_cap=math.inf if forward_speed_cap is None else float(forward_speed_cap),
+            shape_cost_weight=shape_cost_weight, ctrl_cost_weight=ctrl_cost_weight, healthy_reward=healthy_reward,
+            low_com_cost_weight=low_com_cost_weight,
+            healthy_height=(lo * rest_height, hi * rest_height),  # Python floats: bool comparisons
+            low_com=(lo * rest_height + band, band),  # (top of the band, its width), m
+        )  # fmt: skip
         self._reset_noise_scale = reset_noise_scale
 
         self._reset_options: dict[str, Any] = {}  # this episode's validated options: set by reset(), read by reset_model()
@@ -378,7 +379,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
         return super().render()
 
     def _get_reset_info(self) -> dict[str, Any]:
-        self._last_info = self._info(0.0, 0.0, 0.0, self._healthy_reward if self.is_healthy else 0.0)
+        self._last_info = self._info(0.0, 0.0, 0.0, self.reward_weights.healthy_reward if self.is_healthy else 0.0)
         return self._last_info
 
     # --- state ------------------------------------------------------------------------------
@@ -446,8 +447,7 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
 
     @property
     def is_healthy(self) -> bool:
-        lo, hi = self._healthy_height
-        return lo <= self.com_height <= hi
+        return self.reward_weights.is_healthy(self.com_height)
 
     @property
     def obs_mode(self) -> str:
@@ -627,17 +627,9 @@ class TensegrityEnv(MujocoEnv, utils.EzPickle):
 
         x1, y1, z1 = com.tolist()
         speed = (command[0] * (x1 - x0) + command[1] * (y1 - y0)) / self._dt
-        forward = self._forward_reward_weight * min(speed, self._forward_speed_cap)
         dev = np.subtract(self._act, self._neutral_rest, out=self._dev)
-        shape = self._shape_cost_weight * float(_add_reduce(np.abs(dev, out=dev))) / dev.size  # = dev.sum() bitwise
-        ctrl = self._ctrl_cost_weight * float(a @ a) / a.size
-        lo, hi = self._healthy_height
         height = z1 if self._flat else z1 - self.terrain.height_at(x1, y1)
-        healthy = lo <= height <= hi
-        survive = self._healthy_reward if healthy else 0.0
-        top, band = self._low_com
-        low = self._low_com_cost_weight * min(max(top - height, 0.0) / band, 1.0)
-        reward = forward + survive - shape - ctrl - low
+        reward, forward, survive, shape, ctrl, low, healthy = step_reward(self.reward_weights, speed, dev, a, height)
 
         com_xy = com[:2]
         task = self.task
