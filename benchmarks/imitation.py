@@ -20,6 +20,7 @@ import shlex
 import sys
 from pathlib import Path
 
+import experts
 from tensegrity_gym.versions import stamped
 from training.evaluate import DEFAULT_HEADINGS_DEG
 
@@ -27,7 +28,7 @@ from training.evaluate import DEFAULT_HEADINGS_DEG
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("policies", nargs="+", help="policy folders (BC, DAgger, PPO)")
-    p.add_argument("--expert", default="ilqr", choices=["ilqr", "mpc", "gait"])
+    p.add_argument("--expert", default="ilqr", choices=list(experts.EXPERTS))
     p.add_argument("--expert-kwargs", default='{"model": "point_mass"}', help="JSON dict for experts.make")
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--out", default="benchmarks/results/imitation")

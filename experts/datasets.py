@@ -970,6 +970,7 @@ def _episodes(source: str | Path, obs_key: str) -> Iterable[tuple[np.ndarray, np
 def build_parser(parser: Any = None) -> Any:
     import argparse
 
+    import experts
     import tensegrity_gym
     from tensegrity_gym.wrappers import DISTURBANCE_MODES
 
@@ -980,7 +981,7 @@ def build_parser(parser: Any = None) -> Any:
                    help="environment to record (default Tensegrity/SixBar-v0)")  # fmt: skip
     p.add_argument("--env-kwargs", default="{}",
                    help="JSON object of extra env kwargs, e.g. '{\"preset\": \"table_4_2\"}' (default {})")
-    p.add_argument("--expert", default="ilqr", choices=["ilqr", "mpc", "minimax", "gait"],
+    p.add_argument("--expert", default="ilqr", choices=list(experts.EXPERTS),
                    help="expert controller: receding-horizon iLQR, MPC, minimax iDG (robust to the actuator "
                         "disturbance), or the open-loop gait (default ilqr)")  # fmt: skip
     p.add_argument("--model", default="point_mass", choices=["point_mass", "mujoco"],

@@ -168,6 +168,7 @@ def _run_module(module, parser: argparse.ArgumentParser, args: argparse.Namespac
 
 
 def build_parser() -> argparse.ArgumentParser:
+    import experts
     import tensegrity_gym
 
     parser = argparse.ArgumentParser(prog="tensegrity-gym", description="Tensegrity robots on MuJoCo for Gymnasium.")
@@ -179,8 +180,8 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_argument("--heading", type=float, default=0.0, help="commanded heading in degrees (default 0 = +x)")
     common.add_argument("--seconds", type=_positive, default=10.0, help="episode length in seconds (default 10)")
     common.add_argument("--seed", type=int, default=0, help="seed of the initial face and yaw (default 0)")
-    common.add_argument("--expert", default="ilqr", choices=["ilqr", "mpc", "gait"],
-                        help="controller: receding-horizon iLQR (default), MPC, or the open-loop gait")  # fmt: skip
+    common.add_argument("--expert", default="ilqr", choices=list(experts.EXPERTS),
+                        help="controller: receding-horizon iLQR (default), MPC, minimax iDG, or the open-loop gait")  # fmt: skip
     common.add_argument("--model", default="point_mass", choices=["point_mass", "mujoco"],
                         help="dynamics model of the expert (default point_mass)")  # fmt: skip
 
