@@ -11,7 +11,7 @@
 # - frame_skip 25: a decision every 50 ms (5 of the env's 10 ms steps); max_episode_steps 200 keeps 10 s
 #   episodes. gamma 0.98 at 50 ms is a ~1 s horizon, about one tip. n_timesteps counts decisions:
 #   8e5 decisions = 4M env steps of 10 ms.
-Tensegrity/SixBar-v0:
+Tensegrity/SixBar-v0: &recipe
   n_timesteps: !!float 8e5
   policy: 'MlpPolicy'
   n_envs: 8
@@ -33,3 +33,10 @@ Tensegrity/SixBar-v0:
   vf_coef: 0.5
   max_grad_norm: 0.5
   policy_kwargs: "dict(log_std_init=-0.5, ortho_init=True, activation_fn=nn.Tanh, net_arch=dict(pi=[256, 256], vf=[256, 256]))"
+
+# The same recipe on the other robots (issue 28 item 4): targets in each robot's motor space (paired motors,
+# rod lengths), the canonical frame of its own symmetry group.
+Tensegrity/SixBarPaired-v0: *recipe
+Tensegrity/SixBarUnderactuated-v0: *recipe
+Tensegrity/CenterPayload-v0: *recipe
+Tensegrity/SixBarRodActuated-v0: *recipe
