@@ -27,7 +27,7 @@ from training import export as ex
 from training.policies import load_policy
 
 ROOT = Path(__file__).resolve().parents[1]
-SHIPPED = ("bc", "dagger_state", "fast", "ppo", "terrain", "robust/state_policy")  # pretrained/SixBar-v0 networks
+SHIPPED = ("bc", "dagger_state", "fast", "ppo", "ppo_scratch", "terrain", "robust/state_policy")  # pretrained/SixBar-v0 networks
 
 
 def measure(folder: Path, n_obs: int, repeats: int) -> dict:

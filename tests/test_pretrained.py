@@ -18,13 +18,13 @@ from tensegrity_gym.episode import run_episode  # noqa: E402
 from training import load_policy  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1] / "pretrained" / "SixBar-v0"
-SHIPPED = ["bc", "dagger_state", "ppo", "fast"]
+SHIPPED = ["bc", "dagger_state", "ppo", "fast", "ppo_scratch"]
 PIPELINES = ["sensors", "robust"]  # estimator + a shipped policy (pipeline.json), built by make_env
 
 
 @pytest.fixture(params=SHIPPED)
 def policy(request):
-    if request.param == "ppo":
+    if request.param.startswith("ppo"):
         pytest.importorskip("stable_baselines3")
     p = load_policy(ROOT / request.param)
     p.shipped_as = request.param
@@ -100,8 +100,9 @@ def test_shipped_policy_rolls_along_a_commanded_heading(policy):
 # episodes within the rules; the state DAgger policy and the PPO run fine-tuned from it 8/8 (the RL
 # issue's bar: every episode, centre of mass never below 0.75 x rest).
 # The distilled horizon-20 expert (fast): 87.5 cm/s, 8/8 on the held-out headings (its README).
-MIN_PASS = {"bc": 0.5, "dagger_state": 1.0, "ppo": 1.0, "fast": 1.0}
-MIN_SPEED_CM_S = {"fast": 80.0}
+# PPO from scratch (ppo_scratch, issue 28): 97.5 cm/s, 8/8 there; 82.7, 16/16 on headings never used to choose it.
+MIN_PASS = {"bc": 0.5, "dagger_state": 1.0, "ppo": 1.0, "fast": 1.0, "ppo_scratch": 1.0}
+MIN_SPEED_CM_S = {"fast": 80.0, "ppo_scratch": 80.0}
 
 
 @pytest.mark.slow

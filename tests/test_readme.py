@@ -92,7 +92,7 @@ SHIPPED_SNIPPETS = [(f, i) for f in sorted((ROOT / "pretrained").glob("*/*/READM
 
 @pytest.mark.parametrize("file, index", SHIPPED_SNIPPETS, ids=[f"{f.parent.name}-{i}" for f, i in SHIPPED_SNIPPETS])
 def test_shipped_policy_readme_snippet_runs_alone(file, index, tmp_path):
-    pytest.importorskip("stable_baselines3" if file.parent.name == "ppo" else "torch")
+    pytest.importorskip("stable_baselines3" if file.parent.name.startswith("ppo") else "torch")
     _run([sys.executable, "-c", readme_blocks("python", file)[index]], tmp_path)
 
 

@@ -17,7 +17,7 @@ from training import export as ex  # noqa: E402
 from training.policies import Policy, load_policy  # noqa: E402
 
 SHIPPED = Path(__file__).resolve().parents[2] / "pretrained" / "SixBar-v0"
-NETWORKS = ("bc", "dagger_state", "fast", "ppo", "terrain", "robust/state_policy")  # every shipped network
+NETWORKS = ("bc", "dagger_state", "fast", "ppo", "ppo_scratch", "terrain", "robust/state_policy")  # every shipped network
 ENV = "Tensegrity/SixBar-v0"
 
 
