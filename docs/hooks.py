@@ -221,7 +221,7 @@ def env_page(env_id: str) -> str:
     state, sensors = gym.make(env_id), gym.make(env_id, obs_mode="sensors")
     with_vel = gym.make(env_id, obs_mode="sensors", sensor_velocities=True)
     env, spec = state.unwrapped, state.spec
-    topo, p, w = env.topology, env.params, env.reward_weights
+    topo, w = env.topology, env.reward_weights
     name = env_id.split("/", 1)[1]
     doc = _sections(module.__doc__, module.__name__)
     names = [i.split("/", 1)[1] for i in tensegrity_gym.ENV_IDS]
