@@ -1,5 +1,5 @@
 """Load a saved policy: an SB3 run folder (``training.rl``), a BC / DAgger folder, a sensors pipeline, or an
-exported actor (``tensegrity-gym export --format safetensors``, :func:`training.export.load_actor`).
+exported actor (``tensegrity-gym export --format safetensors``, :func:`training.actor_graph.load_actor`).
 
     from training.policies import load_policy
     p = load_policy("outputs/rl/ppo_SixBar-v0_seed0")

@@ -25,7 +25,6 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvS
 VEC_ENV_CLASSES = {"subproc": SubprocVecEnv, "dummy": DummyVecEnv}
 
 
-
 class NativeVecEnv(VecEnv):
     """SB3 ``VecEnv`` over ``gym.make_vec(env_id, n_envs, vectorization_mode="vector_entry_point")``."""
 
