@@ -113,3 +113,31 @@ def test_shipped_policy_meets_the_acceptance_rules_on_held_out_headings(policy):
     assert s["mean_speed_along_command_cm_s"] >= MIN_SPEED_CM_S.get(policy.shipped_as, 10.0)
     assert s["pass_fraction"] >= MIN_PASS[policy.shipped_as]
     assert np.isfinite(s["inference_us_median"])
+
+
+# Policies of the other robots: (robot folder, policy, its held-out speed floor in cm/s, pass fraction).
+# SixBarPaired-v0/ppo_scratch: 56.4 cm/s, 8/8 on the held-out headings (its README).
+OTHER_ROBOTS = [("SixBarPaired-v0", "ppo_scratch", 40.0, 1.0)]
+
+
+@pytest.mark.parametrize("robot, name, speed, passed", OTHER_ROBOTS)
+def test_other_robots_policies_load_document_and_roll(robot, name, speed, passed):
+    pytest.importorskip("stable_baselines3")
+    folder = ROOT.parent / robot / name
+    assert (folder / "README.md").is_file() and sum(f.stat().st_size for f in folder.rglob("*") if f.is_file()) < 5e6
+    policy = load_policy(folder)
+    assert policy.env_id == f"Tensegrity/{robot}"
+    env = gym.make(policy.env_id, **{**policy.env_kwargs, "heading": math.radians(30.0)})
+    rec = run_episode(env, policy, seed=1, max_steps=40)  # 2 s at 50 ms decisions
+    s = rec.summary(env)
+    assert s["speed_along_command_m_s"] > 0.15 and s["peak_penetration_m"] <= 0.005 and not rec.diverged, s
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("robot, name, speed, passed", OTHER_ROBOTS)
+def test_other_robots_policies_meet_their_held_out_numbers(robot, name, speed, passed):
+    from training.evaluate import evaluate
+
+    policy = load_policy(ROOT.parent / robot / name)
+    s = evaluate(policy, policy.env_id, policy.env_kwargs, square=False)["summary"]
+    assert s["mean_speed_along_command_cm_s"] >= speed and s["pass_fraction"] >= passed
