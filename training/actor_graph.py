@@ -19,6 +19,7 @@ Spec keys: ``format`` ("tensegrity-gym-actor"), ``version``, ``env_id``, ``env_k
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Any
 
@@ -34,8 +35,9 @@ ACTIVATIONS = ("relu", "tanh")
 # --- the actor graph ------------------------------------------------------------------------------
 
 
+@functools.cache
 def _torch_module_class() -> type:
-    """:class:`ActorGraph`'s base built lazily so importing this module needs no torch."""
+    """:class:`ActorGraph`'s class, built once on first use so that importing this module needs no torch."""
     import torch
 
     from .features import CommandFrame
